@@ -1,0 +1,103 @@
+"""The ``hatching`` command line: ``presets``, ``mesh``, ``run``.
+
+Exit status: 0 success or a physical stop, 2 bad input (one-line message, no
+traceback, nothing computed), 3 a numerical failure of the solve.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+from . import parameters as P
+
+EXIT_BAD_INPUT = 2
+EXIT_NUMERICAL_FAILURE = 3
+
+log = logging.getLogger("hatching_fenicsx")
+
+
+def _add_model_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("model", help="preset name (see 'hatching presets') or a TOML file")
+    parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                        help="override a parameter, e.g. --set geometry.theta0=30 (repeatable)")
+    parser.add_argument("--refine", type=int, default=None, help="multiply both element counts by N")
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default results/NAME)")
+
+
+def _parameters(args) -> P.Parameters:
+    overrides = list(args.set)
+    if args.refine is not None:
+        overrides.append(f"mesh.refine={args.refine}")
+    return P.load(args.model, overrides)
+
+
+def _out_dir(args, params: P.Parameters) -> Path:
+    out = args.out if args.out is not None else Path("results") / params.name
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def cmd_presets(args) -> int:
+    for name, description in P.preset_descriptions().items():
+        print(f"{name:16s} {description}")
+    return 0
+
+
+def cmd_mesh(args) -> int:
+    params = _parameters(args)
+    from mpi4py import MPI
+
+    from . import mesh as M
+    from .pictures import mesh_picture
+
+    comm = MPI.COMM_WORLD
+    out = _out_dir(args, params) if comm.rank == 0 else None
+    out = comm.bcast(out, root=0)
+    shell_mesh = M.create(params, comm)
+    info = M.summary(shell_mesh)
+    outlines = M.cell_outlines(shell_mesh)
+    if comm.rank == 0:
+        M.write_msh(params, out / "mesh.msh")
+        (out / "mesh.json").write_text(json.dumps(info, indent=2) + "\n")
+        (out / "config.toml").write_text(P.to_toml(params))
+        title = (f"{params.name}: {info['cells']['blastocyst']} + {info['cells']['zona']} cells, "
+                 f"opening {info['theta0_deg']:.2f} deg")
+        mesh_picture(outlines, title, out / "mesh.png")
+        cells = info["cells"]
+        print(f"{params.name}: blastocyst {cells['blastocyst']} cells, zona {cells['zona']} cells, "
+              f"{info['nodes']} nodes, opening {info['n_open']} elements = {info['theta0_deg']:.4f} deg")
+        print("facets: " + ", ".join(f"{k} {v}" for k, v in info["facets"].items()))
+        print(f"wrote {out}/mesh.msh, mesh.json, mesh.png, config.toml")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="hatching", description="Mechanics of blastocyst hatching (FEniCSx)")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log at debug level")
+    sub = parser.add_subparsers(dest="command", required=True)
+    sub.add_parser("presets", help="list the presets").set_defaults(func=cmd_presets)
+    mesh = sub.add_parser("mesh", help="build the two-shell mesh, write mesh.msh/json/png")
+    _add_model_arguments(mesh)
+    mesh.set_defaults(func=cmd_mesh)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+    logging.getLogger("hatching_fenicsx").setLevel(logging.DEBUG if args.verbose else logging.INFO)
+    try:
+        return args.func(args)
+    except P.ParameterError as exc:
+        print(f"hatching: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,392 @@
+"""Typed, immutable model parameters, their TOML form and their validation.
+
+Everything is in the normalised units of MODEL.md §5: length R_i, stress
+E_i^a (the blastocyst's small-strain Young's modulus), time
+t_i = 3 mu_i^a / (2 E_i^a).  So the default blastocyst has E_a = 1 and
+mu_a = 2/3.  :class:`Units` holds the physical scale used to report hours
+(t_i = 20 min, E_i^a = 7 kPa) and to convert physical inputs
+(:func:`from_physical`).
+
+The keys of the TOML files and of ``--set section.key=value`` are the field
+names below, e.g. ``geometry.theta0`` (degrees) or ``blastocyst.mu_a``.  A
+viscosity ``inf`` means elastic; ``eps_s = inf`` means no stiffening.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field, fields, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+
+class ParameterError(ValueError):
+    """Bad user input: the message names the parameter, its value and the valid range."""
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Reference geometry of the two shells (MODEL.md §1); lengths in units of R_i."""
+
+    R_i: float = 1.0  #: inner radius of the blastocyst (pressure surface)
+    R_s: float = 1.2  #: interface radius (blastocyst outer = zona inner)
+    R_o: float = 1.4  #: outer radius of the zona
+    theta0: float = 47.0  #: half-angle of the zona opening around +z [degrees]
+    with_zona: bool = True  #: False: the blastocyst alone (no zona, no contact)
+
+
+@dataclass(frozen=True)
+class Shell:
+    """Hypoelastic-viscous material of one shell (MODEL.md §4, Eqs. 9-11).
+
+    Stresses in units of E_i^a, viscosities in units of E_i^a t_i.  The
+    properties switch from ``*_a`` to ``*_b`` once the maximum principal
+    logarithmic strain exceeds ``eps_s``.
+    """
+
+    E_a: float = 1.0  #: Young's modulus before stiffening
+    E_b: float = 1.0  #: Young's modulus after stiffening
+    mu_a: float = 2.0 / 3.0  #: viscosity before stiffening (inf: elastic)
+    mu_b: float = 2.0 / 3.0  #: viscosity after stiffening (inf: elastic)
+    eps_s: float = math.inf  #: stiffening strain (inf: never)
+    nu: float = 0.49  #: Poisson's ratio of the elastic part (not given in the publication)
+
+
+def _zona_default() -> Shell:
+    return Shell(E_a=4.286, E_b=4.286, mu_a=8 * 2.0 / 3.0, mu_b=8 * 2.0 / 3.0)
+
+
+@dataclass(frozen=True)
+class Medium:
+    """Surrounding medium: viscous body force f_v = c v (Eq. 3)."""
+
+    c: float = 0.0  #: normalised viscosity c_N = c R_i^2 / (E_i^a t_i)
+
+
+@dataclass(frozen=True)
+class Contact:
+    """Penalty springs on the interface (Eqs. 4-5)."""
+
+    penalty: float = 3.0  #: K / delta_n in units of E_i^a / R_i
+    two_pass: bool = True  #: both shells' points (each pass weighted 1/2); False: blastocyst points only
+    points_per_facet: int = 3  #: Gauss points per interface facet
+    rim: bool = False  #: add the zona's opening rim face to the contact surface
+
+
+@dataclass(frozen=True)
+class Loading:
+    """Internal follower pressure p(t) = pdot * t on rho = R_i."""
+
+    pdot: float = 0.375e-3  #: pressure rate in units of E_i^a / t_i
+
+
+@dataclass(frozen=True)
+class Numerics:
+    """Discretisation and time stepping."""
+
+    rho: float = 9.14e-3  #: normalised density rho_N (0: quasi-static)
+    element: str = "S"  #: "S": 8-node serendipity (publication), "Q": 9-node Lagrange
+    stress_points: int = 2  #: Gauss points per direction for the stress work
+    mass_points: int = 3  #: Gauss points per direction for inertia and viscous force
+    pressure_points: int = 4  #: Gauss points per pressure facet
+    drag_regularisation: float = 1e-6  #: drag added when c = 0 and rho = 0 (removes rigid z motion)
+    newmark_beta: float = 0.25  #: Newmark beta of the implicit dynamic scheme
+    newmark_gamma: float = 0.5  #: Newmark gamma of the implicit dynamic scheme
+    dt_initial: float = 0.5  #: first time step [t_i]
+    dt_min: float = 1e-7  #: smallest allowed time step [t_i]
+    dt_max: float = 2.0  #: largest allowed time step [t_i]
+    error_tolerance: float = 1e-3  #: local error tolerance on the displacement increment [R_i]
+    max_newton_iterations: int = 12  #: Newton iterations before a step is cut
+    newton_rtol: float = 1e-9  #: relative residual tolerance of Newton
+    newton_atol: float = 1e-11  #: absolute residual tolerance of Newton
+    tau1_limit: float = 1.0  #: stop when tau_1 in a shell exceeds this times its current E
+
+
+@dataclass(frozen=True)
+class Mesh:
+    """Structured mesh of 9-node quadrilaterals (MODEL.md §1)."""
+
+    n_thickness: int = 5  #: elements through each shell's thickness
+    n_meridian: int = 92  #: elements from pole to pole
+    refine: int = 1  #: multiplies both counts
+
+
+@dataclass(frozen=True)
+class Run:
+    """What to compute and when to stop."""
+
+    t_end: float = math.inf  #: stop at this time [t_i]
+    p_end: float = math.inf  #: stop at this pressure [E_i^a]
+    volume_end: float = math.inf  #: stop at this V/V0
+    max_steps: int = 100000  #: stop after this many accepted steps
+    output_interval: float = 0.0  #: time between field outputs [t_i] (0: every step)
+
+
+@dataclass(frozen=True)
+class Units:
+    """Physical scale for reporting and conversion (MODEL.md §5)."""
+
+    t_i_minutes: float = 20.0  #: the time unit t_i in minutes
+    E_kPa: float = 7.0  #: the stress unit E_i^a in kPa
+    R_i_um: float = 50.0  #: the length unit R_i in micrometres (not given in the publication)
+
+
+@dataclass(frozen=True)
+class Parameters:
+    """All parameters of one run."""
+
+    name: str = "custom"
+    description: str = ""
+    geometry: Geometry = field(default_factory=Geometry)
+    blastocyst: Shell = field(default_factory=Shell)
+    zona: Shell = field(default_factory=_zona_default)
+    medium: Medium = field(default_factory=Medium)
+    contact: Contact = field(default_factory=Contact)
+    loading: Loading = field(default_factory=Loading)
+    numerics: Numerics = field(default_factory=Numerics)
+    mesh: Mesh = field(default_factory=Mesh)
+    run: Run = field(default_factory=Run)
+    units: Units = field(default_factory=Units)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+TOP_LEVEL_KEYS = ("name", "description")
+SECTIONS = tuple(f.name for f in fields(Parameters) if f.name not in TOP_LEVEL_KEYS)
+
+
+# ---------------------------------------------------------------- presets
+
+def preset_names() -> list[str]:
+    """Names of the presets shipped with the package."""
+    files = resources.files("hatching_fenicsx.presets")
+    return sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".toml"))
+
+
+def preset_descriptions() -> dict[str, str]:
+    return {name: load(name).description for name in preset_names()}
+
+
+def _read_toml_text(source: str) -> tuple[str, str]:
+    """Return (text, label) for a preset name or a TOML path."""
+    if source in preset_names():
+        text = resources.files("hatching_fenicsx.presets").joinpath(f"{source}.toml").read_text()
+        return text, f"preset {source}"
+    path = Path(source)
+    if path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise ParameterError(f"parameter file {source!r} does not exist")
+        return path.read_text(), str(path)
+    hint = difflib.get_close_matches(source, preset_names(), n=1)
+    extra = f" (did you mean {hint[0]!r}?)" if hint else ""
+    raise ParameterError(
+        f"{source!r} is neither a preset ({', '.join(preset_names())}) nor a TOML file{extra}"
+    )
+
+
+def load(source: str, overrides: list[str] | tuple[str, ...] = ()) -> Parameters:
+    """Parameters from a preset name or TOML path, with ``section.key=value`` overrides, validated."""
+    text, label = _read_toml_text(source)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"malformed TOML in {label}: {exc}") from None
+    params = from_dict(data, label)
+    if overrides:
+        params = apply_overrides(params, overrides)
+    validate(params)
+    return params
+
+
+def from_dict(data: dict[str, Any], label: str = "input") -> Parameters:
+    """Build parameters from a nested dict (TOML layout); unknown keys are errors."""
+    params = Parameters()
+    for key, value in data.items():
+        if key in TOP_LEVEL_KEYS:
+            params = replace(params, **{key: _coerce(key, value, str)})
+        elif key in SECTIONS:
+            if not isinstance(value, dict):
+                raise ParameterError(f"{key} in {label} must be a table [{key}], got {value!r}")
+            for sub, subvalue in value.items():
+                params = set_value(params, f"{key}.{sub}", subvalue)
+        else:
+            raise ParameterError(f"unknown section {key!r} in {label}{_suggest(key, list(SECTIONS) + list(TOP_LEVEL_KEYS))}")
+    return params
+
+
+def _suggest(word: str, choices: list[str]) -> str:
+    hint = difflib.get_close_matches(word, choices, n=1)
+    return f" (did you mean {hint[0]!r}?)" if hint else ""
+
+
+def _coerce(key: str, value: Any, kind: type) -> Any:
+    if kind is bool:
+        if isinstance(value, bool):
+            return value
+        raise ParameterError(f"{key} = {value!r}: expected true or false")
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ParameterError(f"{key} = {value!r}: expected a whole number")
+        return value
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParameterError(f"{key} = {value!r}: expected a number")
+        return float(value)
+    if kind is str:
+        if not isinstance(value, str):
+            raise ParameterError(f"{key} = {value!r}: expected a string")
+        return value
+    raise TypeError(kind)
+
+
+def set_value(params: Parameters, dotted: str, value: Any) -> Parameters:
+    """A copy of ``params`` with ``section.key`` set to ``value`` (type-checked, not range-checked)."""
+    section, _, key = dotted.partition(".")
+    if section in TOP_LEVEL_KEYS and not key:
+        return replace(params, **{section: _coerce(section, value, str)})
+    if section not in SECTIONS or not key:
+        raise ParameterError(
+            f"unknown parameter {dotted!r}: expected section.key with section one of "
+            f"{', '.join(SECTIONS)}{_suggest(section, list(SECTIONS))}"
+        )
+    group = getattr(params, section)
+    hints = typing.get_type_hints(type(group))
+    if key not in hints:
+        choices = [f"{section}.{k}" for k in hints]
+        raise ParameterError(f"unknown parameter {dotted!r}{_suggest(dotted, choices)}")
+    new_group = replace(group, **{key: _coerce(dotted, value, hints[key])})
+    return replace(params, **{section: new_group})
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """Split ``section.key=value``; the value is read as a TOML value, else as a bare string."""
+    if "=" not in text:
+        raise ParameterError(f"--set {text!r}: expected section.key=value")
+    key, _, raw = text.partition("=")
+    key, raw = key.strip(), raw.strip()
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key, value
+
+
+def apply_overrides(params: Parameters, overrides) -> Parameters:
+    for text in overrides:
+        key, value = parse_override(text)
+        params = set_value(params, key, value)
+    return params
+
+
+# ------------------------------------------------------------- validation
+
+def _check(name: str, value, ok: bool, valid: str) -> None:
+    if not ok:
+        raise ParameterError(f"{name} = {value!r} is out of range: valid is {valid}")
+
+
+def _finite(x: float) -> bool:
+    return math.isfinite(x)
+
+
+def validate(p: Parameters) -> None:
+    """Raise :class:`ParameterError` for the first inconsistent or out-of-range parameter."""
+    g = p.geometry
+    for key in ("R_i", "R_s", "R_o"):
+        v = getattr(g, key)
+        _check(f"geometry.{key}", v, _finite(v) and v > 0, "a finite number > 0")
+    _check("geometry.R_s", g.R_s, g.R_s > g.R_i, f"R_i < R_s < R_o (R_i = {g.R_i})")
+    _check("geometry.R_o", g.R_o, g.R_o > g.R_s, f"R_i < R_s < R_o (R_s = {g.R_s})")
+    _check("geometry.theta0", g.theta0, _finite(g.theta0) and 0 <= g.theta0 < 180, "0 <= theta0 < 180 degrees")
+    for body in ("blastocyst", "zona"):
+        s: Shell = getattr(p, body)
+        for key in ("E_a", "E_b"):
+            v = getattr(s, key)
+            _check(f"{body}.{key}", v, _finite(v) and v > 0, "a finite number > 0")
+        for key in ("mu_a", "mu_b"):
+            v = getattr(s, key)
+            _check(f"{body}.{key}", v, not math.isnan(v) and v > 0, "> 0 (inf: elastic)")
+        _check(f"{body}.eps_s", s.eps_s, not math.isnan(s.eps_s) and s.eps_s > 0, "> 0 (inf: no stiffening)")
+        _check(f"{body}.nu", s.nu, _finite(s.nu) and 0 <= s.nu < 0.5, "0 <= nu < 0.5")
+    _check("medium.c", p.medium.c, _finite(p.medium.c) and p.medium.c >= 0, "a finite number >= 0")
+    _check("contact.penalty", p.contact.penalty, _finite(p.contact.penalty) and p.contact.penalty > 0,
+           "a finite number > 0")
+    _check("contact.points_per_facet", p.contact.points_per_facet, 1 <= p.contact.points_per_facet <= 10, "1 to 10")
+    _check("loading.pdot", p.loading.pdot, _finite(p.loading.pdot) and p.loading.pdot >= 0, "a finite number >= 0")
+    n = p.numerics
+    _check("numerics.rho", n.rho, _finite(n.rho) and n.rho >= 0, "a finite number >= 0")
+    _check("numerics.element", n.element, n.element in ("S", "Q"), '"S" (serendipity) or "Q" (Lagrange)')
+    for key in ("stress_points", "mass_points", "pressure_points"):
+        v = getattr(n, key)
+        _check(f"numerics.{key}", v, 1 <= v <= 6, "1 to 6")
+    _check("numerics.drag_regularisation", n.drag_regularisation,
+           _finite(n.drag_regularisation) and n.drag_regularisation > 0, "a finite number > 0")
+    _check("numerics.newmark_gamma", n.newmark_gamma, 0.5 <= n.newmark_gamma <= 1.0, "0.5 <= gamma <= 1")
+    _check("numerics.newmark_beta", n.newmark_beta,
+           (n.newmark_gamma + 0.5) ** 2 / 4 - 1e-12 <= n.newmark_beta <= 0.5 if _finite(n.newmark_beta) else False,
+           f"(gamma + 1/2)^2/4 = {(n.newmark_gamma + 0.5) ** 2 / 4:g} <= beta <= 0.5 (unconditionally stable)")
+    for key in ("dt_initial", "dt_min", "dt_max", "error_tolerance", "newton_rtol", "newton_atol", "tau1_limit"):
+        v = getattr(n, key)
+        _check(f"numerics.{key}", v, _finite(v) and v > 0, "a finite number > 0")
+    _check("numerics.dt_max", n.dt_max, n.dt_max >= n.dt_min, f"dt_max >= dt_min = {n.dt_min}")
+    _check("numerics.dt_initial", n.dt_initial, n.dt_min <= n.dt_initial <= n.dt_max,
+           f"dt_min = {n.dt_min} <= dt_initial <= dt_max = {n.dt_max}")
+    _check("numerics.max_newton_iterations", n.max_newton_iterations, 1 <= n.max_newton_iterations <= 200, "1 to 200")
+    m = p.mesh
+    for key in ("n_thickness", "n_meridian", "refine"):
+        v = getattr(m, key)
+        _check(f"mesh.{key}", v, v >= 1, "a whole number >= 1")
+    _check("mesh.n_meridian", m.n_meridian, m.n_meridian >= 4, "a whole number >= 4")
+    cells = 2 * m.n_thickness * m.n_meridian * m.refine ** 2
+    _check("mesh.refine", m.refine, cells <= 2_000_000,
+           f"at most 2e6 cells in all (this would be {cells:.3g} cells; lower refine or the counts)")
+    n_open = opening_elements(p)
+    if g.with_zona:
+        _check("geometry.theta0", g.theta0, n_open < m.n_meridian * m.refine,
+               "an opening that leaves at least one zona element")
+    r = p.run
+    for key in ("t_end", "p_end", "volume_end"):
+        v = getattr(r, key)
+        _check(f"run.{key}", v, not math.isnan(v) and v > 0, "> 0 (inf: no limit)")
+    _check("run.max_steps", r.max_steps, r.max_steps >= 1, "a whole number >= 1")
+    _check("run.output_interval", r.output_interval, _finite(r.output_interval) and r.output_interval >= 0,
+           "a finite number >= 0")
+    for key in ("t_i_minutes", "E_kPa", "R_i_um"):
+        v = getattr(p.units, key)
+        _check(f"units.{key}", v, _finite(v) and v > 0, "a finite number > 0")
+
+
+def opening_elements(p: Parameters) -> int:
+    """Number of meridian elements in the opening: round(theta0 / (180 / n_meridian))."""
+    n = p.mesh.n_meridian * p.mesh.refine
+    return int(round(p.geometry.theta0 / (180.0 / n)))
+
+
+def meshed_theta0(p: Parameters) -> float:
+    """The opening angle the mesh actually has [degrees] (a whole number of elements)."""
+    return opening_elements(p) * 180.0 / (p.mesh.n_meridian * p.mesh.refine)
+
+
+# ----------------------------------------------------------------- output
+
+def to_toml(p: Parameters) -> str:
+    """The fully resolved parameters as TOML (``inf`` kept), readable by :func:`load`."""
+    return tomli_w.dumps(p.to_dict())
+
+
+def from_physical(E_kPa: float, mu_kPa_min: float, units: Units = Units()) -> tuple[float, float]:
+    """Convert a physical modulus [kPa] and viscosity [kPa min] to normalised units."""
+    return E_kPa / units.E_kPa, mu_kPa_min / (units.E_kPa * units.t_i_minutes)
+
+
+def hours(time: float, units: Units) -> float:
+    """Normalised time [t_i] in hours."""
+    return time * units.t_i_minutes / 60.0

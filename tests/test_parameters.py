@@ -1,0 +1,127 @@
+"""Parameters: presets as MODEL.md section 5, TOML round trip, and every bad input's clear error."""
+
+import math
+
+import pytest
+
+from hatching_fenicsx import cli
+from hatching_fenicsx import parameters as P
+
+MU_I = 2.0 / 3.0  # t_i = 3 mu / (2 E) = 1 with E = 1
+
+
+@pytest.mark.parametrize(
+    "case, theta0, mu_ratio, penalty, Eb, mub, eps_s, c",
+    [
+        (1, 47.0, 8, 3.0, 1, 1, math.inf, 0.0),
+        (2, 47.0, 8, 3.0, 1, 1, math.inf, 0.0343),
+        (3, 47.0, 8, 3.0, 3, 32, 0.90, 0.0),
+        (4, 47.0, 8, 3.0, 3, 32, 0.90, 0.0343),
+        (5, 21.5, 32, 6.0, 1, 1, math.inf, 0.0343),
+        (6, 21.5, 32, 6.0, 3, 32, 0.90, 0.0343),
+    ],
+)
+def test_presets_match_the_published_table(case, theta0, mu_ratio, penalty, Eb, mub, eps_s, c):
+    p = P.load(f"case{case}")
+    assert p.geometry.theta0 == theta0
+    assert p.geometry.R_s / p.geometry.R_i == pytest.approx(1.2)
+    assert p.geometry.R_o / p.geometry.R_i == pytest.approx(1.4)
+    assert 3 * p.blastocyst.mu_a / (2 * p.blastocyst.E_a) == pytest.approx(1.0)  # t_i = 1
+    assert p.zona.mu_a / p.blastocyst.mu_a == pytest.approx(mu_ratio)
+    assert p.zona.E_a / p.blastocyst.E_a == pytest.approx(4.286)
+    assert p.zona.E_b == p.zona.E_a and p.zona.mu_b == p.zona.mu_a
+    assert p.contact.penalty == penalty
+    assert p.blastocyst.E_b / p.blastocyst.E_a == pytest.approx(Eb)
+    assert p.blastocyst.mu_b / p.blastocyst.mu_a == pytest.approx(mub)
+    assert p.blastocyst.eps_s == eps_s
+    assert p.medium.c == c
+    assert p.loading.pdot == pytest.approx(0.375e-3)
+    assert p.numerics.rho == pytest.approx(9.14e-3)
+
+
+def test_toml_round_trip_is_exact(tmp_path):
+    p = P.load("case4", ["geometry.theta0=30", "blastocyst.mu_a=inf"])
+    path = tmp_path / "config.toml"
+    path.write_text(P.to_toml(p))
+    assert P.load(str(path)) == p
+
+
+def test_set_overrides_and_types():
+    p = P.load("case1", ["numerics.element=Q", "mesh.refine=2", "contact.two_pass=false", "zona.mu_a=inf"])
+    assert p.numerics.element == "Q" and p.mesh.refine == 2
+    assert p.contact.two_pass is False and math.isinf(p.zona.mu_a)
+
+
+def test_opening_is_whole_elements():
+    p = P.load("case5")
+    assert P.opening_elements(p) == 11
+    assert P.meshed_theta0(p) == pytest.approx(11 * 180 / 92)
+
+
+BAD = [
+    ("geometry.R_s=0.9", "geometry.R_s", "R_i < R_s < R_o"),
+    ("geometry.R_o=1.1", "geometry.R_o", "R_i < R_s < R_o"),
+    ("geometry.R_i=-1", "geometry.R_i", "> 0"),
+    ("geometry.theta0=180", "geometry.theta0", "0 <= theta0 < 180"),
+    ("geometry.theta0=-5", "geometry.theta0", "0 <= theta0 < 180"),
+    ("blastocyst.nu=0.5", "blastocyst.nu", "0 <= nu < 0.5"),
+    ("zona.nu=-0.1", "zona.nu", "0 <= nu < 0.5"),
+    ("blastocyst.E_a=0", "blastocyst.E_a", "> 0"),
+    ("zona.E_b=-3", "zona.E_b", "> 0"),
+    ("blastocyst.E_a=inf", "blastocyst.E_a", "finite"),
+    ("blastocyst.mu_a=0", "blastocyst.mu_a", "inf: elastic"),
+    ("zona.mu_b=nan", "zona.mu_b", "inf: elastic"),
+    ("blastocyst.eps_s=0", "blastocyst.eps_s", "> 0"),
+    ("contact.penalty=0", "contact.penalty", "> 0"),
+    ("contact.penalty=inf", "contact.penalty", "finite"),
+    ("mesh.n_thickness=0", "mesh.n_thickness", ">= 1"),
+    ("mesh.refine=-2", "mesh.refine", ">= 1"),
+    ("mesh.n_meridian=2.5", "mesh.n_meridian", "whole number"),
+    ("mesh.refine=true", "mesh.refine", "whole number"),
+    ("mesh.refine=1000", "mesh.refine", "2e6 cells"),
+    ("medium.c=-1", "medium.c", ">= 0"),
+    ("numerics.element=P", "numerics.element", '"S"'),
+    ("numerics.dt_min=0", "numerics.dt_min", "> 0"),
+    ("loading.pdot=abc", "loading.pdot", "expected a number"),
+    ("geometry.thetta0=3", "did you mean 'geometry.theta0'", ""),
+    ("geometri.theta0=3", "did you mean 'geometry'", ""),
+    ("theta0", "section.key=value", ""),
+]
+
+
+@pytest.mark.parametrize("override, name, valid", BAD)
+def test_bad_override_names_parameter_and_range(override, name, valid):
+    with pytest.raises(P.ParameterError) as err:
+        P.load("case1", [override])
+    message = str(err.value)
+    assert name in message and valid in message
+    assert "\n" not in message
+
+
+def test_malformed_and_unknown_toml(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[geometry\nR_i = 1\n")
+    with pytest.raises(P.ParameterError, match="malformed TOML"):
+        P.load(str(bad))
+    unknown = tmp_path / "unknown.toml"
+    unknown.write_text("[geometri]\nR_i = 1\n")
+    with pytest.raises(P.ParameterError, match="unknown section 'geometri'.*did you mean 'geometry'"):
+        P.load(str(unknown))
+    missing = tmp_path / "missing.toml"
+    with pytest.raises(P.ParameterError, match="does not exist"):
+        P.load(str(missing))
+    with pytest.raises(P.ParameterError, match="did you mean 'case1'"):
+        P.load("cse1")
+
+
+@pytest.mark.parametrize("argv", [
+    ["mesh", "case1", "--set", "geometry.R_s=0.9"],
+    ["mesh", "nonexistent-preset"],
+    ["mesh", "case1", "--set", "mesh.n_meridian=0"],
+    ["mesh", "case1", "--refine", "0"],
+])
+def test_cli_bad_input_exits_2_with_one_line(argv, capsys, tmp_path):
+    assert cli.main([*argv, "--out", str(tmp_path)]) == cli.EXIT_BAD_INPUT
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("hatching: error:") and len(err.splitlines()) == 1
+    assert not (tmp_path / "mesh.msh").exists()
