@@ -21,7 +21,7 @@ $(STAMP): pyproject.toml
 	@touch $@
 
 run: $(STAMP)
-	$(VENV)/bin/hatching mesh $(CASE)
+	$(VENV)/bin/hatching run $(CASE)
 
 test: test-serial test-mpi
 

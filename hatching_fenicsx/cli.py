@@ -75,6 +75,32 @@ def cmd_mesh(args) -> int:
     return 0
 
 
+def cmd_run(args) -> int:
+    overrides = []
+    for key, value in (("run.t_end", args.until_time), ("run.p_end", args.until_pressure),
+                       ("run.volume_end", args.until_volume)):
+        if value is not None:
+            overrides.append(f"{key}={value}")
+    args.set = [*args.set, *overrides]
+    params = _parameters(args)
+    from mpi4py import MPI
+
+    from .runner import run
+
+    comm = MPI.COMM_WORLD
+    out = _out_dir(args, params) if comm.rank == 0 else None
+    out = comm.bcast(out, root=0)
+    result = run(params, out, comm, scheme=args.scheme)
+    if comm.rank == 0:
+        final = result.summary["final"]
+        print(f"{params.name} [{args.scheme}]: {result.termination} ({result.status}) after "
+              f"{result.summary['steps']} steps, {result.summary['rejected_steps']} rejected, "
+              f"{result.summary['newton_iterations']} Newton iterations, {result.summary['wall_seconds']:.1f} s")
+        print(f"final: t = {final['time']:.4g} t_i ({final['hours']:.2f} h), p = {final['pressure']:.5g} E_i^a, "
+              f"V/V0 = {final['volume_ratio']:.4f}; results in {out}")
+    return 0 if result.status == "finished" else EXIT_NUMERICAL_FAILURE
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hatching", description="Mechanics of blastocyst hatching (FEniCSx)")
     parser.add_argument("-v", "--verbose", action="store_true", help="log at debug level")
@@ -83,6 +109,13 @@ def build_parser() -> argparse.ArgumentParser:
     mesh = sub.add_parser("mesh", help="build the two-shell mesh, write mesh.msh/json/png")
     _add_model_arguments(mesh)
     mesh.set_defaults(func=cmd_mesh)
+    run = sub.add_parser("run", help="run a case, write history.csv, summary.json, config.toml, fields.bp")
+    _add_model_arguments(run)
+    run.add_argument("--scheme", default="implicit", choices=["implicit"], help="time integration scheme")
+    run.add_argument("--until-time", type=float, default=None, metavar="T", help="stop at time T [t_i]")
+    run.add_argument("--until-pressure", type=float, default=None, metavar="P", help="stop at p = P [E_i^a]")
+    run.add_argument("--until-volume", type=float, default=None, metavar="X", help="stop at V/V0 = X")
+    run.set_defaults(func=cmd_run)
     return parser
 
 

@@ -104,8 +104,9 @@ class Numerics:
     dt_max: float = 2.0  #: largest allowed time step [t_i]
     error_tolerance: float = 1e-3  #: local error tolerance on the displacement increment [R_i]
     max_newton_iterations: int = 12  #: Newton iterations before a step is cut
-    newton_rtol: float = 1e-9  #: relative residual tolerance of Newton
-    newton_atol: float = 1e-11  #: absolute residual tolerance of Newton
+    newton_rtol: float = 1e-8  #: Newton: residual norm relative to the step's first residual
+    newton_atol: float = 1e-10  #: Newton: absolute residual norm
+    newton_stol: float = 1e-10  #: Newton: update norm relative to the solution norm (roundoff floor at tiny dt)
     tau1_limit: float = 1.0  #: stop when tau_1 in a shell exceeds this times its current E
 
 
@@ -154,12 +155,15 @@ class Parameters:
     mesh: Mesh = field(default_factory=Mesh)
     run: Run = field(default_factory=Run)
     units: Units = field(default_factory=Units)
+    #: extra PETSc options of the implicit solver (prefix hatching_), e.g. snes_linesearch_type = "bt"
+    petsc: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
 
 TOP_LEVEL_KEYS = ("name", "description")
+FREE_SECTION = "petsc"  # any key, values str / number / bool
 SECTIONS = tuple(f.name for f in fields(Parameters) if f.name not in TOP_LEVEL_KEYS)
 
 
@@ -257,6 +261,10 @@ def set_value(params: Parameters, dotted: str, value: Any) -> Parameters:
             f"unknown parameter {dotted!r}: expected section.key with section one of "
             f"{', '.join(SECTIONS)}{_suggest(section, list(SECTIONS))}"
         )
+    if section == FREE_SECTION:
+        if not isinstance(value, (str, int, float, bool)):
+            raise ParameterError(f"{dotted} = {value!r}: expected a string, number or boolean")
+        return replace(params, petsc={**params.petsc, key: value})
     group = getattr(params, section)
     hints = typing.get_type_hints(type(group))
     if key not in hints:
@@ -333,7 +341,7 @@ def validate(p: Parameters) -> None:
     _check("numerics.newmark_beta", n.newmark_beta,
            (n.newmark_gamma + 0.5) ** 2 / 4 - 1e-12 <= n.newmark_beta <= 0.5 if _finite(n.newmark_beta) else False,
            f"(gamma + 1/2)^2/4 = {(n.newmark_gamma + 0.5) ** 2 / 4:g} <= beta <= 0.5 (unconditionally stable)")
-    for key in ("dt_initial", "dt_min", "dt_max", "error_tolerance", "newton_rtol", "newton_atol", "tau1_limit"):
+    for key in ("dt_initial", "dt_min", "dt_max", "error_tolerance", "newton_rtol", "newton_atol", "newton_stol", "tau1_limit"):
         v = getattr(n, key)
         _check(f"numerics.{key}", v, _finite(v) and v > 0, "a finite number > 0")
     _check("numerics.dt_max", n.dt_max, n.dt_max >= n.dt_min, f"dt_max >= dt_min = {n.dt_min}")

@@ -1,0 +1,117 @@
+"""Closed-form references (MODEL.md §7), independent of the finite-element code."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+_GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(64)
+
+
+def _integrate(f, lo: float, hi: float) -> float:
+    x = 0.5 * (hi - lo) * _GAUSS_X + 0.5 * (hi + lo)
+    return float(0.5 * (hi - lo) * np.sum(_GAUSS_W * f(x)))
+
+
+def hencky_sphere_pressure(volume_ratio: float, radii: list[float], moduli: list[float]) -> float:
+    """Pressure inflating incompressible Hencky shells (bonded or frictionless, no opening).
+
+    ``radii`` = [A, B1, B2, ...]: reference radii of the inner surface and of each
+    shell's outer surface; ``moduli`` = Young's modulus of each shell.  With the
+    current inner radius a = A (V/V0)^(1/3) and R(r) = (r^3 - a^3 + A^3)^(1/3),
+    p = sum_shells int (4E/r) ln(r/R(r)) dr.
+    """
+    A = radii[0]
+    a = A * volume_ratio ** (1.0 / 3.0)
+    shift = a**3 - A**3
+
+    def current(R: float) -> float:
+        return (R**3 + shift) ** (1.0 / 3.0)
+
+    total = 0.0
+    for (R_in, R_out), E in zip(zip(radii[:-1], radii[1:]), moduli):
+        total += _integrate(lambda r: 4.0 * E / r * np.log(r / np.cbrt(r**3 - shift)), current(R_in), current(R_out))
+    return total
+
+
+def membrane_pressure(strain: float, E: float, h0_over_R0: float) -> float:
+    """Incompressible elastic membrane, equal biaxial [Eqs. 13-17]: p = 2 (h0/R0) sigma / lambda^3, sigma = 2E eps."""
+    lam = math.exp(strain)
+    return 2.0 * h0_over_R0 * 2.0 * E * strain / lam**3
+
+
+def viscous_membrane_stress(t: float, strain_rate: float, mu: float, E: float) -> float:
+    """sigma(t) = 3 mu eps_dot (1 - exp(-t/t_c)), t_c = 3 mu/(2E) [Eq. 24]."""
+    return 3.0 * mu * strain_rate * (1.0 - math.exp(-t / (1.5 * mu / E)))
+
+
+def compressible_hencky_sphere_pressure(volume_ratio: float, radii: list[float], moduli: list[float],
+                                        poisson: list[float], steps: int = 400) -> float:
+    """Pressure inflating compressible Hencky shells (hyperelastic in log strain), by shooting.
+
+    Spherical symmetry, reference radius R, current r(R); stretches x = dr/dR
+    (radial) and y = r/R (hoop); Kirchhoff stresses from the log strains
+    tau_r = (4G/3)(ln x - ln y) + K ln(x y^2), tau_t = -(2G/3)(ln x - ln y) + K ln(x y^2);
+    Cauchy sigma = tau / (x y^2).  Equilibrium d sigma_r/dr = 2 (sigma_t - sigma_r)/r is
+    integrated (RK4 in R) from the inner surface, where y = (V/V0)^(1/3), for the
+    unknown x(A) that makes the outer surface traction-free; the radial stress
+    is continuous across each interface.  Returns p = -sigma_r(A).
+    """
+    shells = [(E / (2 * (1 + nu)), E / (3 * (1 - 2 * nu))) for E, nu in zip(moduli, poisson)]
+
+    def sigma_r(x, y, G, K):
+        return ((4 * G / 3) * (math.log(x) - math.log(y)) + K * math.log(x * y * y)) / (x * y * y)
+
+    def sigma_t(x, y, G, K):
+        return (-(2 * G / 3) * (math.log(x) - math.log(y)) + K * math.log(x * y * y)) / (x * y * y)
+
+    def rates(R, x, y, G, K):
+        J = x * y * y
+        tau_r = sigma_r(x, y, G, K) * J
+        ds_dx = ((4 * G / 3 + K) / x) / J - tau_r / J / x
+        ds_dy = ((-4 * G / 3 + 2 * K) / y) / J - tau_r / J * 2 / y
+        dy = (x - y) / R
+        dsigma = 2 * x * (sigma_t(x, y, G, K) - sigma_r(x, y, G, K)) / y / R
+        return (dsigma - ds_dy * dy) / ds_dx, dy
+
+    def radial_stretch_for(stress, y, G, K, x):
+        for _ in range(50):  # Newton on sigma_r(x, y) = stress
+            h = 1e-7 * x
+            f = sigma_r(x, y, G, K) - stress
+            x -= f / ((sigma_r(x + h, y, G, K) - sigma_r(x - h, y, G, K)) / (2 * h))
+            if abs(f) < 1e-15:
+                break
+        return x
+
+    def outer_traction(x0: float) -> float:
+        x, y = x0, volume_ratio ** (1.0 / 3.0)
+        for k, (G, K) in enumerate(shells):
+            if k > 0:
+                x = radial_stretch_for(stress, y, G, K, x)
+            R0, R1 = radii[k], radii[k + 1]
+            h = (R1 - R0) / steps
+            R = R0
+            for _ in range(steps):
+                k1 = rates(R, x, y, G, K)
+                k2 = rates(R + h / 2, x + h / 2 * k1[0], y + h / 2 * k1[1], G, K)
+                k3 = rates(R + h / 2, x + h / 2 * k2[0], y + h / 2 * k2[1], G, K)
+                k4 = rates(R + h, x + h * k3[0], y + h * k3[1], G, K)
+                x += h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+                y += h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+                R += h
+            stress = sigma_r(x, y, G, K)
+        return stress
+
+    y0 = volume_ratio ** (1.0 / 3.0)
+    s0, s1 = 1.0 / y0**2, 1.0 / y0**2 * 0.99  # incompressible guess: x = 1/y^2 at the inner surface
+    f0, f1 = outer_traction(s0), outer_traction(s1)
+    for _ in range(60):  # secant
+        if f1 == f0:
+            break
+        s0, s1, f0 = s1, s1 - f1 * (s1 - s0) / (f1 - f0), f1
+        f1 = outer_traction(s1)
+        if abs(f1) < 1e-14:
+            break
+    G, K = shells[0]
+    return -sigma_r(s1, y0, G, K)

@@ -1,0 +1,190 @@
+"""The implicit scheme: one Newton (PETSc SNES) solve of the virtual-work equation per step.
+
+Time discretisation of the rates in the residual:
+
+* dynamic (rho > 0): Newmark with (beta, gamma) (default 1/4, 1/2: average
+  acceleration, second order, no numerical damping)
+      a_{n+1} = (u - u_n - dt v_n) / (beta dt^2) - (1/(2 beta) - 1) a_n
+      v_{n+1} = v_n + dt ((1 - gamma) a_n + gamma a_{n+1})
+* quasi-static (rho = 0): v_{n+1} = (u - u_n)/dt (backward Euler) in the
+  viscous medium force; no inertia.  With c = 0 as well, the shells' rigid
+  motion along z would be free (singular Jacobian): a tiny drag
+  ``numerics.drag_regularisation`` * v is then applied instead of c.
+
+The stress in the residual is the update tau_{n+1}(u) of material.py, so the
+Jacobian from ``ufl.derivative`` is the consistent tangent of the discrete
+update.  Nothing is committed inside the residual (the line search may
+evaluate trial states); ``commit`` runs after a step is accepted.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import dolfinx.fem as fem
+import dolfinx.fem.petsc
+import numpy as np
+import ufl
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from . import kinematics as kin
+from .forms import VirtualWork, axis_condition, body_cells
+from .observables import Observables
+from .state import MechanicsState
+from .timing import Timings
+
+log = logging.getLogger(__name__)
+
+SNES_REASONS = {getattr(PETSc.SNES.ConvergedReason, k): k for k in dir(PETSc.SNES.ConvergedReason)
+                if not k.startswith("_") and isinstance(getattr(PETSc.SNES.ConvergedReason, k), int)}
+
+DEFAULT_PETSC_OPTIONS = {
+    "snes_type": "newtonls",
+    "snes_linesearch_type": "basic",
+    "ksp_type": "preonly",
+    "pc_type": "lu",
+    "pc_factor_mat_solver_type": "mumps",
+}
+
+
+@dataclass
+class StepOutcome:
+    converged: bool
+    reason: str  #: SNES converged reason name (or a domain error)
+    newton_iterations: int
+    error: float = np.inf  #: local error indicator (<= 1 acceptable)
+    residuals: list = field(default_factory=list)  #: residual norm per Newton iteration
+
+
+class ImplicitScheme:
+    name = "implicit"
+
+    def __init__(self, state: MechanicsState, forms: VirtualWork, observables: Observables, interface=None,
+                 timings: Timings | None = None):
+        self.state, self.forms, self.observables = state, forms, observables
+        self.interface = interface
+        self.timings = timings if timings is not None else Timings()
+        p = state.params
+        n = p.numerics
+        self.dynamic = n.rho > 0
+        self.beta, self.gamma = n.newmark_beta, n.newmark_gamma
+        u, u_n, v_n, a_n, dt = state.u, state.u_n, state.v_n, state.a_n, forms.dt
+        if self.dynamic:
+            a = (u - u_n - dt * v_n) / (self.beta * dt**2) - (1 / (2 * self.beta) - 1) * a_n
+            v = v_n + dt * ((1 - self.gamma) * a_n + self.gamma * a)
+        else:
+            a, v = None, (u - u_n) / dt
+        c = p.medium.c if (p.medium.c > 0 or self.dynamic) else n.drag_regularisation
+        self.stresses = {b: forms.updated_stress(b, u) for b in forms.bodies}
+        residual = forms.stress_work(self.stresses, u) + forms.pressure_work(u)
+        rates = forms.medium_and_inertia_work(c, n.rho, v, a)
+        if rates is not None:
+            residual = residual + rates
+        self.bcs = [axis_condition(state)]
+        options = {**DEFAULT_PETSC_OPTIONS, "snes_max_it": n.max_newton_iterations,
+                   "snes_rtol": n.newton_rtol, "snes_atol": n.newton_atol,
+                   "snes_stol": n.newton_stol, **p.petsc}
+        self.problem = dolfinx.fem.petsc.NonlinearProblem(
+            residual, u, bcs=self.bcs, J=ufl.derivative(residual, u),
+            petsc_options_prefix="hatching_", petsc_options=options)
+        self.snes = self.problem.solver
+        self.snes.setConvergenceHistory(reset=True)
+        self.matrix = interface.create_matrix(self.problem) if interface is not None else self.problem.A
+        self.snes.setFunction(self._assemble_residual, self.problem.b)
+        self.snes.setJacobian(self._assemble_jacobian, self.matrix, None)
+        self._stress_work = fem.form(forms.stress_power_increment(self.stresses, u))
+        points = state.Q.element.interpolation_points
+        self._stress_expressions = {b: fem.Expression(kin.stress_components(self.stresses[b]), points)
+                                    for b in forms.bodies}
+        self._cells = {b: body_cells(state, b) for b in forms.bodies}
+        self._tau_new = fem.Function(state.Q)
+        self._predictor = fem.Function(state.V)
+        self.newton_iterations = 0
+        self.residual_assemblies = 0
+
+    # ------------------------------------------------------- SNES callbacks
+    def _assemble_residual(self, snes, x, b):
+        with self.timings("assemble residual"):
+            dolfinx.fem.petsc.assemble_residual(snes, x, b, self.state.u, self.problem.F, self.problem.J, self.bcs)
+        if self.interface is not None:
+            with self.timings("contact residual"):
+                self.interface.add_residual(b, self.bcs)
+
+    def _assemble_jacobian(self, snes, x, A, P):
+        with self.timings("assemble jacobian"):
+            x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+            dolfinx.fem.petsc.assign(x, self.state.u)
+            A.zeroEntries()
+        if self.interface is not None:
+            with self.timings("contact jacobian"):
+                self.interface.add_jacobian(A, self.bcs)
+        with self.timings("assemble jacobian"):
+            dolfinx.fem.petsc.assemble_matrix(A, self.problem.J, self.bcs, diag=1.0)
+            A.assemble()
+
+    # ---------------------------------------------------------------- step
+    def predict(self, dt: float) -> None:
+        """Explicit predictor, used as Newton's initial guess and for the error indicator."""
+        s = self.state
+        pred = s.u_n.x.array + dt * s.v_n.x.array
+        if self.dynamic:
+            pred = pred + 0.5 * dt**2 * s.a_n.x.array
+        self._predictor.x.array[:] = pred
+        s.u.x.array[:] = pred
+
+    def solve_step(self, t_new: float, dt: float) -> StepOutcome:
+        """Try the step to t_new; on return ``u`` holds the trial solution (committed state untouched)."""
+        p = self.state.params
+        self.forms.set_time_step(dt)
+        self.forms.pressure.value = p.loading.pdot * t_new
+        self.predict(dt)
+        if self.interface is not None:
+            self.interface.begin_step()
+        with np.errstate(all="ignore"), self.timings("newton (all)"):
+            self.problem.solve()
+        reason = self.snes.getConvergedReason()
+        its = self.snes.getIterationNumber()
+        self.newton_iterations += its
+        residuals = list(self.snes.getConvergenceHistory()[0])
+        self.residual_assemblies += len(residuals)
+        finite = self.state.shell_mesh.comm.allreduce(bool(np.isfinite(self.state.u.x.array).all()), MPI.LAND)
+        if reason <= 0 or not finite:
+            name = SNES_REASONS.get(reason, str(reason)) if finite else "NAN_IN_SOLUTION"
+            return StepOutcome(False, name, its, residuals=residuals)
+        diff = np.abs(self.state.u.x.array - self._predictor.x.array)
+        local = diff.max() if diff.size else 0.0
+        error = self.state.shell_mesh.comm.allreduce(local, MPI.MAX) / p.numerics.error_tolerance
+        return StepOutcome(True, SNES_REASONS.get(reason, str(reason)), its, error, residuals)
+
+    def reject(self) -> None:
+        """Return to the pre-step state after a failed or inaccurate trial (u <- u_n)."""
+        self.state.u.x.array[:] = self.state.u_n.x.array
+
+    def stress_work_increment(self) -> float:
+        """Stress work of the trial step, int (tau_n + tau_{n+1})/2 : D 2piR dA (before ``commit``)."""
+        return self.state.shell_mesh.comm.allreduce(fem.assemble_scalar(self._stress_work), MPI.SUM)
+
+    def commit(self, dt: float) -> None:
+        """Accept the trial state: rates, stress, stiffening flags, then u_n <- u."""
+        s = self.state
+        u, u_n, v_n, a_n = s.u.x.array, s.u_n.x.array, s.v_n.x.array, s.a_n.x.array
+        if self.dynamic:
+            a_new = (u - u_n - dt * v_n) / (self.beta * dt**2) - (1 / (2 * self.beta) - 1) * a_n
+            v_new = v_n + dt * ((1 - self.gamma) * a_n + self.gamma * a_new)
+            a_n[:] = a_new
+        else:
+            v_new = (u - u_n) / dt
+        v_n[:] = v_new
+        for body, cells in self._cells.items():
+            self._tau_new.interpolate(self._stress_expressions[body], cells0=cells)
+        s.tau_n.x.array[:] = self._tau_new.x.array
+        npts = self.observables.npts
+        flags = s.stiff_n.x.array.reshape(-1, npts)
+        for body, cells in self._cells.items():
+            if len(cells):
+                flags[cells] = self.observables.stiffening_flags(body, cells)
+        u_n[:] = u
+        if self.interface is not None:
+            self.interface.commit()

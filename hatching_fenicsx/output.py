@@ -1,0 +1,125 @@
+"""The results contract of a run folder.
+
+* ``config.toml``: the fully resolved parameters (``hatching run config.toml`` repeats the run)
+* ``history.csv``: one row per accepted step, appended and flushed as the run goes
+* ``summary.json``: counts, timings, termination reason, final state (written atomically)
+* ``fields.bp``: VTX/ADIOS2 for ParaView: displacement and tau_1 (L2 projection of the stress-point
+  values) on Q2 Lagrange, at the output times and at the last good state
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from pathlib import Path
+
+import dolfinx.fem as fem
+import dolfinx.fem.petsc
+import dolfinx.io
+import numpy as np
+import ufl
+from petsc4py import PETSc
+
+from . import parameters as P
+from .observables import in_plane_principal
+from .state import MechanicsState
+
+HISTORY_COLUMNS = [
+    "step", "time", "hours", "dt", "pressure", "volume_ratio", "tau1_max", "newton_its", "rejected",
+    "contact_fraction", "max_penetration", "contact_force", "tau1_blastocyst", "tau1_zona",
+    "eps_max_blastocyst", "eps_max_zona", "kinetic_energy", "stress_work",
+]
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write a file under a temporary name, then rename it (never half-written)."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _cell(value) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return ""
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+class Recorder:
+    def __init__(self, out_dir: Path, params: P.Parameters, state: MechanicsState):
+        self.out_dir = Path(out_dir)
+        self.comm = state.shell_mesh.comm
+        self.root = self.comm.rank == 0
+        self.state = state
+        if self.root:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            write_atomic(self.out_dir / "config.toml", P.to_toml(params))
+            self._history_file = open(self.out_dir / "history.csv", "w", newline="")
+            self._history = csv.writer(self._history_file)
+            self._history.writerow(HISTORY_COLUMNS)
+            self._history_file.flush()
+        self.rows: list[dict] = []
+        self._fields = _FieldOutput(state, self.out_dir / "fields.bp")
+
+    def append(self, row: dict) -> None:
+        self.rows.append(row)
+        if self.root:
+            self._history.writerow([_cell(row.get(k)) for k in HISTORY_COLUMNS])
+            self._history_file.flush()
+
+    def write_fields(self, time: float) -> None:
+        self._fields.write(time)
+
+    def finish(self, summary: dict) -> None:
+        self._fields.close()
+        if self.root:
+            self._history_file.close()
+            write_atomic(self.out_dir / "summary.json", json.dumps(summary, indent=2, default=float) + "\n")
+
+
+class _FieldOutput:
+    """Displacement and tau_1 interpolated/projected onto Q2 Lagrange for VTX."""
+
+    def __init__(self, state: MechanicsState, path: Path):
+        msh = state.shell_mesh.mesh
+        self.state = state
+        self.V = fem.functionspace(msh, ("Lagrange", 2, (2,)))
+        self.S = fem.functionspace(msh, ("Lagrange", 2))
+        self.displacement = fem.Function(self.V, name="displacement")
+        self.tau1 = fem.Function(self.S, name="tau1")
+        self._tau1_points = fem.Function(state.Q_scalar)
+        dx = ufl.Measure("dx", domain=msh, metadata={"quadrature_degree": state.stress_degree})
+        phi, psi = ufl.TrialFunction(self.S), ufl.TestFunction(self.S)
+        self._mass = dolfinx.fem.petsc.assemble_matrix(fem.form(phi * psi * dx))
+        self._mass.assemble()
+        self._rhs_form = fem.form(self._tau1_points * psi * dx)
+        self._rhs = dolfinx.fem.petsc.create_vector(self.S)
+        self._ksp = PETSc.KSP().create(msh.comm)
+        self._ksp.setOperators(self._mass)
+        self._ksp.setType("preonly")
+        self._ksp.getPC().setType("lu")
+        self._ksp.getPC().setFactorSolverType("mumps")
+        self._writer = dolfinx.io.VTXWriter(msh.comm, str(path), [self.displacement, self.tau1], engine="BP4")
+
+    def write(self, time: float) -> None:
+        s = self.state
+        self.displacement.interpolate(s.u_n)
+        npts = s.Q_scalar.dofmap.dof_layout.num_dofs
+        tau = s.tau_n.x.array.reshape(-1, npts, 4)
+        self._tau1_points.x.array[:] = in_plane_principal(tau).max(axis=-1).ravel()
+        with self._rhs.localForm() as local:
+            local.set(0.0)
+        dolfinx.fem.petsc.assemble_vector(self._rhs, self._rhs_form)
+        self._rhs.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        self._ksp.solve(self._rhs, self.tau1.x.petsc_vec)
+        self.tau1.x.scatter_forward()
+        self._writer.write(time)
+
+    def close(self) -> None:
+        self._writer.close()
+        self._ksp.destroy()
+        self._mass.destroy()
+        self._rhs.destroy()
