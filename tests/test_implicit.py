@@ -1,0 +1,132 @@
+"""The implicit solver without contact against closed forms and its own invariants (MODEL.md section 7)."""
+
+import math
+
+import dolfinx.fem as fem
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from hatching_fenicsx import parameters as P
+from hatching_fenicsx.closed_forms import compressible_hencky_sphere_pressure, hencky_sphere_pressure
+from hatching_fenicsx.runner import Simulation, read_history, run
+
+COARSE = ["mesh.n_meridian=16", "mesh.n_thickness=2"]
+
+
+def shared_dir(tmp_path, comm=MPI.COMM_WORLD):
+    return type(tmp_path)(comm.bcast(str(tmp_path), root=0))
+
+
+def thick_sphere_errors(tmp_path, refine: int):
+    params = P.load("thick-sphere", [*COARSE, f"mesh.refine={refine}", "run.volume_end=2.0"])
+    result = run(params, shared_dir(tmp_path) / f"r{refine}", progress=False)
+    assert result.status == "finished" and result.termination == "end volume reached"
+    h = read_history(shared_dir(tmp_path) / f"r{refine}" / "history.csv")
+    keep = h["volume_ratio"] > 1.02
+    V, p = h["volume_ratio"][keep], h["pressure"][keep]
+    nu = params.blastocyst.nu
+    incompressible = np.array([hencky_sphere_pressure(v, [1.0, 1.2], [1.0]) for v in V])
+    compressible = np.array([compressible_hencky_sphere_pressure(v, [1.0, 1.2], [1.0], [nu]) for v in V[::4]])
+    return np.abs(p / incompressible - 1).max(), np.abs(p[::4] / compressible - 1).max(), V.max()
+
+
+def test_thick_sphere_matches_hencky_and_converges(tmp_path):
+    """Elastic thick sphere B/A = 1.2, nu = 0.499, up to V/V0 = 2."""
+    coarse_inc, coarse_comp, v_max = thick_sphere_errors(tmp_path, 1)
+    fine_inc, fine_comp, _ = thick_sphere_errors(tmp_path, 2)
+    assert v_max >= 2.0
+    assert coarse_inc < 0.01 and fine_inc < 0.01
+    assert coarse_comp < 0.005
+    assert fine_comp < coarse_comp / 4
+
+
+def test_zero_pressure_stays_at_rest(tmp_path):
+    params = P.load("free-blastocyst", [*COARSE, "loading.pdot=0", "run.t_end=20"])
+    result = run(params, shared_dir(tmp_path), progress=False)
+    assert result.termination == "end time reached"
+    assert all(row["volume_ratio"] == result.history[0]["volume_ratio"] for row in result.history)
+    assert all(row["tau1_max"] == 0.0 and row["kinetic_energy"] == 0.0 for row in result.history)
+
+
+def radial_spread(refine: int) -> float:
+    """Relative spread in theta of the radial displacement on the pressure surface."""
+    params = P.load("thick-sphere", [*COARSE, f"mesh.refine={refine}", "loading.pdot=0.005"])
+    sim = Simulation(params)
+    t = 0.0
+    for _ in range(8):
+        outcome = sim.scheme.solve_step(t + 1.0, 1.0)
+        assert outcome.converged
+        sim.scheme.commit(1.0)
+        t += 1.0
+    V2 = fem.functionspace(sim.shell_mesh.mesh, ("Lagrange", 2, (2,)))
+    u = fem.Function(V2)
+    u.interpolate(sim.state.u_n)
+    X = V2.tabulate_dof_coordinates()[:, :2]
+    on_surface = np.abs(np.hypot(X[:, 0], X[:, 1]) - 1.0) < 1e-9
+    u_rho = (u.x.array.reshape(-1, 2)[on_surface] * X[on_surface]).sum(axis=1)
+    comm = sim.shell_mesh.comm
+    hi, lo = comm.allreduce(u_rho.max(), MPI.MAX), comm.allreduce(u_rho.min(), MPI.MIN)
+    return (hi - lo) / abs(hi + lo) * 2
+
+
+def test_spherically_symmetric_run_stays_symmetric():
+    """The axisymmetric discretisation is not rotation invariant in the meridian plane (the weight 2 pi R),
+    so symmetry holds to the discretisation error, which vanishes at second order."""
+    coarse, fine = radial_spread(1), radial_spread(2)
+    assert coarse < 5e-3
+    assert fine < coarse / 3.5
+
+
+def test_newton_converges_quadratically():
+    params = P.load("thick-sphere", [*COARSE, "loading.pdot=0.01", "numerics.newton_rtol=1e-14",
+                                     "numerics.newton_atol=1e-13", "numerics.newton_stol=1e-16"])
+    sim = Simulation(params)
+    outcome = sim.scheme.solve_step(1.0, 1.0)
+    sim.scheme.commit(1.0)
+    outcome = sim.scheme.solve_step(2.0, 1.0)
+    r = [x for x in outcome.residuals if x > 1e-11]
+    assert len(r) >= 3
+    orders = [math.log(r[k + 1] / r[k]) / math.log(r[k] / r[k - 1]) for k in range(1, len(r) - 1)]
+    assert orders[-1] > 1.8, (r, orders)
+
+
+def test_failed_step_is_cut_and_restores_the_pre_step_state_exactly(tmp_path):
+    params = P.load("free-blastocyst", [*COARSE, "numerics.max_newton_iterations=2", "numerics.dt_initial=2.0",
+                                        "run.t_end=6"])
+    sim = Simulation(params)
+    before = sim.state.snapshot()
+    outcome = sim.scheme.solve_step(2.0, 2.0)
+    assert not outcome.converged
+    sim.scheme.reject()
+    after = sim.state.snapshot()
+    assert all(np.array_equal(a, b) for a, b in zip(before, after))
+    result = run(params, shared_dir(tmp_path), progress=False)
+    assert result.status == "finished" and result.termination == "end time reached"
+    assert result.summary["rejected_steps"] >= 1
+    assert "DIVERGED_MAX_IT" in result.summary["rejections"]
+
+
+def test_free_blastocyst_passes_its_pressure_maximum(tmp_path):
+    """The viscous shell bulges past the elastic limit-point volume (V/V0 = e for a membrane) and ends at the
+    tau_1 limit, as in the publication, with the full results contract written."""
+    params = P.load("free-blastocyst", COARSE)
+    out = shared_dir(tmp_path)
+    result = run(params, out, progress=False)
+    assert result.status == "finished" and result.termination == "tau1 limit in blastocyst"
+    h = read_history(out / "history.csv")
+    assert h["volume_ratio"][-1] > math.e
+    assert np.all(np.diff(h["pressure"]) > 0) and np.all(np.diff(h["volume_ratio"]) > 0)
+    for name in ("summary.json", "config.toml", "fields.bp"):
+        assert (out / name).exists()
+
+
+@pytest.mark.mpi
+def test_parallel_history_equals_serial(tmp_path):
+    params = P.load("free-blastocyst", [*COARSE, "run.t_end=12"])
+    world = run(params, shared_dir(tmp_path) / "world", MPI.COMM_WORLD, progress=False).history
+    alone = run(params, tmp_path / f"self{MPI.COMM_WORLD.rank}", MPI.COMM_SELF, progress=False).history
+    assert len(world) == len(alone)
+    for a, b in zip(world, alone):
+        for key in ("time", "pressure", "volume_ratio", "tau1_max", "kinetic_energy"):
+            assert a[key] == pytest.approx(b[key], rel=1e-8, abs=1e-14), key
