@@ -46,8 +46,15 @@ def viscous_membrane_stress(t: float, strain_rate: float, mu: float, E: float) -
     return 3.0 * mu * strain_rate * (1.0 - math.exp(-t / (1.5 * mu / E)))
 
 
+def interface_overlap(volume_ratio: float, radii: list[float], moduli: list[float], poisson: list[float],
+                      penalty: float) -> float:
+    """Overlap of the two shells' current radii at the interface (see below), from the same shooting."""
+    return _shoot(volume_ratio, radii, moduli, poisson, penalty, 400)[1]
+
+
 def compressible_hencky_sphere_pressure(volume_ratio: float, radii: list[float], moduli: list[float],
-                                        poisson: list[float], steps: int = 400) -> float:
+                                        poisson: list[float], penalty: float | None = None,
+                                        steps: int = 400) -> float:
     """Pressure inflating compressible Hencky shells (hyperelastic in log strain), by shooting.
 
     Spherical symmetry, reference radius R, current r(R); stretches x = dr/dR
@@ -56,8 +63,16 @@ def compressible_hencky_sphere_pressure(volume_ratio: float, radii: list[float],
     Cauchy sigma = tau / (x y^2).  Equilibrium d sigma_r/dr = 2 (sigma_t - sigma_r)/r is
     integrated (RK4 in R) from the inner surface, where y = (V/V0)^(1/3), for the
     unknown x(A) that makes the outer surface traction-free; the radial stress
-    is continuous across each interface.  Returns p = -sigma_r(A).
+    is continuous across each interface.  With ``penalty`` = K/delta_n the shells
+    are joined by penalty springs per reference area instead of bonded: the
+    overlap of the current radii is pen = -sigma_r r^2 / (K/delta_n R^2).
+    Returns p = -sigma_r(A).
     """
+    return _shoot(volume_ratio, radii, moduli, poisson, penalty, steps)[0]
+
+
+def _shoot(volume_ratio, radii, moduli, poisson, penalty, steps):
+    """(p, overlap at the first interface) of the compressible Hencky shells, see above."""
     shells = [(E / (2 * (1 + nu)), E / (3 * (1 - 2 * nu))) for E, nu in zip(moduli, poisson)]
 
     def sigma_r(x, y, G, K):
@@ -84,10 +99,16 @@ def compressible_hencky_sphere_pressure(volume_ratio: float, radii: list[float],
                 break
         return x
 
+    overlap = [0.0]
+
     def outer_traction(x0: float) -> float:
         x, y = x0, volume_ratio ** (1.0 / 3.0)
         for k, (G, K) in enumerate(shells):
             if k > 0:
+                if penalty is not None:
+                    r = y * radii[k]
+                    overlap[0] = -stress * r * r / (penalty * radii[k] ** 2)
+                    y = (r - overlap[0]) / radii[k]
                 x = radial_stretch_for(stress, y, G, K, x)
             R0, R1 = radii[k], radii[k + 1]
             h = (R1 - R0) / steps
@@ -114,4 +135,5 @@ def compressible_hencky_sphere_pressure(volume_ratio: float, radii: list[float],
         if abs(f1) < 1e-14:
             break
     G, K = shells[0]
-    return -sigma_r(s1, y0, G, K)
+    outer_traction(s1)
+    return -sigma_r(s1, y0, G, K), overlap[0]

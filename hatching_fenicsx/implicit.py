@@ -91,9 +91,11 @@ class ImplicitScheme:
             petsc_options_prefix="hatching_", petsc_options=options)
         self.snes = self.problem.solver
         self.snes.setConvergenceHistory(reset=True)
-        self.matrix = interface.create_matrix(self.problem) if interface is not None else self.problem.A
         self.snes.setFunction(self._assemble_residual, self.problem.b)
-        self.snes.setJacobian(self._assemble_jacobian, self.matrix, None)
+        if interface is not None:
+            interface.create_matrix(self.problem, self._install_matrix)
+        else:
+            self._install_matrix(self.problem.A)
         self._stress_work = fem.form(forms.stress_power_increment(self.stresses, u))
         points = state.Q.element.interpolation_points
         self._stress_expressions = {b: fem.Expression(kin.stress_components(self.stresses[b]), points)
@@ -105,6 +107,10 @@ class ImplicitScheme:
         self.residual_assemblies = 0
 
     # ------------------------------------------------------- SNES callbacks
+    def _install_matrix(self, A) -> None:
+        self.matrix = A
+        self.snes.setJacobian(self._assemble_jacobian, A, None)
+
     def _assemble_residual(self, snes, x, b):
         with self.timings("assemble residual"):
             dolfinx.fem.petsc.assemble_residual(snes, x, b, self.state.u, self.problem.F, self.problem.J, self.bcs)
@@ -153,6 +159,8 @@ class ImplicitScheme:
         if reason <= 0 or not finite:
             name = SNES_REASONS.get(reason, str(reason)) if finite else "NAN_IN_SOLUTION"
             return StepOutcome(False, name, its, residuals=residuals)
+        if self.interface is not None and self.interface.pairing_escaped:
+            return StepOutcome(False, "CONTACT_PAIRING_LEFT_WINDOW", its, residuals=residuals)
         diff = np.abs(self.state.u.x.array - self._predictor.x.array)
         local = diff.max() if diff.size else 0.0
         error = self.state.shell_mesh.comm.allreduce(local, MPI.MAX) / p.numerics.error_tolerance

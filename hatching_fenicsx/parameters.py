@@ -78,6 +78,7 @@ class Contact:
     two_pass: bool = True  #: both shells' points (each pass weighted 1/2); False: blastocyst points only
     points_per_facet: int = 3  #: Gauss points per interface facet
     rim: bool = False  #: add the zona's opening rim face to the contact surface
+    coupling: bool = True  #: keep the Jacobian blocks coupling the shells (False only to compare)
 
 
 @dataclass(frozen=True)
