@@ -65,7 +65,8 @@ def compressible_hencky_sphere_pressure(volume_ratio: float, radii: list[float],
     unknown x(A) that makes the outer surface traction-free; the radial stress
     is continuous across each interface.  With ``penalty`` = K/delta_n the shells
     are joined by penalty springs per reference area instead of bonded: the
-    overlap of the current radii is pen = -sigma_r r^2 / (K/delta_n R^2).
+    overlap of the current radii is pen = -sigma_r r^2 / (K/delta_n R^2), and the
+    spring force F = -4 pi r^2 sigma_r acts on both faces (sigma_r jumps by the area ratio).
     Returns p = -sigma_r(A).
     """
     return _shoot(volume_ratio, radii, moduli, poisson, penalty, steps)[0]
@@ -109,6 +110,7 @@ def _shoot(volume_ratio, radii, moduli, poisson, penalty, steps):
                     r = y * radii[k]
                     overlap[0] = -stress * r * r / (penalty * radii[k] ** 2)
                     y = (r - overlap[0]) / radii[k]
+                    stress *= r**2 / (y * radii[k]) ** 2  # the same spring force on the smaller zona radius
                 x = radial_stretch_for(stress, y, G, K, x)
             R0, R1 = radii[k], radii[k + 1]
             h = (R1 - R0) / steps

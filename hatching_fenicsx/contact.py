@@ -4,34 +4,37 @@ Geometry of one pass (slave points of one body against the other body, the maste
 
         slave point x_s (Gauss point of a slave facet, current position)
              *
-             |  g = (x_s - x_1) . n      (g < 0: interpenetration)
-    x_1 o----+------------o x_2         master facet as a straight segment
-             x_1 + xi (x_2 - x_1)       closest point, 0 <= xi <= 1
-             n: unit normal of the segment pointing OUT of the master body
+             |  g = (x_s - x_m(xi)) . n      (g < 0: interpenetration)
+    x_1 o----+------------o x_2         master facet x_m(xi), 0 <= xi <= 1 (quadratic: the
+             x_m(xi)                    element's own facet, or its chord with contact.facet = "segment")
+             n: unit normal at x_m(xi) pointing OUT of the master body
 
-Traction on the slave T = -(K/delta_n) g n for g <= 0, 0 otherwise, with g
-measured from the rest configuration (see ``_gaps_at_rest``); the
+Traction on the slave T = -(K/delta_n) g n for g <= 0, 0 otherwise.  The
 contact energy of a pass is w_pass * int 1/2 (K/delta_n) <-g>^2 dS over the
 slave's *reference* interface (2 pi R dS), so the residual is its gradient and
-the Jacobian its exact Hessian (node-to-segment: the normal and the projection
-xi move with all three nodes, which couples the shells and keeps Newton
-quadratic while they slide).  The symmetric two-pass scheme (default) runs
-blastocyst -> zona and zona -> blastocyst with w_pass = 1/2 each, so the
-penalty means the same in one- and two-pass runs; one-pass uses the
-blastocyst's points only (w_pass = 1).
+the Jacobian its exact Hessian (the normal and the projection xi move with the
+master's nodes, which couples the shells and keeps Newton quadratic while they
+slide).  The symmetric two-pass scheme (default) runs blastocyst -> zona and
+zona -> blastocyst with w_pass = 1/2 each, so the penalty means the same in
+one- and two-pass runs; one-pass uses the blastocyst's points only (w_pass = 1).
 
-Large sliding: the closest segment is searched at every residual evaluation
-from the current positions.  At the start of each step the candidate
-segments of every point are fixed (a window of ``WINDOW`` segments on each
-side of its current closest segment along the master polyline) and the
-Jacobian's sparsity pattern is enlarged for them; if a point's closest
-segment leaves its window during the step, the step is rejected (and retried
-smaller).  A point whose projection falls beyond a free end of the master
-surface (the zona's rim corner at theta0) is not in contact: it has slid off
-through the opening.  With ``contact.rim = true`` the zona's opening rim face
-belongs to the zona's contact surface, so the blastocyst cannot pass through
-the rim corner.  At the symmetry axis the surface continues by symmetry:
-points there stay paired.
+The master facet is by default the element's own quadratic facet (so the two
+meshes' surfaces coincide at rest); ``contact.facet = "segment"`` uses the
+straight chord between its vertices as the publication did, which makes the
+shells overlap at rest by up to the sagitta l^2/(8R) (1.8e-4 R_i on the
+published mesh) and loads the zona's mid-facet nodes only through its own points.
+
+Large sliding: the closest facet is searched at every residual evaluation
+from the current positions.  At the start of each step the candidate facets
+of every point are fixed (a window of ``WINDOW`` facets on each side of its
+current closest facet along the master surface) and the Jacobian's sparsity
+pattern is enlarged for them; if a point's closest facet leaves its window
+during the step, the step is rejected (and retried smaller).  A point whose
+projection falls beyond a free end of the master surface (the zona's rim
+corner at theta0) is not in contact: it has slid off through the opening.
+With ``contact.rim = true`` the zona's opening rim face belongs to the zona's
+contact surface, so the blastocyst cannot pass through the rim corner.  At the
+symmetry axis the surface continues by symmetry: points there stay paired.
 
 Parallel: the interface data (a few hundred points) are gathered on every
 rank once; the interface displacements are gathered at each evaluation; each
@@ -46,45 +49,59 @@ import math
 import basix
 import dolfinx.fem as fem
 import numpy as np
-from mpi4py import MPI
 from petsc4py import PETSc
 
-from .geometry.two_shells import FACET_TAGS
 from .state import MechanicsState
 from .timing import Timings
 
 log = logging.getLogger(__name__)
 
-#: candidate segments on each side of a point's closest segment, fixed within a step
+#: candidate facets on each side of a point's closest facet, fixed within a step
 WINDOW = 4
 #: a point is a candidate when closer than this to the master surface at the step start [R_i]
 SEARCH_RADIUS = 0.1
 #: tolerance on xi at the free ends of a master surface
 END_TOLERANCE = 1e-6
+#: Newton iterations of the closest-point projection on a quadratic facet
+PROJECTION_ITERATIONS = 6
 
 
 def _rot90(v):
     return np.stack([-v[..., 1], v[..., 0]], axis=-1)
 
 
+def _lagrange(xi):
+    """Quadratic Lagrange basis on the nodes 0, 1/2, 1 and its first and second derivatives, (..., 3) each."""
+    xi = np.asarray(xi, dtype=float)
+    L = np.stack([2 * (xi - 0.5) * (xi - 1), -4 * xi * (xi - 1), 2 * xi * (xi - 0.5)], axis=-1)
+    dL = np.stack([4 * xi - 3, 4 - 8 * xi, 4 * xi - 1], axis=-1)
+    d2L = np.broadcast_to(np.array([4.0, -8.0, 4.0]), L.shape)
+    return L, dL, d2L
+
+
 class _Surface:
-    """Gathered facet data of one body's contact surface (identical on every rank)."""
+    """Gathered facet data of one body's contact surface (identical on every rank).
 
-    def __init__(self, points_X, weights, point_nodes, point_basis, seg_nodes, seg_X, seg_sign,
-                 free_start, free_end):
-        self.points_X = points_X  #: (P, 2) reference positions of the Gauss points
-        self.weights = weights  #: (P,) quadrature weight x facet length x 2 pi R
-        self.point_nodes = point_nodes  #: (P, 2) global vertex nodes of the point's facet
-        self.point_basis = point_basis  #: (P, 2) linear weights (1 - s, s) of those vertices
-        self.seg_nodes = seg_nodes  #: (S, 2) global vertex nodes of each segment, ordered along the surface
-        self.seg_X = seg_X  #: (S, 2, 2) reference positions of the segment vertices
-        self.seg_sign = seg_sign  #: (S,) +1/-1: outward normal = sign * rot90(x_2 - x_1)
-        self.free_start, self.free_end = free_start, free_end  #: whether the polyline ends are free edges
+    Each facet is a quadratic curve in its parameter xi (0 at its first vertex, 1
+    at its second), given by its values at xi = 0, 1/2, 1: reference position
+    ``seg_X`` and the values ``seg_basis`` of the basis functions of its 3 nodes.
+    """
 
-    def subset(self, idx: np.ndarray) -> "_Surface":
-        """The same surface with only the points ``idx`` (segments unchanged)."""
-        return _Surface(self.points_X[idx], self.weights[idx], self.point_nodes[idx], self.point_basis[idx],
-                        self.seg_nodes, self.seg_X, self.seg_sign, self.free_start, self.free_end)
+    def __init__(self, seg_nodes, seg_X, seg_basis, seg_sign, free_start, free_end, q: int):
+        self.seg_nodes = seg_nodes  #: (S, 3) global nodes (vertex, vertex, edge), ordered along the surface
+        self.seg_X = seg_X  #: (S, 3, 2) reference positions at xi = 0, 1/2, 1
+        self.seg_basis = seg_basis  #: (S, 3, 3) [point j, node b] basis values at xi = 0, 1/2, 1
+        self.seg_sign = seg_sign  #: (S,) +1/-1: outward normal = sign * rot90(dx/dxi) / |dx/dxi|
+        self.free_start, self.free_end = free_start, free_end  #: whether the surface's ends are free edges
+        s, w = basix.make_quadrature(basix.CellType.interval, 2 * q - 1)
+        L, dL, _ = _lagrange(s[:, 0])
+        S = len(seg_nodes)
+        self.points_X = np.einsum("qj,sjc->sqc", L, seg_X).reshape(-1, 2)  #: (P, 2) Gauss points at rest
+        self.point_nodes = np.repeat(seg_nodes, len(w), axis=0)  #: (P, 3) nodes of each point's facet
+        self.point_basis = np.einsum("qj,sjb->sqb", L, seg_basis).reshape(-1, 3)  #: (P, 3) basis values
+        speed = np.linalg.norm(np.einsum("qj,sjc->sqc", dL, seg_X), axis=-1)
+        #: (P,) quadrature weight x |dX/dxi| x 2 pi R (reference)
+        self.weights = (w[None, :] * speed * 2 * math.pi * self.points_X.reshape(S, -1, 2)[..., 0]).ravel()
 
 
 class PenaltyInterface:
@@ -101,20 +118,19 @@ class PenaltyInterface:
         self.n_owned = self.imap.size_local
         self.on_axis = self._axis_nodes()
         zona_facets = ["interface_zona"] + (["opening_rim"] if p.contact.rim else [])
+        q, chord = p.contact.points_per_facet, p.contact.facet == "segment"
         self.surfaces = {
-            "blastocyst": self._gather_surface(["interface_blastocyst"], p.contact.points_per_facet),
-            "zona": self._gather_surface(zona_facets, p.contact.points_per_facet),
+            "blastocyst": self._gather_surface(["interface_blastocyst"], q, chord),
+            "zona": self._gather_surface(zona_facets, q, chord),
         }
         if p.contact.two_pass:
             self.passes = [("blastocyst", "zona", 0.5), ("zona", "blastocyst", 0.5)]
         else:
             self.passes = [("blastocyst", "zona", 1.0)]
-        self.nodes = np.unique(np.concatenate([np.concatenate([s.point_nodes.ravel(), s.seg_nodes.ravel()])
-                                               for s in self.surfaces.values()]))  #: interface nodes (global)
+        self.nodes = np.unique(np.concatenate([s.seg_nodes.ravel() for s in self.surfaces.values()]))
         owned = self.nodes[(self.nodes >= self.n0) & (self.nodes < self.n0 + self.n_owned)]
         self._owned_local = (owned - self.n0).astype(np.int32)
         self._gather_order = np.searchsorted(self.nodes, np.concatenate(self.comm.allgather(owned)))
-        self.g0 = self._gaps_at_rest()
         self.candidates: dict = {}
         self.pairing_escaped = False
         self._bc_dofs = None
@@ -122,7 +138,8 @@ class PenaltyInterface:
         self._matrix = None
 
     # ------------------------------------------------------------ set-up
-    def _gather_surface(self, facet_names: list[str], q: int) -> _Surface:
+    def _gather_surface(self, facet_names: list[str], q: int, chord: bool) -> _Surface:
+        """The facets of a contact surface, gathered on every rank and ordered along the surface."""
         sm, V = self.state.shell_mesh, self.state.V
         msh = sm.mesh
         facets = np.concatenate([sm.facets(n) for n in facet_names]).astype(np.int32)
@@ -130,58 +147,54 @@ class PenaltyInterface:
         pairs = np.asarray(fem.compute_integration_domains(
             fem.IntegralType.exterior_facet, msh.topology, facets)).reshape(-1, 2)  # owned facets only
         c_to_f = msh.topology.connectivity(2, 1)
-        s, w = basix.make_quadrature(basix.CellType.interval, 2 * q - 1)
-        s = s[:, 0]
+        ref_vertices = basix.geometry(basix.CellType.quadrilateral)
         facet_vertices = basix.topology(basix.CellType.quadrilateral)[1]
         layout = V.dofmap.dof_layout
+        scalar = V.element.basix_element
+        cmap = msh.geometry.cmaps[0]
+        geometry_element = basix.create_element(basix.ElementFamily.P, basix.CellType.quadrilateral,
+                                                cmap.degree, basix.LagrangeVariant(cmap.variant))
         x_geom = msh.geometry.x[:, :2]
         gdofs = msh.geometry.dofmaps[0]
-        to_global = self.imap.local_to_global
         theta0 = math.radians(sm.theta0_deg)
         R_s = self.state.params.geometry.R_s
-        pts_X, wts, p_nodes, p_basis, seg_nodes, seg_X, seg_sign, seg_key = [], [], [], [], [], [], [], []
+        xi = np.array([0.0, 0.5, 1.0])
+        nodes, X, B, sign, key = [], [], [], [], []
         for cell, lf in pairs:
             v0, v1 = facet_vertices[lf]
-            cell_dofs = V.dofmap.cell_dofs(cell)
-            vnodes = to_global(np.array([cell_dofs[layout.entity_dofs(0, v)[0]] for v in (v0, v1)], dtype=np.int32))
-            xv = x_geom[gdofs[cell][[v0, v1]]]
-            # the facet as the straight segment between its vertices, for its Gauss points as for the master
-            X = (1 - s)[:, None] * xv[0] + s[:, None] * xv[1]
-            pts_X.append(X)
-            wts.append(w * np.linalg.norm(xv[1] - xv[0]) * 2 * math.pi * X[:, 0])
-            p_nodes.append(np.tile(vnodes, (len(s), 1)))
-            p_basis.append(np.stack([1 - s, s], axis=1))
-            seg_nodes.append(vnodes)
-            seg_X.append(xv)
-            outward = 0.5 * (xv[0] + xv[1]) - x_geom[gdofs[cell]].mean(axis=0)
-            seg_sign.append(1.0 if np.dot(_rot90(xv[1] - xv[0]), outward) > 0 else -1.0)
-            mid = 0.5 * (xv[0] + xv[1])
+            ref = ref_vertices[v0][None, :] + xi[:, None] * (ref_vertices[v1] - ref_vertices[v0])[None, :]
+            closure = layout.entity_closure_dofs(1, lf)  # the facet's vertex, vertex, edge dofs
+            cx = x_geom[gdofs[cell]]
+            Xf = geometry_element.tabulate(0, ref)[0, :, :, 0] @ cx
+            nodes.append(self.imap.local_to_global(V.dofmap.cell_dofs(cell)[closure].astype(np.int32)))
+            X.append(Xf)
+            B.append(scalar.tabulate(0, ref)[0, :, :, 0][:, closure])
+            sign.append(1.0 if np.dot(_rot90(Xf[2] - Xf[0]), Xf[1] - cx.mean(axis=0)) > 0 else -1.0)
             rim = c_to_f.links(cell)[lf] in rim_facets
-            seg_key.append(theta0 - (np.hypot(*mid) - R_s) if rim else math.atan2(mid[0], mid[1]))
+            key.append(theta0 - (np.hypot(*Xf[1]) - R_s) if rim else math.atan2(Xf[1, 0], Xf[1, 1]))
 
         def gather(items, shape, dtype=float):
-            local = np.array(items, dtype=dtype).reshape(-1, *shape[1:]) if items else np.zeros(shape, dtype)
+            local = np.array(items, dtype=dtype).reshape(-1, *shape) if items else np.zeros((0, *shape), dtype)
             return np.concatenate(self.comm.allgather(local))
 
-        q_shape = (0, len(s))
-        points_X = gather(pts_X, (0, 2) if not pts_X else (0, len(s), 2)).reshape(-1, 2)
-        weights = gather(wts, q_shape).ravel()
-        point_nodes = gather(p_nodes, (0, len(s), 2), np.int64).reshape(-1, 2)
-        point_basis = gather(p_basis, (0, len(s), 2)).reshape(-1, 2)
-        seg_nodes = gather(seg_nodes, (0, 2), np.int64)
-        seg_X = gather(seg_X, (0, 2, 2))
-        seg_sign = gather(seg_sign, (0,))
-        order = np.argsort(gather(seg_key, (0,)), kind="stable")
-        seg_nodes, seg_X, seg_sign = seg_nodes[order], seg_X[order], seg_sign[order]
-        for k in range(len(seg_nodes)):  # orient along the polyline: vertex 2 of one is vertex 1 of the next
-            nxt = seg_nodes[k + 1] if k + 1 < len(seg_nodes) else ()
-            prv = seg_nodes[k - 1] if k > 0 else ()
-            if seg_nodes[k, 0] in nxt or seg_nodes[k, 1] in prv:
-                seg_nodes[k], seg_X[k], seg_sign[k] = seg_nodes[k, ::-1], seg_X[k, ::-1], -seg_sign[k]
-        free_start = len(seg_nodes) > 0 and int(seg_nodes[0, 0]) not in self.on_axis
-        free_end = len(seg_nodes) > 0 and int(seg_nodes[-1, 1]) not in self.on_axis
-        return _Surface(points_X, weights, point_nodes, point_basis, seg_nodes, seg_X, seg_sign,
-                        free_start, free_end)
+        nodes, X, B = gather(nodes, (3,), np.int64), gather(X, (3, 2)), gather(B, (3, 3))
+        sign, key = gather(sign, ()), gather(key, ())
+        order = np.argsort(key, kind="stable")
+        nodes, X, B, sign = nodes[order], X[order], B[order], sign[order]
+        for k in range(len(nodes)):  # orient along the surface: the 2nd vertex of one is the 1st of the next
+            nxt = nodes[k + 1, :2] if k + 1 < len(nodes) else ()
+            prv = nodes[k - 1, :2] if k > 0 else ()
+            if nodes[k, 0] in nxt or nodes[k, 1] in prv:
+                nodes[k] = nodes[k, [1, 0, 2]]
+                X[k] = X[k, ::-1]
+                B[k] = B[k, ::-1][:, [1, 0, 2]]
+                sign[k] = -sign[k]
+        if chord:  # straight facets: the mid-point values become the vertex average
+            X[:, 1] = 0.5 * (X[:, 0] + X[:, 2])
+            B[:, 1] = 0.5 * (B[:, 0] + B[:, 2])
+        free_start = len(nodes) > 0 and int(nodes[0, 0]) not in self.on_axis
+        free_end = len(nodes) > 0 and int(nodes[-1, 1]) not in self.on_axis
+        return _Surface(nodes, X, B, sign, free_start, free_end, q)
 
     def _axis_nodes(self) -> set:
         sm, V = self.state.shell_mesh, self.state.V
@@ -189,23 +202,6 @@ class PenaltyInterface:
         dofs = fem.locate_dofs_topological(V, 1, facets)
         local = dofs[dofs < self.n_owned].astype(np.int32)
         return set(np.concatenate(self.comm.allgather(self.imap.local_to_global(local))).tolist())
-
-    def _gaps_at_rest(self) -> dict:
-        """Each slave point's gap in the reference configuration (0 where it has no master below it).
-
-        The straight segments cut the curved facets, so at rest a point on a curved
-        facet lies up to the sagitta l^2/(8R) off the other body's chord; measuring
-        the gap from rest makes the stress-free start an equilibrium, as the model's
-        shells touch at rest (MODEL.md §1).  After sliding by part of a facet the
-        residual error is bounded by that sagitta (1.8e-4 R_i on the published mesh).
-        """
-        rest = np.zeros((len(self.nodes), 2))
-        out = {}
-        for slave, master, _ in self.passes:
-            ev = self._evaluate(self.surfaces[slave], self.surfaces[master], rest)
-            touching = (ev["dist"] < SEARCH_RADIUS * 0.1) & ~ev["slid_off"]
-            out[(slave, master)] = np.where(touching, ev["g"], 0.0)
-        return out
 
     # ------------------------------------------------------- evaluation
     def _interface_displacements(self) -> np.ndarray:
@@ -215,81 +211,95 @@ class PenaltyInterface:
         out[self._gather_order] = np.concatenate(self.comm.allgather(u[self._owned_local]))
         return out
 
-    def _evaluate(self, s: _Surface, m: _Surface, u_nodes: np.ndarray, candidates=None, g0=0.0) -> dict:
-        """Closest segment, projection and gap of every point of ``s`` on the master ``m``.
+    def _evaluate(self, s: _Surface, m: _Surface, u_nodes: np.ndarray, points=None, candidates=None) -> dict:
+        """Closest point, gap and normal of the points ``points`` of ``s`` on the master surface ``m``.
 
-        ``candidates``: (P, C) segment indices to search (default: all segments);
-        ``g0``: the points' gaps at rest, subtracted (the shells touch at rest).
+        ``candidates``: (P, C) facet indices to search (default: all facets).  The
+        closest facet is chosen on the chords, then xi is found on the facet curve
+        by Newton's method on (x_s - x_m(xi)) . x_m'(xi) = 0.
         """
         node_u = lambda nodes: u_nodes[np.searchsorted(self.nodes, nodes)]  # noqa: E731
-        x_s = s.points_X + np.einsum("pa,pac->pc", s.point_basis, node_u(s.point_nodes))
-        x_v = m.seg_X + node_u(m.seg_nodes)
+        idx = np.arange(len(s.points_X)) if points is None else points
+        x_s = s.points_X[idx] + np.einsum("pa,pac->pc", s.point_basis[idx], node_u(s.point_nodes[idx]))
+        y = m.seg_X + np.einsum("sjb,sbc->sjc", m.seg_basis, node_u(m.seg_nodes))  # (S, 3, 2) current
         S = len(m.seg_nodes)
         cand = np.broadcast_to(np.arange(S), (len(x_s), S)) if candidates is None else candidates
-        x1, x2 = x_v[cand, 0], x_v[cand, 1]  # (P, C, 2)
+        x1, x2 = y[cand, 0], y[cand, 2]  # chords (P, C, 2)
         t = x2 - x1
-        length2 = np.einsum("pci,pci->pc", t, t)
-        xi = np.einsum("pci,pci->pc", x_s[:, None, :] - x1, t) / length2
+        xi = np.einsum("pci,pci->pc", x_s[:, None, :] - x1, t) / np.einsum("pci,pci->pc", t, t)
         dist = np.linalg.norm(x_s[:, None, :] - (x1 + np.clip(xi, 0, 1)[..., None] * t), axis=-1)
         in_range = (xi >= 0) & (xi <= 1)
-        best = np.argmin(dist - 1e-12 * in_range, axis=1)  # a tie at a vertex: prefer a segment that projects
+        best = np.argmin(dist - 1e-12 * in_range, axis=1)  # a tie at a vertex: prefer a facet that projects
         rows = np.arange(len(x_s))
-        seg, xi_b = cand[rows, best], xi[rows, best]
-        length = np.sqrt(length2[rows, best])
-        e = t[rows, best] / length[:, None]
-        n = m.seg_sign[seg][:, None] * _rot90(e)
-        g = np.einsum("pi,pi->p", x_s - x1[rows, best], n) - g0
+        seg, xi_b, dist_b = cand[rows, best], xi[rows, best], dist[rows, best]
+        Y = y[seg]
+        for _ in range(PROJECTION_ITERATIONS):
+            L, dL, d2L = _lagrange(xi_b)
+            r = x_s - np.einsum("pj,pjc->pc", L, Y)
+            tau, curv = np.einsum("pj,pjc->pc", dL, Y), np.einsum("pj,pjc->pc", d2L, Y)
+            xi_b = xi_b - np.einsum("pc,pc->p", r, tau) / (np.einsum("pc,pc->p", r, curv) - np.einsum(
+                "pc,pc->p", tau, tau))
+        L, dL, d2L = _lagrange(xi_b)
+        x_m = np.einsum("pj,pjc->pc", L, Y)
+        tau, curv = np.einsum("pj,pjc->pc", dL, Y), np.einsum("pj,pjc->pc", d2L, Y)
+        l2 = np.einsum("pc,pc->p", tau, tau)
+        n = m.seg_sign[seg][:, None] * _rot90(tau) / np.sqrt(l2)[:, None]
+        g = np.einsum("pi,pi->p", x_s - x_m, n)
         slid_off = ((m.free_start & (seg == 0) & (xi_b < -END_TOLERANCE))
                     | (m.free_end & (seg == S - 1) & (xi_b > 1 + END_TOLERANCE)))
         active = (g < 0) & ~slid_off
-        if candidates is not None:  # the closest segment may lie beyond the window: the step must be redone
+        if candidates is not None:  # the closest facet may lie beyond the window: the step must be redone
             beyond = (((best == 0) & (xi_b < 0) & (seg > 0))
                       | ((best == cand.shape[1] - 1) & (xi_b > 1) & (seg < S - 1)))
             self.pairing_escaped |= bool(np.any(active & beyond))
-        return {"seg": seg, "xi": xi_b, "g": g, "n": n, "e": e, "length": length, "active": active,
-                "dist": dist[rows, best], "slid_off": slid_off}
+        return {"points": idx, "seg": seg, "xi": xi_b, "g": g, "n": n, "tau": tau, "l2": l2,
+                "kappa": np.einsum("pc,pc->p", n, curv), "active": active, "dist": dist_b}
 
     def _point_terms(self, s: _Surface, m: _Surface, ev: dict, weight: float, want_matrix: bool):
-        """Residual (and Jacobian) of the active points of a pass, in terms of their 8 dofs.
+        """Residual (and Jacobian) of the active points of a pass, in terms of their 12 dofs.
 
-        The dofs of a point: its 2 slave facet vertices x 2 components, then the 2 master vertices x 2.
-        With grad g = (n, -(1-xi) n, -xi n) over (x_s, x_1, x_2) and, with e the unit tangent,
-        T = (e, -(1-xi) e, -xi e), N1 = (0, -n, n), l the segment length:
-            Hess g = -(N1 T^T + T N1^T)/l - g N1 N1^T / l^2
+        The dofs of a point: its facet's 3 nodes (basis N_a) x 2 components, then
+        the master facet's 3 nodes (basis M_b(xi)) x 2.  With tau = x_m', l^2 = tau.tau,
+        kappa = n.x_m'', m = l^2 - g kappa and the dof vectors
+            c = (N n, -M n),  a = (N tau, -M tau),  b = (0, M' n):
+            grad g = c,   Hess g = -kappa/(l^2 m) a a^T - (a b^T + b a^T)/m - g/m b b^T.
         """
         act = np.flatnonzero(ev["active"])
-        g, n, e, xi, length = ev["g"][act], ev["n"][act], ev["e"][act], ev["xi"][act], ev["length"][act]
-        k = self.penalty * weight * s.weights[act]
-        nodes = np.concatenate([s.point_nodes[act], m.seg_nodes[ev["seg"][act]]], axis=1)  # (A, 4)
-        A = len(act)
-        G = np.zeros((A, 6, 8))  # d(x_s, x_1, x_2)/d(dofs): x_s = X_s + sum_a N_a u_a
-        for a in range(2):
-            G[:, 0, 2 * a] = G[:, 1, 2 * a + 1] = s.point_basis[act, a]
-        for b in range(2):
-            G[:, 2 + 2 * b, 4 + 2 * b] = G[:, 3 + 2 * b, 5 + 2 * b] = 1.0
-        B = np.stack([np.ones(A), -(1 - xi), -xi], axis=1)
-        grad = (B[:, :, None] * n[:, None, :]).reshape(A, 6)
-        residual = np.einsum("aij,ai->aj", G, (k * g)[:, None] * grad)
+        g, n, tau, l2, kappa = (ev[k][act] for k in ("g", "n", "tau", "l2", "kappa"))
+        pts, seg = ev["points"][act], ev["seg"][act]
+        k = self.penalty * weight * s.weights[pts]
+        nodes = np.concatenate([s.point_nodes[pts], m.seg_nodes[seg]], axis=1)  # (A, 6)
+        L, dL, _ = _lagrange(ev["xi"][act])
+        M = np.einsum("aj,ajb->ab", L, m.seg_basis[seg])
+        dM = np.einsum("aj,ajb->ab", dL, m.seg_basis[seg])
+        N = s.point_basis[pts]
+
+        def dof_vector(slave_w, master_w, vec):  # (A, 6 nodes, 2) -> (A, 12)
+            return (np.concatenate([slave_w, master_w], axis=1)[:, :, None] * vec[:, None, :]).reshape(len(act), 12)
+
+        c = dof_vector(N, -M, n)
+        residual = (k * g)[:, None] * c
         if not want_matrix:
             return nodes, residual, None
-        T = (B[:, :, None] * e[:, None, :]).reshape(A, 6)
-        N1 = np.concatenate([np.zeros((A, 2)), -n, n], axis=1)
-        outer = lambda a, b: np.einsum("ai,aj->aij", a, b)  # noqa: E731
-        hess = -(outer(N1, T) + outer(T, N1)) / length[:, None, None] \
-            - (g / length**2)[:, None, None] * outer(N1, N1)
-        K = np.einsum("aki,akl,alj->aij", G, k[:, None, None] * (outer(grad, grad) + g[:, None, None] * hess), G)
+        a = dof_vector(N, -M, tau)
+        b = dof_vector(np.zeros_like(N), dM, n)
+        mm = l2 - g * kappa
+        outer = lambda x, z: np.einsum("ai,aj->aij", x, z)  # noqa: E731
+        hess = (-(kappa / (l2 * mm))[:, None, None] * outer(a, a) - (outer(a, b) + outer(b, a)) / mm[:, None, None]
+                - (g / mm)[:, None, None] * outer(b, b))
+        K = k[:, None, None] * (outer(c, c) + g[:, None, None] * hess)
         if not self.coupling:  # drop the blocks that couple the two bodies (for comparison only)
-            K[:, :4, 4:] = 0.0
-            K[:, 4:, :4] = 0.0
+            K[:, :6, 6:] = 0.0
+            K[:, 6:, :6] = 0.0
         return nodes, residual, K
 
     def _pass_terms(self, want_matrix: bool):
         u_nodes = self._interface_displacements()
         for slave, master, weight in self.passes:
             idx, cand = self.candidates[(slave, master)]
-            sub, m = self.surfaces[slave].subset(idx), self.surfaces[master]
-            ev = self._evaluate(sub, m, u_nodes, cand, self.g0[(slave, master)][idx])
-            yield self._point_terms(sub, m, ev, weight, want_matrix)
+            s, m = self.surfaces[slave], self.surfaces[master]
+            ev = self._evaluate(s, m, u_nodes, idx, cand)
+            yield self._point_terms(s, m, ev, weight, want_matrix)
 
     # ----------------------------------------------------- SNES hooks
     def begin_step(self) -> None:
@@ -298,7 +308,7 @@ class PenaltyInterface:
         u_nodes = self._interface_displacements()
         for slave, master, _ in self.passes:
             m = self.surfaces[master]
-            ev = self._evaluate(self.surfaces[slave], m, u_nodes, g0=self.g0[(slave, master)])
+            ev = self._evaluate(self.surfaces[slave], m, u_nodes)
             S = len(m.seg_nodes)
             near = (ev["dist"] < SEARCH_RADIUS) | (ev["g"] < 0)
             centre = np.clip(ev["seg"], WINDOW, max(S - 1 - WINDOW, WINDOW))
@@ -397,7 +407,7 @@ class PenaltyInterface:
         fraction, penetration, force = 0.0, 0.0, 0.0
         for slave, master, weight in self.passes:
             s = self.surfaces[slave]
-            ev = self._evaluate(s, self.surfaces[master], u_nodes, g0=self.g0[(slave, master)])
+            ev = self._evaluate(s, self.surfaces[master], u_nodes)
             act = ev["active"]
             if slave == "blastocyst":
                 fraction = float(s.weights[act].sum() / s.weights.sum())

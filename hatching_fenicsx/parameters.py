@@ -79,6 +79,7 @@ class Contact:
     points_per_facet: int = 3  #: Gauss points per interface facet
     rim: bool = False  #: add the zona's opening rim face to the contact surface
     coupling: bool = True  #: keep the Jacobian blocks coupling the shells (False only to compare)
+    facet: str = "quadratic"  #: master facet: "quadratic" (the element's) or "segment" (straight, publication)
 
 
 @dataclass(frozen=True)
@@ -328,6 +329,7 @@ def validate(p: Parameters) -> None:
     _check("medium.c", p.medium.c, _finite(p.medium.c) and p.medium.c >= 0, "a finite number >= 0")
     _check("contact.penalty", p.contact.penalty, _finite(p.contact.penalty) and p.contact.penalty > 0,
            "a finite number > 0")
+    _check("contact.facet", p.contact.facet, p.contact.facet in ("quadratic", "segment"), '"quadratic" or "segment"')
     _check("contact.points_per_facet", p.contact.points_per_facet, 1 <= p.contact.points_per_facet <= 10, "1 to 10")
     _check("loading.pdot", p.loading.pdot, _finite(p.loading.pdot) and p.loading.pdot >= 0, "a finite number >= 0")
     n = p.numerics
