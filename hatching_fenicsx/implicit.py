@@ -2,8 +2,11 @@
 
 Time discretisation of the rates in the residual:
 
-* dynamic (rho > 0): Newmark with (beta, gamma) (default 1/4, 1/2: average
-  acceleration, second order, no numerical damping)
+* dynamic (rho > 0): Newmark with (beta, gamma), default gamma = 0.6,
+  beta = (gamma + 1/2)^2/4: unconditionally stable with numerical damping of
+  the high frequencies that contact switching excites (first order in dt, the
+  local error control keeps it accurate; gamma = 1/2, beta = 1/4 is the
+  undamped second-order average acceleration, which here needed ~3x more steps)
       a_{n+1} = (u - u_n - dt v_n) / (beta dt^2) - (1/(2 beta) - 1) a_n
       v_{n+1} = v_n + dt ((1 - gamma) a_n + gamma a_{n+1})
 * quasi-static (rho = 0): v_{n+1} = (u - u_n)/dt (backward Euler) in the

@@ -99,8 +99,8 @@ class Numerics:
     mass_points: int = 3  #: Gauss points per direction for inertia and viscous force
     pressure_points: int = 4  #: Gauss points per pressure facet
     drag_regularisation: float = 1e-6  #: drag added when c = 0 and rho = 0 (removes rigid z motion)
-    newmark_beta: float = 0.25  #: Newmark beta of the implicit dynamic scheme
-    newmark_gamma: float = 0.5  #: Newmark gamma of the implicit dynamic scheme
+    newmark_beta: float = 0.3025  #: Newmark beta of the implicit dynamic scheme ((gamma + 1/2)^2 / 4)
+    newmark_gamma: float = 0.6  #: Newmark gamma (> 1/2 damps the contact's high-frequency chatter)
     dt_initial: float = 0.5  #: first time step [t_i]
     dt_min: float = 1e-7  #: smallest allowed time step [t_i]
     dt_max: float = 2.0  #: largest allowed time step [t_i]

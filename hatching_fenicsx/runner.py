@@ -101,10 +101,13 @@ def _stop_reason(params: P.Parameters, t: float, row: dict | None, step: int) ->
 
 
 def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, scheme: str = "implicit",
-        progress: bool | None = None) -> RunResult:
-    """Run to a stopping criterion, writing the results contract into ``out_dir``."""
+        progress: bool | None = None, sim: Simulation | None = None) -> RunResult:
+    """Run to a stopping criterion, writing the results contract into ``out_dir``.
+
+    ``sim``: a fresh :class:`Simulation` of ``params`` to use (it is left in the final state).
+    """
     wall_start = time.perf_counter()
-    sim = Simulation(params, comm, scheme)
+    sim = sim if sim is not None else Simulation(params, comm, scheme)
     recorder = Recorder(out_dir, params, sim.state)
     controller = StepController(params.numerics)
     display = Progress(comm, f"{params.name} [{scheme}]", progress)

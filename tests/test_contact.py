@@ -1,0 +1,86 @@
+"""Penalty contact between the shells against closed forms, Newton convergence and MPI (MODEL.md sections 3, 7)."""
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from hatching_fenicsx import parameters as P
+from hatching_fenicsx.closed_forms import (compressible_hencky_sphere_pressure, hencky_sphere_pressure,
+                                           interface_overlap)
+from hatching_fenicsx.runner import Simulation, run
+
+RADII, MODULI = [1.0, 1.2, 1.4], [1.0, 4.286]
+COARSE = ["mesh.n_meridian=16", "mesh.n_thickness=2"]
+
+
+def shared_dir(tmp_path):
+    return type(tmp_path)(MPI.COMM_WORLD.bcast(str(tmp_path), root=0))
+
+
+def closed_run(tmp_path, penalty: float, volume_end: float = 1.5):
+    params = P.load("closed", [*COARSE, f"contact.penalty={penalty}", f"run.volume_end={volume_end}"])
+    result = run(params, shared_dir(tmp_path) / f"k{penalty}", progress=False)
+    assert result.status == "finished" and result.termination == "end volume reached"
+    rows = [r for r in result.history if r["volume_ratio"] > 1.05]
+    return params, rows[::10] + rows[-1:]
+
+
+def test_closed_zona_matches_sphere_with_penalty_springs(tmp_path):
+    """Complete zona, elastic, K/delta_n = 3: the pressure and the overlap follow the compressible Hencky shells
+    joined by the same springs (spherical symmetry: the frictionless interface carries the radial stress)."""
+    params, rows = closed_run(tmp_path, 3.0)
+    nu = [params.blastocyst.nu, params.zona.nu]
+    assert rows[-1]["volume_ratio"] >= 1.5
+    for row in rows:
+        V = row["volume_ratio"]
+        p_ref = compressible_hencky_sphere_pressure(V, RADII, MODULI, nu, penalty=3.0)
+        assert row["pressure"] == pytest.approx(p_ref, rel=0.01)
+        assert row["max_penetration"] == pytest.approx(interface_overlap(V, RADII, MODULI, nu, 3.0), rel=0.05)
+        assert row["contact_fraction"] == 1.0
+
+
+def test_stiff_penalty_approaches_bonded_hencky_integral(tmp_path):
+    penetration = {}
+    for penalty in (30.0, 300.0):
+        _, rows = closed_run(tmp_path, penalty)
+        penetration[penalty] = rows[-1]["max_penetration"] / rows[-1]["pressure"]
+        if penalty == 300.0:
+            for row in rows:
+                assert row["pressure"] == pytest.approx(hencky_sphere_pressure(row["volume_ratio"], RADII, MODULI),
+                                                        rel=0.01)
+    assert penetration[300.0] < penetration[30.0] / 8  # overlap ~ 1/(K/delta_n)
+
+
+def sliding_step(tmp_path, coupling: bool):
+    """One step of case 1 (coarse) while the blastocyst slides along the zona and bulges through the opening."""
+    params = P.load("case1", ["mesh.n_meridian=24", "mesh.n_thickness=2", "run.t_end=12",
+                              f"contact.coupling={str(coupling).lower()}", "numerics.max_newton_iterations=40"])
+    sim = Simulation(params)
+    history = run(params, shared_dir(tmp_path) / str(coupling), progress=False, sim=sim).history
+    t, dt = history[-1]["time"], history[-1]["dt"]
+    before = sim.interface.observables()
+    sim.scheme.snes.setTolerances(rtol=1e-14, atol=1e-12, stol=0.0, max_it=40)
+    outcome = sim.scheme.solve_step(t + dt, dt)
+    assert outcome.converged, outcome.reason
+    return outcome, before
+
+
+def test_newton_stays_quadratic_while_sliding_and_coupling_matters(tmp_path):
+    full, before = sliding_step(tmp_path, coupling=True)
+    assert 0.0 < before["contact_fraction"] < 1.0  # part of the blastocyst is in the opening
+    r = [x for x in full.residuals if x > 1e-13]
+    orders = [np.log(r[k + 1] / r[k]) / np.log(r[k] / r[k - 1]) for k in range(1, len(r) - 1)]
+    assert max(orders[-2:]) > 1.8, (r, orders)
+    uncoupled, _ = sliding_step(tmp_path, coupling=False)
+    assert uncoupled.newton_iterations > full.newton_iterations
+
+
+@pytest.mark.mpi
+def test_contact_history_parallel_equals_serial(tmp_path):
+    params = P.load("closed", [*COARSE, "run.volume_end=1.1"])
+    world = run(params, shared_dir(tmp_path) / "world", MPI.COMM_WORLD, progress=False).history
+    alone = run(params, tmp_path / f"self{MPI.COMM_WORLD.rank}", MPI.COMM_SELF, progress=False).history
+    assert len(world) == len(alone)
+    for a, b in zip(world, alone):
+        for key in ("time", "volume_ratio", "max_penetration", "contact_force", "tau1_max"):
+            assert a[key] == pytest.approx(b[key], rel=1e-8, abs=1e-14), key
