@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from mpi4py import MPI
+from conftest import assert_parallel_equals_serial, shared_dir
 
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.closed_forms import (compressible_hencky_sphere_pressure, hencky_sphere_pressure,
@@ -11,10 +11,6 @@ from hatching_fenicsx.runner import Simulation, run
 
 RADII, MODULI = [1.0, 1.2, 1.4], [1.0, 4.286]
 COARSE = ["mesh.n_meridian=16", "mesh.n_thickness=2"]
-
-
-def shared_dir(tmp_path):
-    return type(tmp_path)(MPI.COMM_WORLD.bcast(str(tmp_path), root=0))
 
 
 def closed_run(tmp_path, penalty: float, volume_end: float = 1.5):
@@ -78,9 +74,4 @@ def test_newton_stays_quadratic_while_sliding_and_coupling_matters(tmp_path):
 @pytest.mark.mpi
 def test_contact_history_parallel_equals_serial(tmp_path):
     params = P.load("closed", [*COARSE, "run.volume_end=1.1"])
-    world = run(params, shared_dir(tmp_path) / "world", MPI.COMM_WORLD, progress=False).history
-    alone = run(params, tmp_path / f"self{MPI.COMM_WORLD.rank}", MPI.COMM_SELF, progress=False).history
-    assert len(world) == len(alone)
-    for a, b in zip(world, alone):
-        for key in ("time", "volume_ratio", "max_penetration", "contact_force", "tau1_max"):
-            assert a[key] == pytest.approx(b[key], rel=1e-8, abs=1e-14), key
+    assert_parallel_equals_serial(params, tmp_path, ("time", "volume_ratio", "max_penetration", "contact_force", "tau1_max"))

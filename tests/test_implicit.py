@@ -5,6 +5,7 @@ import math
 import dolfinx.fem as fem
 import numpy as np
 import pytest
+from conftest import assert_parallel_equals_serial, shared_dir
 from mpi4py import MPI
 
 from hatching_fenicsx import parameters as P
@@ -12,10 +13,6 @@ from hatching_fenicsx.closed_forms import compressible_hencky_sphere_pressure, h
 from hatching_fenicsx.runner import Simulation, read_history, run
 
 COARSE = ["mesh.n_meridian=16", "mesh.n_thickness=2"]
-
-
-def shared_dir(tmp_path, comm=MPI.COMM_WORLD):
-    return type(tmp_path)(comm.bcast(str(tmp_path), root=0))
 
 
 def thick_sphere_errors(tmp_path, refine: int):
@@ -124,9 +121,4 @@ def test_free_blastocyst_passes_its_pressure_maximum(tmp_path):
 @pytest.mark.mpi
 def test_parallel_history_equals_serial(tmp_path):
     params = P.load("free-blastocyst", [*COARSE, "run.t_end=12"])
-    world = run(params, shared_dir(tmp_path) / "world", MPI.COMM_WORLD, progress=False).history
-    alone = run(params, tmp_path / f"self{MPI.COMM_WORLD.rank}", MPI.COMM_SELF, progress=False).history
-    assert len(world) == len(alone)
-    for a, b in zip(world, alone):
-        for key in ("time", "pressure", "volume_ratio", "tau1_max", "kinetic_energy"):
-            assert a[key] == pytest.approx(b[key], rel=1e-8, abs=1e-14), key
+    assert_parallel_equals_serial(params, tmp_path, ("time", "pressure", "volume_ratio", "tau1_max", "kinetic_energy"))
