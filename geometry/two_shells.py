@@ -75,19 +75,21 @@ def _add_shell(geo, rho_in: float, rho_out: float, k_start: int, k_end: int,
 
 
 def build(gmsh, R_i: float = 1.0, R_s: float = 1.2, R_o: float = 1.4, n_open: int = 24,
-          n_meridian: int = 92, n_thickness: int = 5, with_zona: bool = True) -> None:
+          n_meridian: int = 92, n_thickness: int = 5, with_zona: bool = True, n_meridian_zona: int = 0) -> None:
     """Build the geometry and the 9-node quadrilateral mesh in the current Gmsh model.
 
-    ``n_open`` meridian elements form the opening (theta0 = n_open * 180 / n_meridian);
-    ``n_open = 0`` gives a complete zona.
+    ``n_open`` zona meridian elements form the opening (theta0 = n_open * 180 / n_meridian_zona);
+    ``n_open = 0`` gives a complete zona.  ``n_meridian_zona`` (0: the same as the blastocyst)
+    gives the zona its own meridian count: non-matching interface meshes.
     """
-    if not 0 <= n_open < n_meridian:
-        raise ValueError(f"n_open = {n_open} must be in 0 .. n_meridian - 1 = {n_meridian - 1}")
+    n_zona = n_meridian_zona or n_meridian
+    if not 0 <= n_open < n_zona:
+        raise ValueError(f"n_open = {n_open} must be in 0 .. {n_zona - 1}")
     gmsh.model.add("two_shells")
     geo = gmsh.model.geo
     bodies = {"blastocyst": _add_shell(geo, R_i, R_s, 0, n_meridian, n_meridian, n_thickness)}
     if with_zona:
-        bodies["zona"] = _add_shell(geo, R_s, R_o, n_open, n_meridian, n_meridian, n_thickness)
+        bodies["zona"] = _add_shell(geo, R_s, R_o, n_open, n_zona, n_zona, n_thickness)
     geo.synchronize()
 
     mesh = gmsh.model.mesh

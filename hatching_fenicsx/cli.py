@@ -76,12 +76,7 @@ def cmd_mesh(args) -> int:
 
 
 def cmd_run(args) -> int:
-    overrides = []
-    for key, value in (("run.t_end", args.until_time), ("run.p_end", args.until_pressure),
-                       ("run.volume_end", args.until_volume)):
-        if value is not None:
-            overrides.append(f"{key}={value}")
-    args.set = [*args.set, *overrides]
+    args.set = [*args.set, *_until_overrides(args)]
     params = _parameters(args)
     from mpi4py import MPI
 
@@ -101,6 +96,37 @@ def cmd_run(args) -> int:
     return 0 if result.status == "finished" else EXIT_NUMERICAL_FAILURE
 
 
+def _until_overrides(args) -> list[str]:
+    overrides = []
+    for key, value in (("run.t_end", getattr(args, "until_time", None)), ("run.p_end", getattr(args, "until_pressure", None)),
+                       ("run.volume_end", getattr(args, "until_volume", None))):
+        if value is not None:
+            overrides.append(f"{key}={value}")
+    return overrides
+
+
+def cmd_compare(args) -> int:
+    args.set = [*args.set, *_until_overrides(args)]
+    params = _parameters(args)
+    from mpi4py import MPI
+
+    from .compare import compare
+
+    comm = MPI.COMM_WORLD
+    out = _out_dir(args, params) if comm.rank == 0 else None
+    out = comm.bcast(out, root=0)
+    report = compare(params, out, comm)
+    if comm.rank == 0:
+        print(f"{'':10s} {'wall s':>9s} {'steps':>9s} {'residuals':>10s}  termination")
+        for scheme, r in report["schemes"].items():
+            print(f"{scheme:10s} {r['wall_seconds']:9.1f} {r['steps']:9d} {r['residual_assemblies']:10d}  {r['termination']}")
+        ratios = report["ratios_explicit_over_implicit"]
+        print(f"explicit/implicit: wall {ratios['wall_seconds']:.1f}x, steps {ratios['steps']:.0f}x; "
+              f"max relative pressure difference at equal V/V0: {report['max_relative_pressure_difference']}")
+        print(f"wrote {out}/compare.json, compare.png")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hatching", description="Mechanics of blastocyst hatching (FEniCSx)")
     parser.add_argument("-v", "--verbose", action="store_true", help="log at debug level")
@@ -111,11 +137,17 @@ def build_parser() -> argparse.ArgumentParser:
     mesh.set_defaults(func=cmd_mesh)
     run = sub.add_parser("run", help="run a case, write history.csv, summary.json, config.toml, fields.bp")
     _add_model_arguments(run)
-    run.add_argument("--scheme", default="implicit", choices=["implicit"], help="time integration scheme")
+    run.add_argument("--scheme", default="implicit", choices=["implicit", "explicit"],
+                     help="implicit (Newton, adaptive steps) or explicit (central differences, the publication's)")
     run.add_argument("--until-time", type=float, default=None, metavar="T", help="stop at time T [t_i]")
     run.add_argument("--until-pressure", type=float, default=None, metavar="P", help="stop at p = P [E_i^a]")
     run.add_argument("--until-volume", type=float, default=None, metavar="X", help="stop at V/V0 = X")
     run.set_defaults(func=cmd_run)
+    cmp = sub.add_parser("compare", help="run the implicit and the explicit scheme, write compare.json/png")
+    _add_model_arguments(cmp)
+    cmp.add_argument("--until-volume", type=float, default=None, metavar="X", help="stop both at V/V0 = X")
+    cmp.add_argument("--until-time", type=float, default=None, metavar="T", help="stop both at time T [t_i]")
+    cmp.set_defaults(func=cmd_compare)
     return parser
 
 

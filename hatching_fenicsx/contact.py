@@ -31,7 +31,9 @@ current closest facet along the master surface) and the Jacobian's sparsity
 pattern is enlarged for them; if a point's closest facet leaves its window
 during the step, the step is rejected (and retried smaller).  A point whose
 projection falls beyond a free end of the master surface (the zona's rim
-corner at theta0) is not in contact: it has slid off through the opening.
+corner at theta0) slides off through the opening: its spring fades out over
+``contact.end_rounding`` facet lengths (a rounded corner, see ``_end_factor``;
+0 releases it at once, which makes the residual discontinuous).
 With ``contact.rim = true`` the zona's opening rim face belongs to the zona's
 contact surface, so the blastocyst cannot pass through the rim corner.  At the
 symmetry axis the surface continues by symmetry: points there stay paired.
@@ -111,6 +113,7 @@ class PenaltyInterface:
         p = state.params
         self.penalty = p.contact.penalty
         self.coupling = p.contact.coupling
+        self.end_rounding = p.contact.end_rounding
         self.comm = state.shell_mesh.comm
         self.R_i = p.geometry.R_i
         self.imap = state.V.dofmap.index_map
@@ -136,6 +139,7 @@ class PenaltyInterface:
         self._bc_dofs = None
         self._pattern_key = None
         self._matrix = None
+        self._install = None
 
     # ------------------------------------------------------------ set-up
     def _gather_surface(self, facet_names: list[str], q: int, chord: bool) -> _Surface:
@@ -245,15 +249,39 @@ class PenaltyInterface:
         l2 = np.einsum("pc,pc->p", tau, tau)
         n = m.seg_sign[seg][:, None] * _rot90(tau) / np.sqrt(l2)[:, None]
         g = np.einsum("pi,pi->p", x_s - x_m, n)
-        slid_off = ((m.free_start & (seg == 0) & (xi_b < -END_TOLERANCE))
-                    | (m.free_end & (seg == S - 1) & (xi_b > 1 + END_TOLERANCE)))
-        active = (g < 0) & ~slid_off
+        phi, dphi, d2phi = self._end_factor(m, seg, xi_b)
+        active = (g < 0) & (phi > 0)
         if candidates is not None:  # the closest facet may lie beyond the window: the step must be redone
             beyond = (((best == 0) & (xi_b < 0) & (seg > 0))
                       | ((best == cand.shape[1] - 1) & (xi_b > 1) & (seg < S - 1)))
             self.pairing_escaped |= bool(np.any(active & beyond))
-        return {"points": idx, "seg": seg, "xi": xi_b, "g": g, "n": n, "tau": tau, "l2": l2,
-                "kappa": np.einsum("pc,pc->p", n, curv), "active": active, "dist": dist_b}
+        return {"points": idx, "seg": seg, "xi": xi_b, "g": g, "n": n, "tau": tau, "l2": l2, "u_nodes": u_nodes,
+                "kappa": np.einsum("pc,pc->p", n, curv), "active": active, "dist": dist_b,
+                "phi": phi, "dphi": dphi, "d2phi": d2phi}
+
+    def _end_factor(self, m: _Surface, seg: np.ndarray, xi: np.ndarray):
+        """Penalty factor phi(xi) and its xi-derivatives: 1 on the surface, fading beyond a free end.
+
+        Beyond a free end (the rim corner) the end facet is continued for ``end_rounding``
+        facet lengths with phi = (1 - r^2)^2, r = overshoot / end_rounding, which rounds the
+        corner: a point sliding off releases its spring force continuously instead of at once.
+        """
+        S = len(m.seg_nodes)
+        over = np.zeros_like(xi)
+        side = np.zeros_like(xi)
+        start = m.free_start & (seg == 0) & (xi < 0)
+        end = m.free_end & (seg == S - 1) & (xi > 1)
+        over[start], side[start] = -xi[start], -1.0
+        over[end], side[end] = xi[end] - 1.0, 1.0
+        rho = self.end_rounding
+        if rho <= 0:
+            return (over <= END_TOLERANCE).astype(float), np.zeros_like(xi), np.zeros_like(xi)
+        r = over / rho
+        inside = r < 1
+        phi = np.where(inside, (1 - r**2) ** 2, 0.0)
+        dphi = np.where(inside, -4 * r * (1 - r**2) * side / rho, 0.0)
+        d2phi = np.where(inside & (over > 0), (12 * r**2 - 4) / rho**2, 0.0)
+        return phi, dphi, d2phi
 
     def _point_terms(self, s: _Surface, m: _Surface, ev: dict, weight: float, want_matrix: bool):
         """Residual (and Jacobian) of the active points of a pass, in terms of their 12 dofs.
@@ -277,21 +305,49 @@ class PenaltyInterface:
         def dof_vector(slave_w, master_w, vec):  # (A, 6 nodes, 2) -> (A, 12)
             return (np.concatenate([slave_w, master_w], axis=1)[:, :, None] * vec[:, None, :]).reshape(len(act), 12)
 
+        phi, dphi, d2phi = ev["phi"][act], ev["dphi"][act], ev["d2phi"][act]
         c = dof_vector(N, -M, n)
-        residual = (k * g)[:, None] * c
-        if not want_matrix:
-            return nodes, residual, None
         a = dof_vector(N, -M, tau)
         b = dof_vector(np.zeros_like(N), dM, n)
         mm = l2 - g * kappa
+        dxi = (a + g[:, None] * b) / mm[:, None]  # d xi / d dofs
+        # energy 1/2 k phi(xi) g^2: gradient k phi g c + 1/2 k g^2 phi' dxi
+        residual = (k * phi * g)[:, None] * c + (0.5 * k * g**2 * dphi)[:, None] * dxi
+        if not want_matrix:
+            return nodes, residual, None
         outer = lambda x, z: np.einsum("ai,aj->aij", x, z)  # noqa: E731
         hess = (-(kappa / (l2 * mm))[:, None, None] * outer(a, a) - (outer(a, b) + outer(b, a)) / mm[:, None, None]
                 - (g / mm)[:, None, None] * outer(b, b))
-        K = k[:, None, None] * (outer(c, c) + g[:, None, None] * hess)
+        K = (k * phi)[:, None, None] * (outer(c, c) + g[:, None, None] * hess) \
+            + (k * g * dphi)[:, None, None] * (outer(c, dxi) + outer(dxi, c)) \
+            + (0.5 * k * g**2 * d2phi)[:, None, None] * outer(dxi, dxi)
+        fading = np.flatnonzero(dphi != 0)
+        if len(fading):  # beyond the rim corner phi depends on xi: differentiate those few residuals numerically
+            K[fading] = self._numerical_stiffness(s, m, ev, weight, act[fading], nodes[fading])
         if not self.coupling:  # drop the blocks that couple the two bodies (for comparison only)
             K[:, :6, 6:] = 0.0
             K[:, 6:, :6] = 0.0
         return nodes, residual, K
+
+    def _numerical_stiffness(self, s: _Surface, m: _Surface, ev: dict, weight: float, act: np.ndarray,
+                             nodes: np.ndarray, h: float = 1e-7) -> np.ndarray:
+        """Central-difference Jacobian of the residuals of the points ``act`` (same facets), (A, 12, 12)."""
+        u0, escaped = ev["u_nodes"], self.pairing_escaped
+        K = np.zeros((len(act), 12, 12))
+        for a, (point, seg) in enumerate(zip(ev["points"][act], ev["seg"][act])):
+            rows = np.searchsorted(self.nodes, nodes[a])
+            for j in range(6):
+                for comp in range(2):
+                    pair = []
+                    for sign in (1.0, -1.0):
+                        u = u0.copy()
+                        u[rows[j], comp] += sign * h
+                        e = self._evaluate(s, m, u, np.array([point]), np.array([[seg]]))
+                        e["active"] = np.ones(1, dtype=bool)
+                        pair.append(self._point_terms(s, m, e, weight, want_matrix=False)[1][0])
+                    K[a, :, 2 * j + comp] = (pair[0] - pair[1]) / (2 * h)
+        self.pairing_escaped = escaped
+        return 0.5 * (K + K.transpose(0, 2, 1))
 
     def _pass_terms(self, want_matrix: bool):
         u_nodes = self._interface_displacements()
@@ -314,7 +370,8 @@ class PenaltyInterface:
             centre = np.clip(ev["seg"], WINDOW, max(S - 1 - WINDOW, WINDOW))
             window = np.clip(centre[:, None] + np.arange(-WINDOW, WINDOW + 1)[None, :], 0, S - 1)
             self.candidates[(slave, master)] = (np.flatnonzero(near), window[near])
-        self._update_pattern()
+        if self._install is not None:  # only a Newton solver needs the Jacobian's pattern
+            self._update_pattern()
 
     def _dof_masks(self, nodes: np.ndarray, bcs):
         dofs = (2 * nodes[:, :, None] + np.arange(2)).reshape(len(nodes), 2 * nodes.shape[1])
@@ -341,11 +398,12 @@ class PenaltyInterface:
     def add_jacobian(self, A: PETSc.Mat, bcs) -> None:
         """Add the spring stiffness to this rank's rows (Dirichlet rows and columns left out)."""
         for nodes, _, K in self._pass_terms(want_matrix=True):
+            if not len(nodes):
+                continue
             dofs, owned, free = self._dof_masks(nodes, bcs)
-            for a in np.flatnonzero((owned & free).any(axis=1)):
-                rows, cols = owned[a] & free[a], free[a]
-                A.setValues(dofs[a][rows].astype(PETSc.IntType), dofs[a][cols].astype(PETSc.IntType),
-                            K[a][np.ix_(rows, cols)], addv=PETSc.InsertMode.ADD_VALUES)
+            rows = np.where(owned & free, dofs, -1).astype(PETSc.IntType)  # PETSc skips negative indices
+            cols = np.where(free, dofs, -1).astype(PETSc.IntType)
+            A.setValuesRCV(rows, cols, K, addv=PETSc.InsertMode.ADD_VALUES)
 
     def commit(self) -> None:
         """Nothing to store: the pairings come from the current configuration at each step."""

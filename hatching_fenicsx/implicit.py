@@ -104,6 +104,11 @@ class ImplicitScheme:
         self._stress_expressions = {b: fem.Expression(kin.stress_components(self.stresses[b]), points)
                                     for b in forms.bodies}
         self._cells = {b: body_cells(state, b) for b in forms.bodies}
+        n_owned = state.V.dofmap.index_map.size_local
+        self._body_dofs = {}
+        for b, cells in self._cells.items():
+            nodes = np.unique(state.V.dofmap.list[cells]) if len(cells) else np.zeros(0, np.int32)
+            self._body_dofs[b] = nodes[nodes < n_owned]
         self._tau_new = fem.Function(state.Q)
         self._predictor = fem.Function(state.V)
         self.newton_iterations = 0
@@ -164,10 +169,12 @@ class ImplicitScheme:
             return StepOutcome(False, name, its, residuals=residuals)
         if self.interface is not None and self.interface.pairing_escaped:
             return StepOutcome(False, "CONTACT_PAIRING_LEFT_WINDOW", its, residuals=residuals)
-        diff = np.abs(self.state.u.x.array - self._predictor.x.array)
-        local = diff.max() if diff.size else 0.0
-        error = self.state.shell_mesh.comm.allreduce(local, MPI.MAX) / p.numerics.error_tolerance
+        error = self._deformation_error() / p.numerics.error_tolerance
         return StepOutcome(True, SNES_REASONS.get(reason, str(reason)), its, error, residuals)
+
+    def limit_dt(self, dt: float) -> float:
+        """Any step is stable: the controller's proposal is taken as it is."""
+        return dt
 
     def reject(self) -> None:
         """Return to the pre-step state after a failed or inaccurate trial (u <- u_n)."""
@@ -176,6 +183,24 @@ class ImplicitScheme:
     def stress_work_increment(self) -> float:
         """Stress work of the trial step, int (tau_n + tau_{n+1})/2 : D 2piR dA (before ``commit``)."""
         return self.state.shell_mesh.comm.allreduce(fem.assemble_scalar(self._stress_work), MPI.SUM)
+
+    def _deformation_error(self) -> float:
+        """max |u - u_pred| once each body's mean z-translation error is removed [R_i].
+
+        The bodies' rigid motion along z is left to inertia and viscosity by the
+        model (MODEL.md §2); its oscillation on the contact springs does not
+        change the shapes, so it must not dictate the step.
+        """
+        comm = self.state.shell_mesh.comm
+        diff = (self.state.u.x.array - self._predictor.x.array).reshape(-1, 2)
+        worst = 0.0
+        for dofs in self._body_dofs.values():
+            d = diff[dofs]
+            count = comm.allreduce(len(d), MPI.SUM)
+            mean_z = comm.allreduce(float(d[:, 1].sum()), MPI.SUM) / max(count, 1)
+            d = d - np.array([0.0, mean_z])
+            worst = max(worst, comm.allreduce(float(np.abs(d).max(initial=0.0)), MPI.MAX))
+        return worst
 
     def commit(self, dt: float) -> None:
         """Accept the trial state: rates, stress, stiffening flags, then u_n <- u."""

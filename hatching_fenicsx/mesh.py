@@ -79,7 +79,7 @@ def _build_model(p: Parameters) -> None:
     m = p.mesh
     g = p.geometry
     build(gmsh, g.R_i, g.R_s, g.R_o, opening_elements(p), m.n_meridian * m.refine,
-          m.n_thickness * m.refine, g.with_zona)
+          m.n_thickness * m.refine, g.with_zona, m.n_meridian_zona * m.refine)
 
 
 def create(p: Parameters, comm: MPI.Comm = MPI.COMM_WORLD) -> ShellMesh:

@@ -79,6 +79,7 @@ class Contact:
     points_per_facet: int = 3  #: Gauss points per interface facet
     rim: bool = False  #: add the zona's opening rim face to the contact surface
     coupling: bool = True  #: keep the Jacobian blocks coupling the shells (False only to compare)
+    end_rounding: float = 1.0  #: springs fade out over this many facet lengths beyond the rim corner (0: at once)
     facet: str = "quadratic"  #: master facet: "quadratic" (the element's) or "segment" (straight, publication)
 
 
@@ -118,6 +119,7 @@ class Mesh:
 
     n_thickness: int = 5  #: elements through each shell's thickness
     n_meridian: int = 92  #: elements from pole to pole
+    n_meridian_zona: int = 0  #: the zona's own count for non-matching interfaces (0: n_meridian)
     refine: int = 1  #: multiplies both counts
 
 
@@ -129,7 +131,8 @@ class Run:
     p_end: float = math.inf  #: stop at this pressure [E_i^a]
     volume_end: float = math.inf  #: stop at this V/V0
     max_steps: int = 100000  #: stop after this many accepted steps
-    output_interval: float = 0.0  #: time between field outputs [t_i] (0: every step)
+    output_interval: float = 0.0  #: time between field outputs [t_i] (0: every recorded step)
+    history_interval: float = 0.0  #: time between history rows [t_i] (0: every implicit step, 0.05 explicit)
 
 
 @dataclass(frozen=True)
@@ -330,6 +333,8 @@ def validate(p: Parameters) -> None:
     _check("contact.penalty", p.contact.penalty, _finite(p.contact.penalty) and p.contact.penalty > 0,
            "a finite number > 0")
     _check("contact.facet", p.contact.facet, p.contact.facet in ("quadratic", "segment"), '"quadratic" or "segment"')
+    _check("contact.end_rounding", p.contact.end_rounding,
+           _finite(p.contact.end_rounding) and 0 <= p.contact.end_rounding <= 5, "0 to 5 facet lengths")
     _check("contact.points_per_facet", p.contact.points_per_facet, 1 <= p.contact.points_per_facet <= 10, "1 to 10")
     _check("loading.pdot", p.loading.pdot, _finite(p.loading.pdot) and p.loading.pdot >= 0, "a finite number >= 0")
     n = p.numerics
@@ -342,8 +347,8 @@ def validate(p: Parameters) -> None:
            _finite(n.drag_regularisation) and n.drag_regularisation > 0, "a finite number > 0")
     _check("numerics.newmark_gamma", n.newmark_gamma, 0.5 <= n.newmark_gamma <= 1.0, "0.5 <= gamma <= 1")
     _check("numerics.newmark_beta", n.newmark_beta,
-           (n.newmark_gamma + 0.5) ** 2 / 4 - 1e-12 <= n.newmark_beta <= 0.5 if _finite(n.newmark_beta) else False,
-           f"(gamma + 1/2)^2/4 = {(n.newmark_gamma + 0.5) ** 2 / 4:g} <= beta <= 0.5 (unconditionally stable)")
+           n.newmark_gamma / 2 - 1e-12 <= n.newmark_beta <= 1.0 if _finite(n.newmark_beta) else False,
+           f"gamma/2 = {n.newmark_gamma / 2:g} <= beta <= 1 (unconditionally stable)")
     for key in ("dt_initial", "dt_min", "dt_max", "error_tolerance", "newton_rtol", "newton_atol", "newton_stol", "tau1_limit"):
         v = getattr(n, key)
         _check(f"numerics.{key}", v, _finite(v) and v > 0, "a finite number > 0")
@@ -356,18 +361,22 @@ def validate(p: Parameters) -> None:
         v = getattr(m, key)
         _check(f"mesh.{key}", v, v >= 1, "a whole number >= 1")
     _check("mesh.n_meridian", m.n_meridian, m.n_meridian >= 4, "a whole number >= 4")
+    _check("mesh.n_meridian_zona", m.n_meridian_zona, m.n_meridian_zona == 0 or m.n_meridian_zona >= 4,
+           "0 (same as n_meridian) or a whole number >= 4")
     cells = 2 * m.n_thickness * m.n_meridian * m.refine ** 2
     _check("mesh.refine", m.refine, cells <= 2_000_000,
            f"at most 2e6 cells in all (this would be {cells:.3g} cells; lower refine or the counts)")
     n_open = opening_elements(p)
     if g.with_zona:
-        _check("geometry.theta0", g.theta0, n_open < m.n_meridian * m.refine,
+        _check("geometry.theta0", g.theta0, n_open < zona_meridian_elements(p),
                "an opening that leaves at least one zona element")
     r = p.run
     for key in ("t_end", "p_end", "volume_end"):
         v = getattr(r, key)
         _check(f"run.{key}", v, not math.isnan(v) and v > 0, "> 0 (inf: no limit)")
     _check("run.max_steps", r.max_steps, r.max_steps >= 1, "a whole number >= 1")
+    _check("run.history_interval", r.history_interval, _finite(r.history_interval) and r.history_interval >= 0,
+           "a finite number >= 0")
     _check("run.output_interval", r.output_interval, _finite(r.output_interval) and r.output_interval >= 0,
            "a finite number >= 0")
     for key in ("t_i_minutes", "E_kPa", "R_i_um"):
@@ -375,15 +384,19 @@ def validate(p: Parameters) -> None:
         _check(f"units.{key}", v, _finite(v) and v > 0, "a finite number > 0")
 
 
+def zona_meridian_elements(p: Parameters) -> int:
+    return (p.mesh.n_meridian_zona or p.mesh.n_meridian) * p.mesh.refine
+
+
 def opening_elements(p: Parameters) -> int:
-    """Number of meridian elements in the opening: round(theta0 / (180 / n_meridian))."""
-    n = p.mesh.n_meridian * p.mesh.refine
+    """Number of zona meridian elements in the opening: round(theta0 / (180 / n))."""
+    n = zona_meridian_elements(p)
     return int(round(p.geometry.theta0 / (180.0 / n)))
 
 
 def meshed_theta0(p: Parameters) -> float:
     """The opening angle the mesh actually has [degrees] (a whole number of elements)."""
-    return opening_elements(p) * 180.0 / (p.mesh.n_meridian * p.mesh.refine)
+    return opening_elements(p) * 180.0 / zona_meridian_elements(p)
 
 
 # ----------------------------------------------------------------- output

@@ -23,6 +23,7 @@ from mpi4py import MPI
 from . import mesh as M
 from . import parameters as P
 from .forms import VirtualWork
+from .explicit import ExplicitScheme
 from .implicit import ImplicitScheme
 from .observables import Observables
 from .output import Recorder
@@ -32,6 +33,8 @@ from .stepping import StepController
 from .timing import Timings
 
 log = logging.getLogger(__name__)
+
+SCHEMES = {"implicit": ImplicitScheme, "explicit": ExplicitScheme}
 
 
 @dataclass
@@ -58,9 +61,9 @@ class Simulation:
                 from .contact import PenaltyInterface
 
                 self.interface = PenaltyInterface(self.state, self.timings)
-            if scheme != "implicit":
-                raise P.ParameterError(f"--scheme {scheme!r}: valid is 'implicit'")
-            self.scheme = ImplicitScheme(self.state, self.forms, self.observables, self.interface, self.timings)
+            if scheme not in SCHEMES:
+                raise P.ParameterError(f"--scheme {scheme!r}: valid is {' or '.join(SCHEMES)}")
+            self.scheme = SCHEMES[scheme](self.state, self.forms, self.observables, self.interface, self.timings)
         self.stress_work = 0.0
 
     def observe(self, step: int, t: float, dt: float, its: int, rejected: int) -> dict:
@@ -79,6 +82,8 @@ class Simulation:
         row["tau1_ratio"] = {b: e.tau1_ratio for b, e in extremes.items()}
         if self.interface is not None:
             row.update(self.interface.observables())
+        if hasattr(self.scheme, "energies"):
+            row.update(self.scheme.energies())
         return row
 
 
@@ -101,10 +106,11 @@ def _stop_reason(params: P.Parameters, t: float, row: dict | None, step: int) ->
 
 
 def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, scheme: str = "implicit",
-        progress: bool | None = None, sim: Simulation | None = None) -> RunResult:
+        progress: bool | None = None, sim: Simulation | None = None, on_step=None) -> RunResult:
     """Run to a stopping criterion, writing the results contract into ``out_dir``.
 
-    ``sim``: a fresh :class:`Simulation` of ``params`` to use (it is left in the final state).
+    ``sim``: a fresh :class:`Simulation` of ``params`` to use (it is left in the final state);
+    ``on_step(sim, row)``: called after every accepted step.
     """
     wall_start = time.perf_counter()
     sim = sim if sim is not None else Simulation(params, comm, scheme)
@@ -118,14 +124,15 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, sc
     if math.isfinite(r.t_end):
         targets.append(r.t_end)
     next_output = r.output_interval
-    t, step, rejected_here = 0.0, 0, 0
+    history_interval = r.history_interval or getattr(sim.scheme, "history_interval", 0.0)
+    t, step, rejected_here, last_row_time = 0.0, 0, 0, 0.0
     row = sim.observe(0, 0.0, 0.0, 0, 0)
     recorder.append(row)
     recorder.write_fields(0.0)
     status, termination = "finished", None
     while (termination := _stop_reason(params, t, row if step else None, step)) is None:
         output_times = [next_output] if r.output_interval > 0 else []
-        dt = controller.step_to(t, targets + output_times)
+        dt = sim.scheme.limit_dt(controller.step_to(t, targets + output_times))
         with sim.timings("solve"):
             outcome = sim.scheme.solve_step(t + dt, dt)
         if not outcome.converged or outcome.error > 1.0:
@@ -143,11 +150,15 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, sc
         t += dt
         step += 1
         controller.accept(outcome.error, outcome.newton_iterations)
+        if t - last_row_time < history_interval * (1 - 1e-9) and _stop_reason(params, t, None, step) is None:
+            continue
         with sim.timings("observe"):
             row = sim.observe(step, t, dt, outcome.newton_iterations, rejected_here)
         recorder.append(row)
-        rejected_here = 0
+        rejected_here, last_row_time = 0, t
         display.update(row)
+        if on_step is not None:
+            on_step(sim, row)
         if r.output_interval == 0 or t >= next_output * (1 - 1e-9):
             recorder.write_fields(t)
             while r.output_interval > 0 and next_output <= t * (1 + 1e-9):

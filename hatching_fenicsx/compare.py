@@ -1,0 +1,81 @@
+"""Implicit against explicit on the same model: timings, step counts and p-V agreement."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+from . import parameters as P
+from .output import write_atomic
+from .runner import run
+
+VOLUME_LEVELS = (1.25, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
+
+
+def pressure_at_volumes(history: list[dict], levels=VOLUME_LEVELS) -> dict[str, float]:
+    """Pressure [E_i^a] at which V/V0 first reaches each level (linear interpolation), as far as reached."""
+    V = np.array([r["volume_ratio"] for r in history])
+    p = np.array([r["pressure"] for r in history])
+    out = {}
+    for level in levels:
+        above = np.flatnonzero(V >= level)
+        if len(above) == 0 or above[0] == 0:
+            continue
+        k = above[0]
+        out[f"{level:g}"] = float(p[k - 1] + (level - V[k - 1]) * (p[k] - p[k - 1]) / (V[k] - V[k - 1]))
+    return out
+
+
+def compare(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, progress=None) -> dict:
+    """Run both schemes into out_dir/implicit and out_dir/explicit; write compare.json and compare.png."""
+    out_dir = Path(out_dir)
+    results, curves = {}, {}
+    for scheme in ("implicit", "explicit"):
+        result = run(params, out_dir / scheme, comm, scheme=scheme, progress=progress)
+        s = result.summary
+        results[scheme] = {k: s[k] for k in ("wall_seconds", "steps", "newton_iterations", "residual_assemblies",
+                                            "termination", "status")}
+        results[scheme]["pressure_at_volume"] = pressure_at_volumes(result.history)
+        curves[scheme] = ([r["pressure"] for r in result.history], [r["volume_ratio"] for r in result.history])
+    common = sorted(set(results["implicit"]["pressure_at_volume"]) & set(results["explicit"]["pressure_at_volume"]),
+                    key=float)
+    differences = {v: abs(results["implicit"]["pressure_at_volume"][v] / results["explicit"]["pressure_at_volume"][v]
+                          - 1) for v in common}
+    report = {
+        "case": params.name,
+        "schemes": results,
+        "ratios_explicit_over_implicit": {
+            "wall_seconds": results["explicit"]["wall_seconds"] / results["implicit"]["wall_seconds"],
+            "steps": results["explicit"]["steps"] / max(results["implicit"]["steps"], 1),
+            "residual_assemblies": results["explicit"]["residual_assemblies"]
+            / max(results["implicit"]["residual_assemblies"], 1),
+        },
+        "relative_pressure_difference": differences,
+        "max_relative_pressure_difference": max(differences.values()) if differences else None,
+    }
+    if comm.rank == 0:
+        write_atomic(out_dir / "compare.json", json.dumps(report, indent=2) + "\n")
+        _picture(params, curves, results, out_dir / "compare.png")
+    return report
+
+
+def _picture(params, curves, results, path: Path) -> None:
+    from .pictures import plt
+
+    fig, ax = plt.subplots(figsize=(7, 5))
+    for scheme, style in (("explicit", "-"), ("implicit", "--")):
+        p, V = curves[scheme]
+        r = results[scheme]
+        ax.plot(p, V, style, lw=2 if scheme == "explicit" else 1.5,
+                label=f"{scheme}: {r['steps']} steps, {r['wall_seconds']:.1f} s")
+    ax.set_xlabel("pressure p / E_i^a")
+    ax.set_ylabel("cavity volume V / V0")
+    ax.set_title(f"{params.name}: implicit vs explicit")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)

@@ -1,0 +1,225 @@
+"""The explicit reference scheme of the publication (MODEL.md §6): central differences.
+
+Newmark beta = 0, gamma = 1/2 with a lumped mass M and the medium's drag
+C = (c/rho) M lumped alike, on the same virtual-work forms, material update,
+contact and observables as the implicit scheme:
+
+    (M + dt/2 C) v_{n+1/2} = (M - dt/2 C) v_{n-1/2} - dt R(u_n, tau_n, p(t_n))
+    u_{n+1} = u_n + dt v_{n+1/2},      tau_{n+1} = update(F_n -> F_{n+1}, tau_n)
+
+R is the static residual (stress work with the committed stress, follower
+pressure, interface springs).  One step costs one residual assembly, one stress
+update (an Expression evaluation) and vector operations.
+
+Lumping: the diagonal of the consistent (2 pi R-weighted, 3x3 Gauss) mass matrix,
+scaled so that every component carries the total mass (HRZ-type, one global
+factor).  Unlike row sums it is positive on the symmetry axis and for the
+8-node serendipity element.
+
+Stable step: dt = safety * 2 / omega_max with omega_max^2 bounded by the
+Gershgorin row sums of M^{-1} K (K the current instantaneous tangent): safe
+for any element and lumping; re-estimated every ``RESTIMATE_EVERY`` steps.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import dolfinx.fem as fem
+import dolfinx.fem.petsc
+import numpy as np
+import ufl
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from . import kinematics as kin
+from .forms import VirtualWork, axis_condition, body_cells
+from .implicit import StepOutcome
+from .observables import Observables
+from .parameters import ParameterError
+from .state import MechanicsState
+from .timing import Timings
+
+log = logging.getLogger(__name__)
+
+SAFETY = 0.5
+RESTIMATE_EVERY = 200
+#: default spacing of history rows [t_i] when run.history_interval = 0
+HISTORY_INTERVAL = 0.05
+
+
+class ExplicitScheme:
+    name = "explicit"
+    history_interval = HISTORY_INTERVAL
+
+    def __init__(self, state: MechanicsState, forms: VirtualWork, observables: Observables, interface=None,
+                 timings: Timings | None = None):
+        p = state.params
+        if p.numerics.rho <= 0:
+            raise ParameterError(f"numerics.rho = {p.numerics.rho!r} is out of range for --scheme explicit: "
+                                 "valid is > 0 (central differences need a mass)")
+        self.state, self.forms, self.observables, self.interface = state, forms, observables, interface
+        self.timings = timings if timings is not None else Timings()
+        self.rho, self.c = p.numerics.rho, p.medium.c
+        u = state.u
+        committed = {b: forms.tau_n for b in forms.bodies}
+        self._residual = fem.form(forms.stress_work(committed, u) + forms.pressure_work(u))
+        self._volume = fem.form(forms.cavity_volume(u))
+        self.bcs = [axis_condition(state)]
+        self._bc_dofs = self.bcs[0].dof_indices()[0]
+        self.b = dolfinx.fem.petsc.create_vector(state.V)
+        self.mass = self._lumped_mass()
+        self.stresses = {b: forms.updated_stress(b, u) for b in forms.bodies}
+        points = state.Q.element.interpolation_points
+        self._stress_expressions = {b: fem.Expression(kin.stress_components(self.stresses[b]), points)
+                                    for b in forms.bodies}
+        self._stress_work = fem.form(forms.stress_power_increment(self.stresses, u))
+        self._cells = {b: body_cells(state, b) for b in forms.bodies}
+        self._tau_new = fem.Function(state.Q)
+        static = forms.stress_work(self.stresses, u) + forms.pressure_work(u)
+        self._tangent = fem.form(ufl.derivative(static, u))
+        self._dt_stable = self._estimate_stable_dt()
+        self._steps = 0
+        self.newton_iterations = 0
+        self.residual_assemblies = 0
+        self.external_work = 0.0  #: int p dV of the cavity
+        self.dissipated = 0.0  #: work of the medium's drag
+        self.static_work = 0.0  #: sum of R . du: the discrete balance is kinetic + dissipated + static_work = 0
+        self._v_new = np.zeros_like(state.u.x.array)
+        self._last_volume = self._cavity_volume()
+        if interface is not None:
+            interface.begin_step()
+        log.info("explicit scheme: stable dt = %.3g t_i (safety %.2f)", self._dt_stable, SAFETY)
+
+    # ----------------------------------------------------------- set-up
+    def _lumped_mass(self) -> np.ndarray:
+        V, w = self.state.V, self.forms.w
+        du, v = ufl.TrialFunction(V), ufl.TestFunction(V)
+        M = dolfinx.fem.petsc.assemble_matrix(fem.form(self.rho * ufl.dot(du, v) * w * self.forms.dx_mass))
+        M.assemble()
+        diag = M.getDiagonal()
+        M.destroy()
+        total = self.state.shell_mesh.comm.allreduce(
+            fem.assemble_scalar(fem.form(self.rho * w * self.forms.dx_mass)), MPI.SUM)
+        values = diag.getArray().reshape(-1, 2)
+        sums = self.state.shell_mesh.comm.allreduce(values.sum(axis=0), MPI.SUM)
+        lumped = fem.Function(V)
+        n_owned = V.dofmap.index_map.size_local
+        lumped.x.array[: 2 * n_owned] = (values * (total / sums)[None, :]).ravel()
+        lumped.x.scatter_forward()
+        diag.destroy()
+        return lumped.x.array.copy()
+
+    def _estimate_stable_dt(self) -> float:
+        """safety * 2 / omega_max, omega_max^2 bounded by the Gershgorin row sums of M^{-1} K.
+
+        K is the tangent of the static residual at the current state (the stress
+        update's instantaneous, elastic stiffness); the bound holds for any element
+        and lumping, and covers the stiffened moduli once a point has stiffened.
+        """
+        self.forms.set_time_step(1e-12)
+        K = dolfinx.fem.petsc.assemble_matrix(self._tangent, bcs=self.bcs, diag=1.0)
+        K.assemble()
+        rows = K.getSize()[0]
+        n = 2 * self.state.V.dofmap.index_map.size_local
+        start = K.getOwnershipRange()[0]
+        row_sums = np.array([np.abs(K.getRow(start + i)[1]).sum() for i in range(n)])
+        K.destroy()
+        del rows
+        free = np.ones(n, dtype=bool)
+        free[self._bc_dofs[self._bc_dofs < n]] = False
+        omega2 = (row_sums[free] / self.mass[:n][free]).max(initial=0.0)
+        omega2 = self.state.shell_mesh.comm.allreduce(float(omega2), MPI.MAX)
+        return SAFETY * 2.0 / math.sqrt(omega2)
+
+    # ------------------------------------------------------------- step
+    def limit_dt(self, dt: float) -> float:
+        """The step actually taken: never above the stable step."""
+        return min(dt, self._dt_stable)
+
+    def solve_step(self, t_new: float, dt: float) -> StepOutcome:
+        """Advance u_n -> u_{n+1} (into ``u``) with the forces at t_n; the committed state is untouched."""
+        s = self.state
+        t_old = t_new - dt
+        self.forms.set_time_step(dt)
+        self.forms.pressure.value = s.params.loading.pdot * t_old
+        s.u.x.array[:] = s.u_n.x.array
+        with self.timings("assemble residual"):
+            with self.b.localForm() as local:
+                local.set(0.0)
+            dolfinx.fem.petsc.assemble_vector(self.b, self._residual)
+            self.b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        if self.interface is not None:
+            with self.timings("contact residual"):
+                self.interface.add_residual(self.b, self.bcs)
+        self.b.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+        with self.b.localForm() as local:
+            R = local.array.copy()
+        self.residual_assemblies += 1
+        M, half_C = self.mass, 0.5 * dt * (self.c / self.rho) * self.mass
+        v_old = s.v_n.x.array
+        v_new = ((M - half_C) * v_old - dt * R) / (M + half_C)
+        v_new[self._bc_dofs] = 0.0
+        self._v_new = v_new
+        s.u.x.array[:] = s.u_n.x.array + dt * v_new
+        n = 2 * s.V.dofmap.index_map.size_local
+        comm = s.shell_mesh.comm
+        # work of the static forces over the step, R . du, and the drag's dissipation
+        self._static_work = comm.allreduce(float(R[:n] @ (dt * v_new[:n])), MPI.SUM)
+        v_mid = 0.5 * (v_old[:n] + v_new[:n])
+        self._dissipation = comm.allreduce(float(dt * (self.c / self.rho) * (M[:n] * v_mid**2).sum()), MPI.SUM)
+        finite = s.shell_mesh.comm.allreduce(bool(np.isfinite(s.u.x.array).all()), MPI.LAND)
+        if not finite:
+            return StepOutcome(False, "NAN_IN_SOLUTION", 0)
+        return StepOutcome(True, "EXPLICIT", 0, error=0.0)
+
+    def _cavity_volume(self) -> float:
+        return self.state.shell_mesh.comm.allreduce(fem.assemble_scalar(self._volume), MPI.SUM)
+
+    def reject(self) -> None:
+        self.state.u.x.array[:] = self.state.u_n.x.array
+
+    def stress_work_increment(self) -> float:
+        """Work of the stress and the springs over the step: R . du + p dV (before ``commit``)."""
+        volume = self._cavity_volume()
+        pressure_work = float(self.forms.pressure.value) * (volume - self._last_volume)
+        self._pending = (volume, pressure_work)
+        return self._static_work + pressure_work
+
+    def commit(self, dt: float) -> None:
+        """Accept u_{n+1}: half-step velocity, acceleration, stress, stiffening flags, energies."""
+        s = self.state
+        volume, pressure_work = self._pending
+        self._last_volume = volume
+        self.external_work += pressure_work
+        self.static_work += self._static_work
+        self.dissipated += self._dissipation
+        s.a_n.x.array[:] = (self._v_new - s.v_n.x.array) / dt
+        s.v_n.x.array[:] = self._v_new
+        for body, cells in self._cells.items():
+            self._tau_new.interpolate(self._stress_expressions[body], cells0=cells)
+        s.tau_n.x.array[:] = self._tau_new.x.array
+        npts = self.observables.npts
+        flags = s.stiff_n.x.array.reshape(-1, npts)
+        for body, cells in self._cells.items():
+            if len(cells):
+                flags[cells] = self.observables.stiffening_flags(body, cells)
+        s.u_n.x.array[:] = s.u.x.array
+        self._steps += 1
+        if self._steps % RESTIMATE_EVERY == 0:
+            self._dt_stable = self._estimate_stable_dt()
+        if self.interface is not None and self._steps % RESTIMATE_EVERY == 0:
+            self.interface.begin_step()
+
+    def kinetic_energy(self) -> float:
+        """1/2 v M v with the lumped mass (half-step velocity)."""
+        n = 2 * self.state.V.dofmap.index_map.size_local
+        v = self.state.v_n.x.array[:n]
+        return self.state.shell_mesh.comm.allreduce(float(0.5 * (self.mass[:n] * v * v).sum()), MPI.SUM)
+
+    def energies(self) -> dict:
+        kinetic = self.kinetic_energy()
+        scale = max(abs(self.external_work), 1e-300)
+        return {"kinetic_energy": kinetic, "external_work": self.external_work, "dissipated": self.dissipated,
+                "energy_error": (kinetic + self.dissipated + self.static_work) / scale}
