@@ -72,13 +72,15 @@ def _rot90(v):
     return np.stack([-v[..., 1], v[..., 0]], axis=-1)
 
 
+_SECOND_DERIVATIVE = np.array([4.0, -8.0, 4.0])
+
+
 def _lagrange(xi):
     """Quadratic Lagrange basis on the nodes 0, 1/2, 1 and its first and second derivatives, (..., 3) each."""
-    xi = np.asarray(xi, dtype=float)
-    L = np.stack([2 * (xi - 0.5) * (xi - 1), -4 * xi * (xi - 1), 2 * xi * (xi - 0.5)], axis=-1)
-    dL = np.stack([4 * xi - 3, 4 - 8 * xi, 4 * xi - 1], axis=-1)
-    d2L = np.broadcast_to(np.array([4.0, -8.0, 4.0]), L.shape)
-    return L, dL, d2L
+    xi = np.asarray(xi, dtype=float)[..., None]
+    L = np.concatenate([2 * (xi - 0.5) * (xi - 1), -4 * xi * (xi - 1), 2 * xi * (xi - 0.5)], axis=-1)
+    dL = np.concatenate([4 * xi - 3, 4 - 8 * xi, 4 * xi - 1], axis=-1)
+    return L, dL, _SECOND_DERIVATIVE
 
 
 class _Surface:
@@ -237,15 +239,18 @@ class PenaltyInterface:
         rows = np.arange(len(x_s))
         seg, xi_b, dist_b = cand[rows, best], xi[rows, best], dist[rows, best]
         Y = y[seg]
+        curv = np.einsum("j,pjc->pc", _SECOND_DERIVATIVE, Y)  # constant along a quadratic facet
         for _ in range(PROJECTION_ITERATIONS):
-            L, dL, d2L = _lagrange(xi_b)
+            L, dL, _ = _lagrange(xi_b)
             r = x_s - np.einsum("pj,pjc->pc", L, Y)
-            tau, curv = np.einsum("pj,pjc->pc", dL, Y), np.einsum("pj,pjc->pc", d2L, Y)
-            xi_b = xi_b - np.einsum("pc,pc->p", r, tau) / (np.einsum("pc,pc->p", r, curv) - np.einsum(
-                "pc,pc->p", tau, tau))
-        L, dL, d2L = _lagrange(xi_b)
+            tau = np.einsum("pj,pjc->pc", dL, Y)
+            step = np.einsum("pc,pc->p", r, tau) / (np.einsum("pc,pc->p", r, curv) - np.einsum("pc,pc->p", tau, tau))
+            xi_b = xi_b - step
+            if np.abs(step).max(initial=0.0) < 1e-14:
+                break
+        L, dL, _ = _lagrange(xi_b)
         x_m = np.einsum("pj,pjc->pc", L, Y)
-        tau, curv = np.einsum("pj,pjc->pc", dL, Y), np.einsum("pj,pjc->pc", d2L, Y)
+        tau = np.einsum("pj,pjc->pc", dL, Y)
         l2 = np.einsum("pc,pc->p", tau, tau)
         n = m.seg_sign[seg][:, None] * _rot90(tau) / np.sqrt(l2)[:, None]
         g = np.einsum("pi,pi->p", x_s - x_m, n)
@@ -255,7 +260,7 @@ class PenaltyInterface:
             beyond = (((best == 0) & (xi_b < 0) & (seg > 0))
                       | ((best == cand.shape[1] - 1) & (xi_b > 1) & (seg < S - 1)))
             self.pairing_escaped |= bool(np.any(active & beyond))
-        return {"points": idx, "seg": seg, "xi": xi_b, "g": g, "n": n, "tau": tau, "l2": l2, "u_nodes": u_nodes,
+        return {"points": idx, "seg": seg, "xi": xi_b, "g": g, "n": n, "tau": tau, "l2": l2, "curvature": curv,
                 "kappa": np.einsum("pc,pc->p", n, curv), "active": active, "dist": dist_b,
                 "phi": phi, "dphi": dphi, "d2phi": d2phi}
 
@@ -322,32 +327,42 @@ class PenaltyInterface:
             + (k * g * dphi)[:, None, None] * (outer(c, dxi) + outer(dxi, c)) \
             + (0.5 * k * g**2 * d2phi)[:, None, None] * outer(dxi, dxi)
         fading = np.flatnonzero(dphi != 0)
-        if len(fading):  # beyond the rim corner phi depends on xi: differentiate those few residuals numerically
-            K[fading] = self._numerical_stiffness(s, m, ev, weight, act[fading], nodes[fading])
+        if len(fading):  # beyond the rim corner phi depends on xi: add 1/2 k g^2 phi' d2xi
+            f = fading
+            K[f] += (0.5 * k[f] * g[f] ** 2 * dphi[f])[:, None, None] * self._xi_hessian(
+                N[f], M[f], dM[f], np.einsum("j,ajb->ab", _SECOND_DERIVATIVE, m.seg_basis[seg[f]]),
+                n[f], tau[f], ev["curvature"][act][f], g[f], mm[f], dxi[f])
         if not self.coupling:  # drop the blocks that couple the two bodies (for comparison only)
             K[:, :6, 6:] = 0.0
             K[:, 6:, :6] = 0.0
         return nodes, residual, K
 
-    def _numerical_stiffness(self, s: _Surface, m: _Surface, ev: dict, weight: float, act: np.ndarray,
-                             nodes: np.ndarray, h: float = 1e-7) -> np.ndarray:
-        """Central-difference Jacobian of the residuals of the points ``act`` (same facets), (A, 12, 12)."""
-        u0, escaped = ev["u_nodes"], self.pairing_escaped
-        K = np.zeros((len(act), 12, 12))
-        for a, (point, seg) in enumerate(zip(ev["points"][act], ev["seg"][act])):
-            rows = np.searchsorted(self.nodes, nodes[a])
-            for j in range(6):
-                for comp in range(2):
-                    pair = []
-                    for sign in (1.0, -1.0):
-                        u = u0.copy()
-                        u[rows[j], comp] += sign * h
-                        e = self._evaluate(s, m, u, np.array([point]), np.array([[seg]]))
-                        e["active"] = np.ones(1, dtype=bool)
-                        pair.append(self._point_terms(s, m, e, weight, want_matrix=False)[1][0])
-                    K[a, :, 2 * j + comp] = (pair[0] - pair[1]) / (2 * h)
-        self.pairing_escaped = escaped
-        return 0.5 * (K + K.transpose(0, 2, 1))
+    @staticmethod
+    def _xi_hessian(N, M, dM, d2M, n, tau, curvature, g, mm, dxi):
+        """Second derivative of the projection xi w.r.t. the 12 dofs, (A, 12, 12).
+
+        From f(xi, q) = (x_s - x_m(xi)) . x_m'(xi) = 0, with D = dx_s - dx_m, T = dx_m',
+        T2 = dx_m'' (per dof, 2-vectors), f_xi = -m, f_xixi = -3 tau . x_m'':
+            d2xi = (f_qq + f_qxi dxi^T + dxi f_qxi^T + f_xixi dxi dxi^T) / m,
+            f_qq = D T^T + T D^T,  f_qxi = D . x_m'' - 2 T . tau + g T2 . n.
+        """
+        A = len(N)
+        eye = np.eye(2)
+
+        def per_dof(slave_w, master_w):  # (A, 6) node weights -> (A, 12, 2) dof vectors
+            w = np.concatenate([slave_w, master_w], axis=1)
+            return (w[:, :, None, None] * eye[None, None]).reshape(A, 12, 2)
+
+        zero = np.zeros_like(N)
+        D, T, T2 = per_dof(N, -M), per_dof(zero, dM), per_dof(zero, d2M)
+        f_qq = np.einsum("aic,ajc->aij", D, T)
+        f_qq = f_qq + f_qq.transpose(0, 2, 1)
+        f_qxi = (np.einsum("aic,ac->ai", D, curvature) - 2 * np.einsum("aic,ac->ai", T, tau)
+                 + g[:, None] * np.einsum("aic,ac->ai", T2, n))
+        f_xixi = -3 * np.einsum("ac,ac->a", tau, curvature)
+        outer = np.einsum("ai,aj->aij", f_qxi, dxi)
+        return (f_qq + outer + outer.transpose(0, 2, 1)
+                + f_xixi[:, None, None] * np.einsum("ai,aj->aij", dxi, dxi)) / mm[:, None, None]
 
     def _pass_terms(self, want_matrix: bool):
         u_nodes = self._interface_displacements()
@@ -376,15 +391,16 @@ class PenaltyInterface:
     def _dof_masks(self, nodes: np.ndarray, bcs):
         dofs = (2 * nodes[:, :, None] + np.arange(2)).reshape(len(nodes), 2 * nodes.shape[1])
         owned = (dofs >= 2 * self.n0) & (dofs < 2 * (self.n0 + self.n_owned))
-        free = ~np.isin(dofs, self._constrained(bcs))
+        free = self._free_dofs(bcs)[dofs]
         return dofs, owned, free
 
-    def _constrained(self, bcs) -> np.ndarray:
-        """Global (unrolled) indices of all Dirichlet dofs, on every rank."""
+    def _free_dofs(self, bcs) -> np.ndarray:
+        """Mask over all global (unrolled) dofs: False at Dirichlet dofs (the same on every rank)."""
         if self._bc_dofs is None:
             local = np.concatenate([bc.dof_indices()[0][: bc.dof_indices()[1]] for bc in bcs])
             glob = 2 * self.imap.local_to_global((local // 2).astype(np.int32)) + local % 2
-            self._bc_dofs = np.unique(np.concatenate(self.comm.allgather(glob)))
+            self._bc_dofs = np.ones(2 * self.imap.size_global, dtype=bool)
+            self._bc_dofs[np.concatenate(self.comm.allgather(glob))] = False
         return self._bc_dofs
 
     def add_residual(self, b: PETSc.Vec, bcs) -> None:

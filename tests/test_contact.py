@@ -47,28 +47,25 @@ def test_stiff_penalty_approaches_bonded_hencky_integral(tmp_path):
     assert penetration[300.0] < penetration[30.0] / 8  # overlap ~ 1/(K/delta_n)
 
 
-def sliding_step(tmp_path, coupling: bool):
-    """One step of case 1 (coarse) while the blastocyst slides along the zona and bulges through the opening."""
-    params = P.load("case1", ["mesh.n_meridian=24", "mesh.n_thickness=2", "run.t_end=12",
-                              f"contact.coupling={str(coupling).lower()}", "numerics.max_newton_iterations=40"])
-    sim = Simulation(params)
-    history = run(params, shared_dir(tmp_path) / str(coupling), progress=False, sim=sim).history
-    t, dt = history[-1]["time"], history[-1]["dt"]
-    before = sim.interface.observables()
-    sim.scheme.snes.setTolerances(rtol=1e-14, atol=1e-12, stol=0.0, max_it=40)
-    outcome = sim.scheme.solve_step(t + dt, dt)
-    assert outcome.converged, outcome.reason
-    return outcome, before
-
-
 def test_newton_stays_quadratic_while_sliding_and_coupling_matters(tmp_path):
-    full, before = sliding_step(tmp_path, coupling=True)
-    assert 0.0 < before["contact_fraction"] < 1.0  # part of the blastocyst is in the opening
+    """One step of case 1 (coarse) while the blastocyst slides along the zona and bulges through the opening,
+    from the same state with and without the Jacobian blocks that couple the shells."""
+    params = P.load("case1", ["mesh.n_meridian=24", "mesh.n_thickness=2", "run.t_end=12"])
+    sim = Simulation(params)
+    history = run(params, shared_dir(tmp_path), progress=False, sim=sim).history
+    t, dt = history[-1]["time"], history[-1]["dt"]
+    assert 0.0 < sim.interface.observables()["contact_fraction"] < 1.0  # part of the blastocyst is in the opening
+    start = sim.state.snapshot()
+    sim.scheme.snes.setTolerances(rtol=1e-14, atol=1e-12, stol=0.0, max_it=40)
+    full = sim.scheme.solve_step(t + dt, dt)
+    assert full.converged
     r = [x for x in full.residuals if x > 1e-13]
     orders = [np.log(r[k + 1] / r[k]) / np.log(r[k] / r[k - 1]) for k in range(1, len(r) - 1)]
     assert max(orders[-2:]) > 1.8, (r, orders)
-    uncoupled, _ = sliding_step(tmp_path, coupling=False)
-    assert uncoupled.newton_iterations > full.newton_iterations
+    sim.state.restore(start)
+    sim.interface.coupling = False
+    uncoupled = sim.scheme.solve_step(t + dt, dt)
+    assert uncoupled.newton_iterations > full.newton_iterations + 2, (full.residuals, uncoupled.residuals)
 
 
 @pytest.mark.mpi
