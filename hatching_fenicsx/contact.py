@@ -136,6 +136,9 @@ class PenaltyInterface:
         owned = self.nodes[(self.nodes >= self.n0) & (self.nodes < self.n0 + self.n_owned)]
         self._owned_local = (owned - self.n0).astype(np.int32)
         self._gather_order = np.searchsorted(self.nodes, np.concatenate(self.comm.allgather(owned)))
+        for surface in self.surfaces.values():  # rows of the gathered displacements
+            surface.point_rows = np.searchsorted(self.nodes, surface.point_nodes)
+            surface.seg_rows = np.searchsorted(self.nodes, surface.seg_nodes)
         self.candidates: dict = {}
         self.pairing_escaped = False
         self._bc_dofs = None
@@ -224,10 +227,9 @@ class PenaltyInterface:
         closest facet is chosen on the chords, then xi is found on the facet curve
         by Newton's method on (x_s - x_m(xi)) . x_m'(xi) = 0.
         """
-        node_u = lambda nodes: u_nodes[np.searchsorted(self.nodes, nodes)]  # noqa: E731
         idx = np.arange(len(s.points_X)) if points is None else points
-        x_s = s.points_X[idx] + np.einsum("pa,pac->pc", s.point_basis[idx], node_u(s.point_nodes[idx]))
-        y = m.seg_X + np.einsum("sjb,sbc->sjc", m.seg_basis, node_u(m.seg_nodes))  # (S, 3, 2) current
+        x_s = s.points_X[idx] + np.einsum("pa,pac->pc", s.point_basis[idx], u_nodes[s.point_rows[idx]])
+        y = m.seg_X + np.einsum("sjb,sbc->sjc", m.seg_basis, u_nodes[m.seg_rows])  # (S, 3, 2) current
         S = len(m.seg_nodes)
         cand = np.broadcast_to(np.arange(S), (len(x_s), S)) if candidates is None else candidates
         x1, x2 = y[cand, 0], y[cand, 2]  # chords (P, C, 2)

@@ -203,7 +203,7 @@ class ExplicitScheme:
         npts = self.observables.npts
         flags = s.stiff_n.x.array.reshape(-1, npts)
         for body, cells in self._cells.items():
-            if len(cells):
+            if len(cells) and math.isfinite(getattr(s.params, body).eps_s):
                 flags[cells] = self.observables.stiffening_flags(body, cells)
         s.u_n.x.array[:] = s.u.x.array
         self._steps += 1

@@ -23,6 +23,7 @@ evaluate trial states); ``commit`` runs after a step is accepted.
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass, field
 
 import dolfinx.fem as fem
@@ -219,7 +220,7 @@ class ImplicitScheme:
         npts = self.observables.npts
         flags = s.stiff_n.x.array.reshape(-1, npts)
         for body, cells in self._cells.items():
-            if len(cells):
+            if len(cells) and math.isfinite(getattr(s.params, body).eps_s):
                 flags[cells] = self.observables.stiffening_flags(body, cells)
         u_n[:] = u
         if self.interface is not None:
