@@ -85,7 +85,7 @@ def cmd_run(args) -> int:
     comm = MPI.COMM_WORLD
     out = _out_dir(args, params) if comm.rank == 0 else None
     out = comm.bcast(out, root=0)
-    result = run(params, out, comm, scheme=args.scheme)
+    result = run(params, out, comm, scheme=args.scheme, snapshots=tuple(args.snapshots))
     if comm.rank == 0:
         final = result.summary["final"]
         print(f"{params.name} [{args.scheme}]: {result.termination} ({result.status}) after "
@@ -127,6 +127,24 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def cmd_plot(args) -> int:
+    from .pictures import pv_picture
+    from .runner import history_curve, read_history
+
+    curves = []
+    for folder in args.runs:
+        if not (folder / "history.csv").is_file():
+            raise P.ParameterError(f"{folder} has no history.csv: not a run folder")
+        h = read_history(folder / "history.csv")
+        summary = json.loads((folder / "summary.json").read_text()) if (folder / "summary.json").is_file() else {}
+        rows = [{"pressure": p, "volume_ratio": v} for p, v in zip(h["pressure"], h["volume_ratio"])]
+        label = f"{summary.get('case', folder.name)} [{summary.get('scheme', '?')}]"
+        curves.append(history_curve(rows, label, summary.get("events", [])))
+    pv_picture(curves, args.out, "p-V of " + ", ".join(c["label"] for c in curves))
+    print(f"wrote {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hatching", description="Mechanics of blastocyst hatching (FEniCSx)")
     parser.add_argument("-v", "--verbose", action="store_true", help="log at debug level")
@@ -142,7 +160,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--until-time", type=float, default=None, metavar="T", help="stop at time T [t_i]")
     run.add_argument("--until-pressure", type=float, default=None, metavar="P", help="stop at p = P [E_i^a]")
     run.add_argument("--until-volume", type=float, default=None, metavar="X", help="stop at V/V0 = X")
+    run.add_argument("--snapshots", type=float, nargs="+", default=[], metavar="X",
+                     help="draw snapshot_XXX.png when V/V0 first reaches each X (e.g. --snapshots 1.5 3 10)")
     run.set_defaults(func=cmd_run)
+    plot = sub.add_parser("plot", help="overlay the p-V curves of run folders into pv.png")
+    plot.add_argument("runs", nargs="+", type=Path, help="run folders (with history.csv and summary.json)")
+    plot.add_argument("--out", type=Path, default=Path("pv.png"), help="picture to write (default pv.png)")
+    plot.set_defaults(func=cmd_plot)
     cmp = sub.add_parser("compare", help="run the implicit and the explicit scheme, write compare.json/png")
     _add_model_arguments(cmp)
     cmp.add_argument("--until-volume", type=float, default=None, metavar="X", help="stop both at V/V0 = X")

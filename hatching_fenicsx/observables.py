@@ -52,6 +52,10 @@ class Observables:
         self.npts = points.shape[0]
         self.reference_points = {b: self._points_X.eval(msh, c).reshape(-1, self.npts, 2)
                                  for b, c in self.owned_cells.items()}
+        self._points_x = fem.Expression(ufl.SpatialCoordinate(msh) + state.u, points)
+        self._volume_weights = fem.Expression(kin.weight(msh) * abs(ufl.JacobianDeterminant(msh)), points)
+        self.point_volumes = {b: self._volume_weights.eval(msh, c).reshape(-1, self.npts)
+                              for b, c in self.owned_cells.items()}  # 2 pi R |J|: weights up to the rule's
 
     def _sum(self, form) -> float:
         return self.comm.allreduce(fem.assemble_scalar(form), MPI.SUM)
@@ -75,6 +79,33 @@ class Observables:
         b = self._left_cauchy_green.eval(msh, cells).reshape(-1, self.npts, 4)
         eps = 0.5 * np.log(np.maximum(in_plane_principal(b), 1e-300)).max(axis=-1)
         return (eps > getattr(self.state.params, body).eps_s).astype(float)
+
+    def current_points(self, body: str) -> np.ndarray:
+        """(owned cells, points, 2) current positions of the stress points of ``u``."""
+        msh = self.state.shell_mesh.mesh
+        return self._points_x.eval(msh, self.owned_cells[body]).reshape(-1, self.npts, 2)
+
+    def escaped_fraction(self) -> float:
+        """Fraction of the blastocyst's material volume outside the zona's current outer sphere.
+
+        The sphere is centred on the axis at the zona's mean current z (its rigid
+        drift) with radius R_o times the zona's mean radial stretch (current over
+        reference distance from that centre, volume-weighted).  Material can only
+        get there through the opening, so this is the part that has hatched.
+        """
+        if "zona" not in self.owned_cells:
+            return float("nan")
+        comm = self.comm
+        xz, wz = self.current_points("zona"), self.point_volumes["zona"]
+        Xz = self.reference_points["zona"]
+        total_w = comm.allreduce(float(wz.sum()), MPI.SUM)
+        z_c = comm.allreduce(float((wz * (xz[..., 1] - Xz[..., 1])).sum()), MPI.SUM) / total_w
+        stretch = comm.allreduce(float((wz * np.hypot(xz[..., 0], xz[..., 1] - z_c)
+                                        / np.hypot(Xz[..., 0], Xz[..., 1])).sum()), MPI.SUM) / total_w
+        radius = self.state.params.geometry.R_o * stretch
+        xb, wb = self.current_points("blastocyst"), self.point_volumes["blastocyst"]
+        outside = np.hypot(xb[..., 0], xb[..., 1] - z_c) > radius
+        return comm.allreduce(float(wb[outside].sum()), MPI.SUM) / comm.allreduce(float(wb.sum()), MPI.SUM)
 
     def extremes(self, body: str) -> BodyExtremes:
         """Stress and strain extremes of a body in the committed state (after ``commit``: u == u_n)."""

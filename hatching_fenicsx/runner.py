@@ -23,10 +23,12 @@ from mpi4py import MPI
 from . import mesh as M
 from . import parameters as P
 from .forms import VirtualWork
+from .events import detect
 from .explicit import ExplicitScheme
 from .implicit import ImplicitScheme
 from .observables import Observables
 from .output import Recorder
+from .pictures import pv_picture
 from .progress import Progress
 from .state import MechanicsState
 from .stepping import StepController
@@ -82,6 +84,8 @@ class Simulation:
         row["tau1_ratio"] = {b: e.tau1_ratio for b, e in extremes.items()}
         if self.interface is not None:
             row.update(self.interface.observables())
+            row["escaped_fraction"] = ob.escaped_fraction()
+        row["stiffened_fraction"] = extremes["blastocyst"].stiffened_fraction
         if hasattr(self.scheme, "energies"):
             row.update(self.scheme.energies())
         return row
@@ -106,11 +110,13 @@ def _stop_reason(params: P.Parameters, t: float, row: dict | None, step: int) ->
 
 
 def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, scheme: str = "implicit",
-        progress: bool | None = None, sim: Simulation | None = None, on_step=None) -> RunResult:
+        progress: bool | None = None, sim: Simulation | None = None, on_step=None,
+        snapshots: tuple[float, ...] = ()) -> RunResult:
     """Run to a stopping criterion, writing the results contract into ``out_dir``.
 
     ``sim``: a fresh :class:`Simulation` of ``params`` to use (it is left in the final state);
-    ``on_step(sim, row)``: called after every accepted step.
+    ``on_step(sim, row)``: called after every accepted step; ``snapshots``: V/V0 values at which
+    to draw snapshot_XXX.png and write the fields (the first recorded step at or beyond each).
     """
     wall_start = time.perf_counter()
     sim = sim if sim is not None else Simulation(params, comm, scheme)
@@ -129,6 +135,12 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, sc
     row = sim.observe(0, 0.0, 0.0, 0, 0)
     recorder.append(row)
     recorder.write_fields(0.0)
+    pending_snapshots = sorted(snapshots)
+    renderer = None
+    if pending_snapshots:
+        from .snapshots import SnapshotRenderer
+
+        renderer = SnapshotRenderer(sim, out_dir)
     status, termination = "finished", None
     while (termination := _stop_reason(params, t, row if step else None, step)) is None:
         output_times = [next_output] if r.output_interval > 0 else []
@@ -159,6 +171,12 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, sc
         display.update(row)
         if on_step is not None:
             on_step(sim, row)
+        if pending_snapshots and row["volume_ratio"] >= pending_snapshots[0]:
+            while pending_snapshots and row["volume_ratio"] >= pending_snapshots[0]:
+                pending_snapshots.pop(0)
+            renderer.render(row)
+            if r.output_interval > 0:
+                recorder.write_fields(t)
         if r.output_interval == 0 or t >= next_output * (1 - 1e-9):
             recorder.write_fields(t)
             while r.output_interval > 0 and next_output <= t * (1 + 1e-9):
@@ -168,7 +186,11 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, sc
         recorder.write_fields(t)
     summary = _summary(sim, params, scheme, status, termination, recorder.rows, controller,
                        time.perf_counter() - wall_start)
+    summary["events"] = detect(recorder.rows)
     recorder.finish(summary)
+    if comm.rank == 0:
+        pv_picture([history_curve(recorder.rows, f"{params.name} [{scheme}]", summary["events"])],
+                   Path(out_dir) / "pv.png", f"{params.name} [{scheme}]: {termination}")
     log.info("%s [%s]: %s after %d steps (%d rejected), t = %.4g, p = %.5g, V/V0 = %.4f, %.1f s",
              params.name, scheme, termination, step, controller.rejected, t, params.loading.pdot * t,
              recorder.rows[-1]["volume_ratio"], summary["wall_seconds"])
@@ -197,6 +219,12 @@ def _summary(sim: Simulation, params, scheme, status, termination, rows, control
         "final": {"time": last["time"], "hours": last["hours"], "pressure": last["pressure"],
                   "volume_ratio": last["volume_ratio"], "tau1_max": last["tau1_max"]},
     }
+
+
+def history_curve(rows: list[dict], label: str, events: list[dict]) -> dict:
+    """A run's p-V curve and events in the form ``pictures.pv_picture`` takes."""
+    return {"label": label, "pressure": [r["pressure"] for r in rows],
+            "volume_ratio": [r["volume_ratio"] for r in rows], "events": events}
 
 
 def read_history(path: Path) -> dict[str, np.ndarray]:

@@ -1,0 +1,59 @@
+"""Hatching events detected from a run's history (written to summary.json ``events``).
+
+* ``bulging_onset``: the escaped fraction (see ``Observables.escaped_fraction``) first exceeds 1 %
+* ``separation_onset``: the contact fraction first falls below 95 % of its maximum so far
+* ``limit_point``: the p-V curve's slope dp/d(V/V0) first falls below 1 % of its initial value
+  (under the rising pressure this is where the volume runs away: the "pressure maximum")
+* ``stiffening_onset``: the first stress point of the blastocyst beyond eps_s
+* ``escape_complete``: no contact left and an escaped fraction of at least 90 %
+* ``termination``: the last accepted step
+"""
+
+from __future__ import annotations
+
+import math
+
+BULGING_FRACTION = 0.01
+SEPARATION_DROP = 0.95
+LIMIT_SLOPE = 0.01
+ESCAPED_FRACTION = 0.9
+
+
+def _event(name: str, row: dict) -> dict:
+    return {"name": name, **{k: row[k] for k in ("step", "time", "hours", "pressure", "volume_ratio")}}
+
+
+def _finite(row: dict, key: str) -> bool:
+    value = row.get(key)
+    return value is not None and not (isinstance(value, float) and math.isnan(value))
+
+
+def detect(history: list[dict]) -> list[dict]:
+    events, found = [], set()
+
+    def mark(name: str, row: dict) -> None:
+        if name not in found:
+            found.add(name)
+            events.append(_event(name, row))
+
+    best_contact, slope0 = 0.0, None
+    for prev, row in zip(history, history[1:]):
+        if _finite(row, "escaped_fraction") and row["escaped_fraction"] > BULGING_FRACTION:
+            mark("bulging_onset", row)
+        if _finite(row, "contact_fraction"):
+            best_contact = max(best_contact, prev["contact_fraction"])
+            if best_contact > 0 and row["contact_fraction"] < SEPARATION_DROP * best_contact:
+                mark("separation_onset", row)
+            if row["contact_fraction"] == 0 and row.get("escaped_fraction", 0) >= ESCAPED_FRACTION:
+                mark("escape_complete", row)
+        dV = row["volume_ratio"] - prev["volume_ratio"]
+        if dV > 0:
+            slope = (row["pressure"] - prev["pressure"]) / dV
+            slope0 = slope if slope0 is None else slope0
+            if slope < LIMIT_SLOPE * slope0:
+                mark("limit_point", row)
+        if row.get("stiffened_fraction", 0) > 0:
+            mark("stiffening_onset", row)
+    if history:
+        events.append(_event("termination", history[-1]))
+    return sorted(events, key=lambda e: e["step"])
