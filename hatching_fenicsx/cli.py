@@ -1,7 +1,8 @@
 """The ``hatching`` command line: ``presets``, ``mesh``, ``run``.
 
 Exit status: 0 success or a physical stop, 2 bad input (one-line message, no
-traceback, nothing computed), 3 a numerical failure of the solve.
+traceback, nothing computed), 3 a numerical failure of the solve, 4 interrupted
+by SIGINT/SIGTERM (a checkpoint is written: ``hatching run --resume DIR``).
 """
 
 from __future__ import annotations
@@ -16,12 +17,13 @@ from . import parameters as P
 
 EXIT_BAD_INPUT = 2
 EXIT_NUMERICAL_FAILURE = 3
+EXIT_INTERRUPTED = 4
 
 log = logging.getLogger("hatching_fenicsx")
 
 
 def _add_model_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("model", help="preset name (see 'hatching presets') or a TOML file")
+    parser.add_argument("model", nargs="?", default=None, help="preset name (see 'hatching presets') or a TOML file")
     parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                         help="override a parameter, e.g. --set geometry.theta0=30 (repeatable)")
     parser.add_argument("--refine", type=int, default=None, help="multiply both element counts by N")
@@ -29,6 +31,8 @@ def _add_model_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _parameters(args) -> P.Parameters:
+    if args.model is None:
+        raise P.ParameterError(f"{args.command}: give a preset (see 'hatching presets') or a TOML file")
     overrides = list(args.set)
     if args.refine is not None:
         overrides.append(f"mesh.refine={args.refine}")
@@ -75,17 +79,43 @@ def cmd_mesh(args) -> int:
     return 0
 
 
+def _resume_parameters(args) -> tuple[P.Parameters, str]:
+    """The stored parameters of a run folder with the (safe) overrides, and the scheme it ran."""
+    from . import checkpoint
+
+    state = checkpoint.folder(args.resume) / "state.json"
+    if not state.is_file():
+        raise P.ParameterError(f"--resume {args.resume}: no checkpoint there ({state} is missing)")
+    if args.model is not None:
+        raise P.ParameterError(f"--resume {args.resume}: give no model ({args.model!r}); the run's config.toml is used")
+    config = str(args.resume / "config.toml")
+    stored = P.load(config)
+    args.model = config
+    params = _parameters(args)
+    checkpoint.check_resumable(stored, params)
+    return params, json.loads(state.read_text())["scheme_name"]
+
+
 def cmd_run(args) -> int:
     args.set = [*args.set, *_until_overrides(args)]
-    params = _parameters(args)
+    if args.resume is not None:
+        params, scheme = _resume_parameters(args)
+    else:
+        if args.model is None:
+            raise P.ParameterError("run: give a preset or TOML file, or --resume DIR")
+        params, scheme = _parameters(args), args.scheme
     from mpi4py import MPI
 
     from .runner import run
 
     comm = MPI.COMM_WORLD
-    out = _out_dir(args, params) if comm.rank == 0 else None
-    out = comm.bcast(out, root=0)
-    result = run(params, out, comm, scheme=args.scheme, snapshots=tuple(args.snapshots))
+    if args.resume is not None:
+        out = args.resume
+    else:
+        out = _out_dir(args, params) if comm.rank == 0 else None
+        out = comm.bcast(out, root=0)
+    args.scheme = scheme
+    result = run(params, out, comm, scheme=scheme, snapshots=tuple(args.snapshots), resume=args.resume is not None)
     if comm.rank == 0:
         final = result.summary["final"]
         print(f"{params.name} [{args.scheme}]: {result.termination} ({result.status}) after "
@@ -93,7 +123,7 @@ def cmd_run(args) -> int:
               f"{result.summary['newton_iterations']} Newton iterations, {result.summary['wall_seconds']:.1f} s")
         print(f"final: t = {final['time']:.4g} t_i ({final['hours']:.2f} h), p = {final['pressure']:.5g} E_i^a, "
               f"V/V0 = {final['volume_ratio']:.4f}; results in {out}")
-    return 0 if result.status == "finished" else EXIT_NUMERICAL_FAILURE
+    return {"finished": 0, "interrupted": EXIT_INTERRUPTED}.get(result.status, EXIT_NUMERICAL_FAILURE)
 
 
 def _until_overrides(args) -> list[str]:
@@ -155,6 +185,8 @@ def build_parser() -> argparse.ArgumentParser:
     mesh.set_defaults(func=cmd_mesh)
     run = sub.add_parser("run", help="run a case, write history.csv, summary.json, config.toml, fields.bp")
     _add_model_arguments(run)
+    run.add_argument("--resume", type=Path, default=None, metavar="DIR",
+                     help="continue the run in DIR from its last checkpoint (only run.* end criteria may change)")
     run.add_argument("--scheme", default="implicit", choices=["implicit", "explicit"],
                      help="implicit (Newton, adaptive steps) or explicit (central differences, the publication's)")
     run.add_argument("--until-time", type=float, default=None, metavar="T", help="stop at time T [t_i]")

@@ -134,6 +134,18 @@ class ExplicitScheme:
         return SAFETY * 2.0 / math.sqrt(omega2)
 
     # ------------------------------------------------------------- step
+    _CHECKPOINTED = ("residual_assemblies", "external_work", "dissipated", "static_work", "_last_volume",
+                     "_dt_stable", "_steps")
+
+    def checkpoint_state(self) -> dict:
+        return {name: getattr(self, name) for name in self._CHECKPOINTED}
+
+    def restore_state(self, state: dict) -> None:
+        for name in self._CHECKPOINTED:
+            setattr(self, name, state[name])
+        if self.interface is not None:
+            self.interface.begin_step()
+
     def limit_dt(self, dt: float) -> float:
         """The step actually taken: never above the stable step."""
         return min(dt, self._dt_stable)

@@ -173,6 +173,12 @@ class ImplicitScheme:
         error = self._deformation_error() / p.numerics.error_tolerance
         return StepOutcome(True, SNES_REASONS.get(reason, str(reason)), its, error, residuals)
 
+    def checkpoint_state(self) -> dict:
+        return {"newton_iterations": self.newton_iterations, "residual_assemblies": self.residual_assemblies}
+
+    def restore_state(self, state: dict) -> None:
+        self.newton_iterations, self.residual_assemblies = state["newton_iterations"], state["residual_assemblies"]
+
     def limit_dt(self, dt: float) -> float:
         """Any step is stable: the controller's proposal is taken as it is."""
         return dt

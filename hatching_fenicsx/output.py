@@ -41,6 +41,14 @@ def write_atomic(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+def _read_rows(path: Path, count: int) -> list[dict]:
+    """The first ``count`` rows of a history.csv as dicts of numbers (empty cells: NaN)."""
+    with open(path) as f:
+        rows = list(csv.DictReader(f))[:count]
+    return [{k: (int(v) if k in ("step", "newton_its", "rejected") else float(v)) if v != "" else math.nan
+             for k, v in r.items()} for r in rows]
+
+
 def _cell(value) -> str:
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return ""
@@ -50,20 +58,28 @@ def _cell(value) -> str:
 
 
 class Recorder:
-    def __init__(self, out_dir: Path, params: P.Parameters, state: MechanicsState):
+    def __init__(self, out_dir: Path, params: P.Parameters, state: MechanicsState,
+                 resume_rows: int | None = None, first_step: int = 0):
+        """``resume_rows``: continue a run whose checkpoint had that many history rows (later rows are dropped);
+        its fields then go to fields_from_step<first_step>.bp."""
         self.out_dir = Path(out_dir)
         self.comm = state.shell_mesh.comm
         self.root = self.comm.rank == 0
         self.state = state
+        self.rows: list[dict] = []
+        if resume_rows is not None:
+            self.rows = self.comm.bcast(_read_rows(self.out_dir / "history.csv", resume_rows) if self.root else None)
         if self.root:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             write_atomic(self.out_dir / "config.toml", P.to_toml(params))
             self._history_file = open(self.out_dir / "history.csv", "w", newline="")
             self._history = csv.writer(self._history_file)
             self._history.writerow(HISTORY_COLUMNS)
+            for row in self.rows:
+                self._history.writerow([_cell(row.get(k)) for k in HISTORY_COLUMNS])
             self._history_file.flush()
-        self.rows: list[dict] = []
-        self._fields = _FieldOutput(state, self.out_dir / "fields.bp")
+        name = "fields.bp" if resume_rows is None else f"fields_from_step{first_step}.bp"
+        self._fields = _FieldOutput(state, self.out_dir / name)
 
     def append(self, row: dict) -> None:
         self.rows.append(row)

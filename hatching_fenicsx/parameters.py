@@ -130,9 +130,11 @@ class Run:
     t_end: float = math.inf  #: stop at this time [t_i]
     p_end: float = math.inf  #: stop at this pressure [E_i^a]
     volume_end: float = math.inf  #: stop at this V/V0
-    max_steps: int = 100000  #: stop after this many accepted steps
+    max_steps: int = 100_000_000  #: stop after this many accepted steps (a safety net)
     output_interval: float = 0.0  #: time between field outputs [t_i] (0: every recorded step)
     history_interval: float = 0.0  #: time between history rows [t_i] (0: every implicit step, 0.05 explicit)
+    checkpoint_steps: int = 100  #: write a checkpoint every this many accepted steps
+    checkpoint_minutes: float = 10.0  #: ... and at least this often [wall-clock minutes]
 
 
 @dataclass(frozen=True)
@@ -364,8 +366,10 @@ def validate(p: Parameters) -> None:
     _check("mesh.n_meridian_zona", m.n_meridian_zona, m.n_meridian_zona == 0 or m.n_meridian_zona >= 4,
            "0 (same as n_meridian) or a whole number >= 4")
     cells = 2 * m.n_thickness * m.n_meridian * m.refine ** 2
-    _check("mesh.refine", m.refine, cells <= 2_000_000,
-           f"at most 2e6 cells in all (this would be {cells:.3g} cells; lower refine or the counts)")
+    need, have = cells * BYTES_PER_CELL, 0.5 * _physical_memory()
+    _check("mesh.refine", m.refine, need <= have,
+           f"a mesh that fits in memory: {cells:.3g} cells would need about {need / 1e9:.3g} GB "
+           f"(estimate {BYTES_PER_CELL / 1e3:.0f} kB per cell), half this machine's memory is {have / 1e9:.3g} GB")
     n_open = opening_elements(p)
     if g.with_zona:
         _check("geometry.theta0", g.theta0, n_open < zona_meridian_elements(p),
@@ -375,6 +379,8 @@ def validate(p: Parameters) -> None:
         v = getattr(r, key)
         _check(f"run.{key}", v, not math.isnan(v) and v > 0, "> 0 (inf: no limit)")
     _check("run.max_steps", r.max_steps, r.max_steps >= 1, "a whole number >= 1")
+    _check("run.checkpoint_steps", r.checkpoint_steps, r.checkpoint_steps >= 1, "a whole number >= 1")
+    _check("run.checkpoint_minutes", r.checkpoint_minutes, r.checkpoint_minutes > 0, "> 0")
     _check("run.history_interval", r.history_interval, _finite(r.history_interval) and r.history_interval >= 0,
            "a finite number >= 0")
     _check("run.output_interval", r.output_interval, _finite(r.output_interval) and r.output_interval >= 0,
@@ -386,6 +392,19 @@ def validate(p: Parameters) -> None:
 
 def zona_meridian_elements(p: Parameters) -> int:
     return (p.mesh.n_meridian_zona or p.mesh.n_meridian) * p.mesh.refine
+
+
+#: rough memory of one cell in a run: Jacobian, MUMPS factors, quadrature fields, forms [bytes]
+BYTES_PER_CELL = 60e3
+
+
+def _physical_memory() -> float:
+    import os
+
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return 8e9
 
 
 def opening_elements(p: Parameters) -> int:

@@ -7,19 +7,24 @@ physical stops (``status`` "finished") or numerical failures ("failed"):
   "step limit reached", "tau1 limit in <body>" (tau_1 above ``tau1_limit`` x the
   shell's current E, where the publication's calculations failed)
 * failed: "time step below dt_min (<last reason>)"
+* interrupted: "interrupted" (SIGINT or SIGTERM; a checkpoint is written, ``--resume`` continues)
 """
 
 from __future__ import annotations
 
 import logging
 import math
+import signal
+import threading
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
+from dataclasses import field as dataclass_field
 from pathlib import Path
 
 import numpy as np
 from mpi4py import MPI
 
+from . import checkpoint
 from . import mesh as M
 from . import parameters as P
 from .forms import VirtualWork
@@ -109,91 +114,164 @@ def _stop_reason(params: P.Parameters, t: float, row: dict | None, step: int) ->
     return None
 
 
+@dataclass
+class LoopState:
+    """The time loop's own state (checkpointed with the fields)."""
+
+    t: float = 0.0
+    step: int = 0
+    rejected_here: int = 0
+    last_row_time: float = 0.0
+    next_output: float = 0.0
+    pending_snapshots: list = dataclass_field(default_factory=list)
+    stress_work: float = 0.0
+    wall_before: float = 0.0  #: wall seconds of the run's earlier sessions (before a resume)
+
+
+class _Interruption:
+    """SIGINT/SIGTERM set a flag; the loop stops after the current step (all ranks together)."""
+
+    def __init__(self, comm):
+        self.comm, self.flag, self._previous = comm, False, {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum, frame):
+        self.flag = True
+
+    def requested(self) -> bool:
+        return self.comm.allreduce(self.flag, MPI.LOR)
+
+    def __exit__(self, *exc):
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
 def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, scheme: str = "implicit",
         progress: bool | None = None, sim: Simulation | None = None, on_step=None,
-        snapshots: tuple[float, ...] = ()) -> RunResult:
+        snapshots: tuple[float, ...] = (), resume: bool = False) -> RunResult:
     """Run to a stopping criterion, writing the results contract into ``out_dir``.
 
     ``sim``: a fresh :class:`Simulation` of ``params`` to use (it is left in the final state);
     ``on_step(sim, row)``: called after every accepted step; ``snapshots``: V/V0 values at which
-    to draw snapshot_XXX.png and write the fields (the first recorded step at or beyond each).
+    to draw snapshot_XXX.png and write the fields (the first recorded step at or beyond each);
+    ``resume``: continue from the checkpoint in ``out_dir`` (see checkpoint.py).
+    A run checkpoints every ``run.checkpoint_steps`` steps and ``run.checkpoint_minutes``
+    minutes, and when it ends; SIGINT/SIGTERM end it after the current step ("interrupted").
     """
     wall_start = time.perf_counter()
     sim = sim if sim is not None else Simulation(params, comm, scheme)
-    recorder = Recorder(out_dir, params, sim.state)
     controller = StepController(params.numerics)
-    display = Progress(comm, f"{params.name} [{scheme}]", progress)
     r = params.run
+    loop = LoopState(next_output=r.output_interval, pending_snapshots=sorted(snapshots))
+    previous_rows = None
+    if resume:
+        meta = checkpoint.load(out_dir, comm, sim.state)
+        loop = LoopState(**meta["loop"])
+        controller.restore(meta["controller"])
+        sim.scheme.restore_state(meta["scheme"])
+        sim.stress_work = loop.stress_work
+        previous_rows = meta["history_rows"]
+    recorder = Recorder(out_dir, params, sim.state, resume_rows=previous_rows, first_step=loop.step)
+    display = Progress(comm, f"{params.name} [{scheme}]", progress)
     targets = []
     if params.loading.pdot > 0 and math.isfinite(r.p_end):
         targets.append(r.p_end / params.loading.pdot)
     if math.isfinite(r.t_end):
         targets.append(r.t_end)
-    next_output = r.output_interval
     history_interval = r.history_interval or getattr(sim.scheme, "history_interval", 0.0)
-    t, step, rejected_here, last_row_time = 0.0, 0, 0, 0.0
-    row = sim.observe(0, 0.0, 0.0, 0, 0)
-    recorder.append(row)
-    recorder.write_fields(0.0)
-    pending_snapshots = sorted(snapshots)
+    if resume:
+        row = recorder.rows[-1]
+        row["tau1_ratio"] = sim.observe(loop.step, loop.t, 0.0, 0, 0)["tau1_ratio"]
+    else:
+        row = sim.observe(0, 0.0, 0.0, 0, 0)
+        recorder.append(row)
+        recorder.write_fields(0.0)
     renderer = None
-    if pending_snapshots:
+    if loop.pending_snapshots:
         from .snapshots import SnapshotRenderer
 
         renderer = SnapshotRenderer(sim, out_dir)
     status, termination = "finished", None
-    while (termination := _stop_reason(params, t, row if step else None, step)) is None:
-        output_times = [next_output] if r.output_interval > 0 else []
-        dt = sim.scheme.limit_dt(controller.step_to(t, targets + output_times))
-        with sim.timings("solve"):
-            outcome = sim.scheme.solve_step(t + dt, dt)
-        if not outcome.converged or outcome.error > 1.0:
-            reason = outcome.reason if not outcome.converged else "error estimate"
-            sim.scheme.reject()
-            rejected_here += 1
-            log.debug("step %d rejected at t = %g, dt = %g: %s (error %.3g)", step + 1, t, dt, reason, outcome.error)
-            if not controller.reject(reason, outcome.error if outcome.converged else None):
-                status, termination = "failed", f"time step below dt_min ({reason})"
+    last_checkpoint = (loop.step, time.perf_counter())
+
+    def save_checkpoint():
+        loop.stress_work = sim.stress_work
+        meta = {"loop": asdict(loop) | {"wall_before": loop.wall_before + time.perf_counter() - wall_start},
+                "controller": controller.state(), "scheme": sim.scheme.checkpoint_state(),
+                "history_rows": len(recorder.rows), "scheme_name": sim.scheme.name}
+        with sim.timings("checkpoint"):
+            checkpoint.save(out_dir, comm, sim.state, meta)
+
+    with _Interruption(comm) as interruption:
+        while (termination := _stop_reason(params, loop.t, row if loop.step else None, loop.step)) is None:
+            if interruption.requested():
+                status, termination = "interrupted", "interrupted"
                 break
-            continue
-        with sim.timings("commit"):
-            sim.stress_work += sim.scheme.stress_work_increment()
-            sim.scheme.commit(dt)
-        t += dt
-        step += 1
-        controller.accept(outcome.error, outcome.newton_iterations)
-        if t - last_row_time < history_interval * (1 - 1e-9) and _stop_reason(params, t, None, step) is None:
-            continue
-        with sim.timings("observe"):
-            row = sim.observe(step, t, dt, outcome.newton_iterations, rejected_here)
-        recorder.append(row)
-        rejected_here, last_row_time = 0, t
-        display.update(row)
-        if on_step is not None:
-            on_step(sim, row)
-        if pending_snapshots and row["volume_ratio"] >= pending_snapshots[0]:
-            while pending_snapshots and row["volume_ratio"] >= pending_snapshots[0]:
-                pending_snapshots.pop(0)
-            renderer.render(row)
-            if r.output_interval > 0:
-                recorder.write_fields(t)
-        if r.output_interval == 0 or t >= next_output * (1 - 1e-9):
-            recorder.write_fields(t)
-            while r.output_interval > 0 and next_output <= t * (1 + 1e-9):
-                next_output += r.output_interval
+            t = loop.t
+            output_times = [loop.next_output] if r.output_interval > 0 else []
+            dt = sim.scheme.limit_dt(controller.step_to(t, targets + output_times))
+            with sim.timings("solve"):
+                outcome = sim.scheme.solve_step(t + dt, dt)
+            if not outcome.converged or outcome.error > 1.0:
+                reason = outcome.reason if not outcome.converged else "error estimate"
+                sim.scheme.reject()
+                loop.rejected_here += 1
+                log.debug("step %d rejected at t = %g, dt = %g: %s (error %.3g)", loop.step + 1, t, dt, reason,
+                          outcome.error)
+                if not controller.reject(reason, outcome.error if outcome.converged else None):
+                    status, termination = "failed", f"time step below dt_min ({reason})"
+                    break
+                continue
+            with sim.timings("commit"):
+                sim.stress_work += sim.scheme.stress_work_increment()
+                sim.scheme.commit(dt)
+            loop.t, loop.step = t + dt, loop.step + 1
+            controller.accept(outcome.error, outcome.newton_iterations)
+            if (loop.t - loop.last_row_time >= history_interval * (1 - 1e-9)
+                    or _stop_reason(params, loop.t, None, loop.step) is not None):
+                with sim.timings("observe"):
+                    row = sim.observe(loop.step, loop.t, dt, outcome.newton_iterations, loop.rejected_here)
+                recorder.append(row)
+                loop.rejected_here, loop.last_row_time = 0, loop.t
+                display.update(row)
+                if on_step is not None:
+                    on_step(sim, row)
+                if loop.pending_snapshots and row["volume_ratio"] >= loop.pending_snapshots[0]:
+                    while loop.pending_snapshots and row["volume_ratio"] >= loop.pending_snapshots[0]:
+                        loop.pending_snapshots.pop(0)
+                    renderer.render(row)
+                    if r.output_interval > 0:
+                        recorder.write_fields(loop.t)
+                if r.output_interval == 0 or loop.t >= loop.next_output * (1 - 1e-9):
+                    recorder.write_fields(loop.t)
+                    while r.output_interval > 0 and loop.next_output <= loop.t * (1 + 1e-9):
+                        loop.next_output += r.output_interval
+                steps_since, since = loop.step - last_checkpoint[0], time.perf_counter() - last_checkpoint[1]
+                if steps_since >= r.checkpoint_steps or since >= 60 * r.checkpoint_minutes:
+                    save_checkpoint()
+                    last_checkpoint = (loop.step, time.perf_counter())
     display.close()
-    if r.output_interval > 0 and (step == 0 or recorder.rows[-1]["time"] > 0):
-        recorder.write_fields(t)
-    summary = _summary(sim, params, scheme, status, termination, recorder.rows, controller,
-                       time.perf_counter() - wall_start)
+    if recorder.rows[-1]["step"] != loop.step:  # the last accepted step had no row yet
+        row = sim.observe(loop.step, loop.t, 0.0, 0, loop.rejected_here)
+        recorder.append(row)
+    if r.output_interval > 0 or status != "finished":
+        recorder.write_fields(loop.t)
+    save_checkpoint()
+    wall = loop.wall_before + time.perf_counter() - wall_start
+    summary = _summary(sim, params, scheme, status, termination, recorder.rows, controller, wall)
     summary["events"] = detect(recorder.rows)
     recorder.finish(summary)
     if comm.rank == 0:
         pv_picture([history_curve(recorder.rows, f"{params.name} [{scheme}]", summary["events"])],
                    Path(out_dir) / "pv.png", f"{params.name} [{scheme}]: {termination}")
     log.info("%s [%s]: %s after %d steps (%d rejected), t = %.4g, p = %.5g, V/V0 = %.4f, %.1f s",
-             params.name, scheme, termination, step, controller.rejected, t, params.loading.pdot * t,
-             recorder.rows[-1]["volume_ratio"], summary["wall_seconds"])
+             params.name, scheme, termination, loop.step, controller.rejected, loop.t,
+             params.loading.pdot * loop.t, recorder.rows[-1]["volume_ratio"], summary["wall_seconds"])
     return RunResult(status, termination, recorder.rows, summary)
 
 

@@ -33,6 +33,14 @@ class StepController:
     def __post_init__(self):
         self.dt = self.numerics.dt_initial
 
+    def state(self) -> dict:
+        return {"dt": self.dt, "rejected": self.rejected, "rejections": dict(self.rejections),
+                "just_rejected": self._just_rejected}
+
+    def restore(self, state: dict) -> None:
+        self.dt, self.rejected = state["dt"], state["rejected"]
+        self.rejections, self._just_rejected = dict(state["rejections"]), state["just_rejected"]
+
     def _bounded(self, dt: float) -> float:
         return min(max(dt, self.numerics.dt_min), self.numerics.dt_max)
 

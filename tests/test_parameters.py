@@ -78,7 +78,7 @@ BAD = [
     ("mesh.refine=-2", "mesh.refine", ">= 1"),
     ("mesh.n_meridian=2.5", "mesh.n_meridian", "whole number"),
     ("mesh.refine=true", "mesh.refine", "whole number"),
-    ("mesh.refine=1000", "mesh.refine", "2e6 cells"),
+    ("mesh.refine=1000", "mesh.refine", "would need about"),
     ("medium.c=-1", "medium.c", ">= 0"),
     ("numerics.element=P", "numerics.element", '"S"'),
     ("numerics.dt_min=0", "numerics.dt_min", "> 0"),
