@@ -19,10 +19,12 @@ COLUMNS = ("step", "time", "dt", "pressure", "volume_ratio", "tau1_max", "newton
 
 
 def same_rows(a, b):
+    """Bit-identical in serial; on several ranks to 1e-9 (MUMPS's parallel factorisation may round differently)."""
     assert len(a) == len(b)
+    serial = MPI.COMM_WORLD.size == 1
     for x, y in zip(a, b):
         for key in COLUMNS:
-            assert x[key] == y[key], key  # bit-identical
+            assert x[key] == (y[key] if serial else pytest.approx(y[key], rel=1e-9, abs=1e-15)), key
 
 
 @pytest.mark.mpi
