@@ -252,7 +252,8 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, sc
                     while r.output_interval > 0 and loop.next_output <= loop.t * (1 + 1e-9):
                         loop.next_output += r.output_interval
                 steps_since, since = loop.step - last_checkpoint[0], time.perf_counter() - last_checkpoint[1]
-                if steps_since >= r.checkpoint_steps or since >= 60 * r.checkpoint_minutes:
+                # one decision for all ranks: their clocks differ
+                if comm.allreduce(steps_since >= r.checkpoint_steps or since >= 60 * r.checkpoint_minutes, MPI.LOR):
                     save_checkpoint()
                     last_checkpoint = (loop.step, time.perf_counter())
     display.close()

@@ -33,7 +33,7 @@ def test_resume_continues_exactly(tmp_path, preset):
     out = shared_dir(tmp_path)
     params = P.load(preset, [*COARSE, "run.t_end=20"])
     whole = run(params, out / "whole", progress=False).history
-    first = P.load(preset, [*COARSE, "run.t_end=20", "run.max_steps=7"])
+    first = P.load(preset, [*COARSE, "run.t_end=20", "run.max_steps=7", "run.checkpoint_minutes=1e-5"])
     assert run(first, out / "split", progress=False).termination == "step limit reached"
     resumed = run(params, out / "split", progress=False, resume=True).history
     same_rows(whole, resumed)
