@@ -104,6 +104,7 @@ def _shoot(volume_ratio, radii, moduli, poisson, penalty, steps):
 
     def outer_traction(x0: float) -> float:
         x, y = x0, volume_ratio ** (1.0 / 3.0)
+        stress = 0.0  # radial stress carried from one shell to the next
         for k, (G, K) in enumerate(shells):
             if k > 0:
                 if penalty is not None:

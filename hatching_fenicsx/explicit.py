@@ -33,12 +33,12 @@ import ufl
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from . import kinematics as kin
-from .forms import VirtualWork, axis_condition, body_cells
+from .forms import VirtualWork, axis_condition
 from .implicit import StepOutcome
 from .observables import Observables
 from .parameters import ParameterError
 from .state import MechanicsState
+from .stress_update import StressUpdate
 from .timing import Timings
 
 log = logging.getLogger(__name__)
@@ -70,14 +70,8 @@ class ExplicitScheme:
         self._bc_dofs = self.bcs[0].dof_indices()[0]
         self.b = dolfinx.fem.petsc.create_vector(state.V)
         self.mass = self._lumped_mass()
-        self.stresses = {b: forms.updated_stress(b, u) for b in forms.bodies}
-        points = state.Q.element.interpolation_points
-        self._stress_expressions = {b: fem.Expression(kin.stress_components(self.stresses[b]), points)
-                                    for b in forms.bodies}
-        self._stress_work = fem.form(forms.stress_power_increment(self.stresses, u))
-        self._cells = {b: body_cells(state, b) for b in forms.bodies}
-        self._tau_new = fem.Function(state.Q)
-        static = forms.stress_work(self.stresses, u) + forms.pressure_work(u)
+        self.stress_update = StressUpdate(state, forms, observables)
+        static = forms.stress_work(self.stress_update.stresses, u) + forms.pressure_work(u)
         self._tangent = fem.form(ufl.derivative(static, u))
         self._dt_stable = self._estimate_stable_dt()
         self._steps = 0
@@ -209,14 +203,7 @@ class ExplicitScheme:
         self.dissipated += self._dissipation
         s.a_n.x.array[:] = (self._v_new - s.v_n.x.array) / dt
         s.v_n.x.array[:] = self._v_new
-        for body, cells in self._cells.items():
-            self._tau_new.interpolate(self._stress_expressions[body], cells0=cells)
-        s.tau_n.x.array[:] = self._tau_new.x.array
-        npts = self.observables.npts
-        flags = s.stiff_n.x.array.reshape(-1, npts)
-        for body, cells in self._cells.items():
-            if len(cells) and math.isfinite(getattr(s.params, body).eps_s):
-                flags[cells] = self.observables.stiffening_flags(body, cells)
+        self.stress_update.commit()
         s.u_n.x.array[:] = s.u.x.array
         self._steps += 1
         if self._steps % RESTIMATE_EVERY == 0:

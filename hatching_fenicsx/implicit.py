@@ -23,7 +23,6 @@ evaluate trial states); ``commit`` runs after a step is accepted.
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import dataclass, field
 
 import dolfinx.fem as fem
@@ -33,10 +32,10 @@ import ufl
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from . import kinematics as kin
 from .forms import VirtualWork, axis_condition, body_cells
 from .observables import Observables
 from .state import MechanicsState
+from .stress_update import StressUpdate
 from .timing import Timings
 
 log = logging.getLogger(__name__)
@@ -81,8 +80,8 @@ class ImplicitScheme:
         else:
             a, v = None, (u - u_n) / dt
         c = p.medium.c if (p.medium.c > 0 or self.dynamic) else n.drag_regularisation
-        self.stresses = {b: forms.updated_stress(b, u) for b in forms.bodies}
-        residual = forms.stress_work(self.stresses, u) + forms.pressure_work(u)
+        self.stress_update = StressUpdate(state, forms, observables)
+        residual = forms.stress_work(self.stress_update.stresses, u) + forms.pressure_work(u)
         rates = forms.medium_and_inertia_work(c, n.rho, v, a)
         if rates is not None:
             residual = residual + rates
@@ -100,17 +99,12 @@ class ImplicitScheme:
             interface.create_matrix(self.problem, self._install_matrix)
         else:
             self._install_matrix(self.problem.A)
-        self._stress_work = fem.form(forms.stress_power_increment(self.stresses, u))
-        points = state.Q.element.interpolation_points
-        self._stress_expressions = {b: fem.Expression(kin.stress_components(self.stresses[b]), points)
-                                    for b in forms.bodies}
-        self._cells = {b: body_cells(state, b) for b in forms.bodies}
         n_owned = state.V.dofmap.index_map.size_local
         self._body_dofs = {}
-        for b, cells in self._cells.items():
+        for b in forms.bodies:
+            cells = body_cells(state, b)
             nodes = np.unique(state.V.dofmap.list[cells]) if len(cells) else np.zeros(0, np.int32)
             self._body_dofs[b] = nodes[nodes < n_owned]
-        self._tau_new = fem.Function(state.Q)
         self._predictor = fem.Function(state.V)
         self.newton_iterations = 0
         self.residual_assemblies = 0
@@ -188,8 +182,8 @@ class ImplicitScheme:
         self.state.u.x.array[:] = self.state.u_n.x.array
 
     def stress_work_increment(self) -> float:
-        """Stress work of the trial step, int (tau_n + tau_{n+1})/2 : D 2piR dA (before ``commit``)."""
-        return self.state.shell_mesh.comm.allreduce(fem.assemble_scalar(self._stress_work), MPI.SUM)
+        """Stress work of the trial step (before ``commit``)."""
+        return self.stress_update.work_increment()
 
     def _deformation_error(self) -> float:
         """max |u - u_pred| once each body's mean z-translation error is removed [R_i].
@@ -220,14 +214,7 @@ class ImplicitScheme:
         else:
             v_new = (u - u_n) / dt
         v_n[:] = v_new
-        for body, cells in self._cells.items():
-            self._tau_new.interpolate(self._stress_expressions[body], cells0=cells)
-        s.tau_n.x.array[:] = self._tau_new.x.array
-        npts = self.observables.npts
-        flags = s.stiff_n.x.array.reshape(-1, npts)
-        for body, cells in self._cells.items():
-            if len(cells) and math.isfinite(getattr(s.params, body).eps_s):
-                flags[cells] = self.observables.stiffening_flags(body, cells)
+        self.stress_update.commit()
         u_n[:] = u
         if self.interface is not None:
             self.interface.commit()

@@ -18,7 +18,6 @@ from pathlib import Path
 import dolfinx.fem as fem
 import dolfinx.fem.petsc
 import dolfinx.io
-import numpy as np
 import ufl
 from petsc4py import PETSc
 
