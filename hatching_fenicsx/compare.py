@@ -12,7 +12,7 @@ from . import parameters as P
 from .output import write_atomic
 from .runner import run
 
-VOLUME_LEVELS = (1.25, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
+VOLUME_LEVELS = (1.02, 1.05, 1.1, 1.25, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
 
 
 def pressure_at_volumes(history: list[dict], levels=VOLUME_LEVELS) -> dict[str, float]:
