@@ -73,12 +73,8 @@ class ImplicitScheme:
         n = p.numerics
         self.dynamic = n.rho > 0
         self.beta, self.gamma = n.newmark_beta, n.newmark_gamma
-        u, u_n, v_n, a_n, dt = state.u, state.u_n, state.v_n, state.a_n, forms.dt
-        if self.dynamic:
-            a = (u - u_n - dt * v_n) / (self.beta * dt**2) - (1 / (2 * self.beta) - 1) * a_n
-            v = v_n + dt * ((1 - self.gamma) * a_n + self.gamma * a)
-        else:
-            a, v = None, (u - u_n) / dt
+        u, dt = state.u, forms.dt
+        v, a = self.rates(u, state.u_n, state.v_n, state.a_n, dt)
         c = p.medium.c if (p.medium.c > 0 or self.dynamic) else n.drag_regularisation
         self.stress_update = StressUpdate(state, forms, observables)
         residual = forms.stress_work(self.stress_update.stresses, u) + forms.pressure_work(u)
@@ -203,16 +199,22 @@ class ImplicitScheme:
             worst = max(worst, comm.allreduce(float(np.abs(d).max(initial=0.0)), MPI.MAX))
         return worst
 
+    def rates(self, u, u_n, v_n, a_n, dt):
+        """(v_{n+1}, a_{n+1}) of the time discretisation (module docstring); UFL or NumPy alike.
+
+        Quasi-static: a is None (no inertia)."""
+        if not self.dynamic:
+            return (u - u_n) / dt, None
+        a = (u - u_n - dt * v_n) / (self.beta * dt**2) - (1 / (2 * self.beta) - 1) * a_n
+        return v_n + dt * ((1 - self.gamma) * a_n + self.gamma * a), a
+
     def commit(self, dt: float) -> None:
         """Accept the trial state: rates, stress, stiffening flags, then u_n <- u."""
         s = self.state
         u, u_n, v_n, a_n = s.u.x.array, s.u_n.x.array, s.v_n.x.array, s.a_n.x.array
-        if self.dynamic:
-            a_new = (u - u_n - dt * v_n) / (self.beta * dt**2) - (1 / (2 * self.beta) - 1) * a_n
-            v_new = v_n + dt * ((1 - self.gamma) * a_n + self.gamma * a_new)
+        v_new, a_new = self.rates(u, u_n, v_n, a_n, dt)
+        if a_new is not None:
             a_n[:] = a_new
-        else:
-            v_new = (u - u_n) / dt
         v_n[:] = v_new
         self.stress_update.commit()
         u_n[:] = u
