@@ -38,6 +38,15 @@ With ``contact.rim = true`` the zona's opening rim face belongs to the zona's
 contact surface, so the blastocyst cannot pass through the rim corner.  At the
 symmetry axis the surface continues by symmetry: points there stay paired.
 
+Vertices: the facets' normals jump at a vertex (by the small angle between
+two quadratic facets), so a point whose closest point is a vertex would flip
+between the two facets from one Newton iterate to the next and the residual
+would stall at (spring force x kink angle), ~1e-8 here: on non-matching meshes
+points sit exactly at vertices by symmetry.  Within a step a point therefore
+keeps the facet of its previous evaluation while its parameter stays within
+``VERTEX_HYSTERESIS`` beyond the facet's ends (the quadratic continued by a
+thousandth of a facet), and changes facet only past that.
+
 Parallel: the interface data (a few hundred points) are gathered on every
 rank once; the interface displacements are gathered at each evaluation; each
 rank adds the contributions to its own rows of the residual and Jacobian.
@@ -66,6 +75,8 @@ SEARCH_RADIUS = 0.1
 END_TOLERANCE = 1e-6
 #: Newton iterations of the closest-point projection on a quadratic facet
 PROJECTION_ITERATIONS = 6
+#: a point keeps its facet while its chord parameter stays within [-h, 1 + h] (hysteresis at vertices)
+VERTEX_HYSTERESIS = 1e-3
 
 
 def _rot90(v):
@@ -140,6 +151,7 @@ class PenaltyInterface:
             surface.point_rows = np.searchsorted(self.nodes, surface.point_nodes)
             surface.seg_rows = np.searchsorted(self.nodes, surface.seg_nodes)
         self.candidates: dict = {}
+        self.held: dict = {}  #: (slave, master) -> facet of each candidate point at its last evaluation
         self.pairing_escaped = False
         self._bc_dofs = None
         self._pattern_key = None
@@ -220,12 +232,14 @@ class PenaltyInterface:
         out[self._gather_order] = np.concatenate(self.comm.allgather(u[self._owned_local]))
         return out
 
-    def _evaluate(self, s: _Surface, m: _Surface, u_nodes: np.ndarray, points=None, candidates=None) -> dict:
+    def _evaluate(self, s: _Surface, m: _Surface, u_nodes: np.ndarray, points=None, candidates=None,
+                  held=None) -> dict:
         """Closest point, gap and normal of the points ``points`` of ``s`` on the master surface ``m``.
 
         ``candidates``: (P, C) facet indices to search (default: all facets).  The
         closest facet is chosen on the chords, then xi is found on the facet curve
-        by Newton's method on (x_s - x_m(xi)) . x_m'(xi) = 0.
+        by Newton's method on (x_s - x_m(xi)) . x_m'(xi) = 0.  ``held``: (P,) facet of
+        each point's previous evaluation, kept near its ends (``VERTEX_HYSTERESIS``).
         """
         idx = np.arange(len(s.points_X)) if points is None else points
         x_s = s.points_X[idx] + np.einsum("pa,pac->pc", s.point_basis[idx], u_nodes[s.point_rows[idx]])
@@ -239,6 +253,12 @@ class PenaltyInterface:
         in_range = (xi >= 0) & (xi <= 1)
         best = np.argmin(dist - 1e-12 * in_range, axis=1)  # a tie at a vertex: prefer a facet that projects
         rows = np.arange(len(x_s))
+        if held is not None:
+            is_held = cand == held[:, None]
+            j = np.argmax(is_held, axis=1)
+            xi_held = xi[rows, j]
+            stay = is_held.any(axis=1) & (xi_held >= -VERTEX_HYSTERESIS) & (xi_held <= 1 + VERTEX_HYSTERESIS)
+            best = np.where(stay, j, best)
         seg, xi_b, dist_b = cand[rows, best], xi[rows, best], dist[rows, best]
         Y = y[seg]
         curv = np.einsum("j,pjc->pc", _SECOND_DERIVATIVE, Y)  # constant along a quadratic facet
@@ -371,7 +391,8 @@ class PenaltyInterface:
         for slave, master, weight in self.passes:
             idx, cand = self.candidates[(slave, master)]
             s, m = self.surfaces[slave], self.surfaces[master]
-            ev = self._evaluate(s, m, u_nodes, idx, cand)
+            ev = self._evaluate(s, m, u_nodes, idx, cand, self.held[(slave, master)])
+            self.held[(slave, master)] = ev["seg"]
             yield self._point_terms(s, m, ev, weight, want_matrix)
 
     # ----------------------------------------------------- SNES hooks
@@ -387,6 +408,7 @@ class PenaltyInterface:
             centre = np.clip(ev["seg"], WINDOW, max(S - 1 - WINDOW, WINDOW))
             window = np.clip(centre[:, None] + np.arange(-WINDOW, WINDOW + 1)[None, :], 0, S - 1)
             self.candidates[(slave, master)] = (np.flatnonzero(near), window[near])
+            self.held[(slave, master)] = ev["seg"][near]
         if self._install is not None:  # only a Newton solver needs the Jacobian's pattern
             self._update_pattern()
 
@@ -476,6 +498,18 @@ class PenaltyInterface:
         if old is not None:
             old.destroy()
         log.debug("contact pattern rebuilt: %d node pairs", len(contact))
+
+    def contact_pressures(self) -> dict:
+        """Per pass (keyed by the slave body): the slave points' reference polar angle [deg] and their
+        spring pressure (K/delta_n) <-g> phi [E_i^a], in the current configuration."""
+        u_nodes = self._interface_displacements()
+        out = {}
+        for slave, master, _ in self.passes:
+            s = self.surfaces[slave]
+            ev = self._evaluate(s, self.surfaces[master], u_nodes)
+            theta = np.degrees(np.arctan2(s.points_X[:, 0], s.points_X[:, 1]))
+            out[slave] = (theta, self.penalty * np.maximum(-ev["g"], 0.0) * ev["phi"])
+        return out
 
     def observables(self) -> dict:
         """contact_fraction (of the blastocyst's interface area), max_penetration [R_i], contact_force."""

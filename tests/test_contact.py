@@ -68,6 +68,32 @@ def test_newton_stays_quadratic_while_sliding_and_coupling_matters(tmp_path):
     assert uncoupled.newton_iterations > full.newton_iterations + 2, (full.residuals, uncoupled.residuals)
 
 
+def patch_run(tmp_path, refine: int, two_pass: bool):
+    """Closed zona on non-matching interface meshes (23 blastocyst / 17 zona facets per half circle, both odd so
+    that no point sits on a vertex of the other surface by symmetry), pressed together by the cavity pressure."""
+    params = P.load("closed", ["mesh.n_meridian=23", "mesh.n_meridian_zona=17", "mesh.n_thickness=2",
+                               f"mesh.refine={refine}", "run.volume_end=1.5", f"contact.two_pass={str(two_pass).lower()}"])
+    sim = Simulation(params)
+    result = run(params, shared_dir(tmp_path) / f"patch{refine}{two_pass}", progress=False, sim=sim)
+    assert result.termination == "end volume reached"
+    V = result.history[-1]["volume_ratio"]
+    p_exact = 3.0 * interface_overlap(V, RADII, MODULI, [params.blastocyst.nu, params.zona.nu], 3.0)
+    return {body: np.abs(pc / p_exact - 1).max() for body, (_, pc) in sim.interface.contact_pressures().items()}
+
+
+def test_patch_non_matching_two_pass_transmits_uniform_pressure(tmp_path):
+    """Every slave point of both passes carries the spherical interface pressure within 2 % (46/34 facets);
+    the deviation is a discretisation error: it falls on refinement."""
+    coarse, fine = patch_run(tmp_path, 1, True), patch_run(tmp_path, 2, True)
+    assert max(fine.values()) < 0.02, fine
+    assert max(fine.values()) < max(coarse.values()) / 1.5, (coarse, fine)
+
+
+def test_patch_non_matching_one_pass(tmp_path):
+    deviation = patch_run(tmp_path, 1, False)
+    assert set(deviation) == {"blastocyst"} and deviation["blastocyst"] < 0.01, deviation
+
+
 @pytest.mark.mpi
 def test_contact_history_parallel_equals_serial(tmp_path):
     params = P.load("closed", [*COARSE, "run.volume_end=1.1"])
