@@ -157,6 +157,39 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def cmd_refine(args) -> int:
+    from .refine import refine_levels, refinement_study
+    from .sweep import check_jobs
+
+    if args.refine is not None:
+        raise P.ParameterError(f"refine: --refine {args.refine} is not used here: give the levels with --levels")
+    args.set = [*args.set, *_until_overrides(args)]
+    overrides = list(args.set)
+    levels = refine_levels(args.levels)
+    check_jobs(args.jobs, args.ranks)
+    for r in levels:  # every level's input is checked (incl. its memory estimate) before anything runs
+        args.refine = r
+        params = _parameters(args)
+    out = args.out if args.out is not None else Path("results") / f"{params.name}_refine"
+    report = refinement_study(args.model, overrides, levels, out, jobs=args.jobs, ranks=args.ranks)
+    print(f"{'refine':>6s} {'cells':>7s} {'dofs':>7s} {'steps':>6s} {'wall s':>8s}  "
+          + " ".join(f"p@V/V0={v:<5s}" for v in report["volume_levels_common"]) + "  termination")
+    for row in report["levels"]:
+        pv = row["pressure_at_volume"]
+        print(f"{row['refine']:6d} {row['cells'] or 0:7d} {row['dofs'] or 0:7d} {row['steps'] or 0:6d} "
+              f"{row['wall_seconds'] or 0:8.1f}  " + " ".join(f"{pv[v]:12.6g}" for v in report["volume_levels_common"])
+              + f"  {row['termination']} (exit {row['exit_status']})")
+    for level, conv in report["convergence"].items():
+        if isinstance(conv, dict) and conv["order"] is not None:
+            print(f"V/V0 = {level}: observed order {conv['order']:.2f}, Richardson p = {conv['richardson']:.6g}")
+        elif isinstance(conv, dict):
+            print(f"V/V0 = {level}: {conv['note']}")
+        else:
+            print(conv)
+    print(f"wrote {out}/refine.json, refine.png (each level's run in {out}/refine_N)")
+    return 0 if all(row["exit_status"] == 0 for row in report["levels"]) else EXIT_NUMERICAL_FAILURE
+
+
 def cmd_plot(args) -> int:
     from .pictures import pv_picture
     from .runner import history_curve, read_history
@@ -204,6 +237,15 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.add_argument("--until-volume", type=float, default=None, metavar="X", help="stop both at V/V0 = X")
     cmp.add_argument("--until-time", type=float, default=None, metavar="T", help="stop both at time T [t_i]")
     cmp.set_defaults(func=cmd_compare)
+    ref = sub.add_parser("refine", help="mesh-refinement study: run refine = 1, 2, 4 ..., write refine.json/png")
+    _add_model_arguments(ref)
+    ref.add_argument("--levels", type=int, nargs="+", default=[3], metavar="N",
+                     help="one number N: refine 1, 2, 4 ... (N levels, default 3); several: those refine factors")
+    ref.add_argument("--until-volume", type=float, default=None, metavar="X", help="stop every level at V/V0 = X")
+    ref.add_argument("--until-time", type=float, default=None, metavar="T", help="stop every level at time T [t_i]")
+    ref.add_argument("--jobs", type=int, default=1, metavar="N", help="levels run at the same time (processes)")
+    ref.add_argument("--ranks", type=int, default=1, metavar="N", help="MPI ranks of each level's run")
+    ref.set_defaults(func=cmd_refine)
     return parser
 
 

@@ -1,0 +1,109 @@
+"""Independent runs in parallel processes on one machine (refinement studies, parameter sweeps).
+
+Each case is a ``hatching run`` in its own process (optionally itself an MPI
+run on ``ranks`` ranks through ``mpiexec``), ``jobs`` of them at a time.  A
+case writes its own folder (``run.log`` holds its output), so the results of
+finished cases are kept whatever happens to later ones; a failed case is
+reported with its exit status and the sweep goes on.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .parameters import ParameterError
+
+log = logging.getLogger(__name__)
+
+#: environment variables that tell a process it was started by an MPI launcher
+_MPI_LAUNCHER_VARIABLES = ("PMI_RANK", "PMI_SIZE", "OMPI_COMM_WORLD_SIZE", "HYDRA_CONTROL_FD")
+
+
+@dataclass(frozen=True)
+class Case:
+    """One run of a sweep: a preset or TOML file with ``--set`` overrides, into ``out``."""
+
+    label: str
+    model: str
+    out: Path
+    overrides: tuple[str, ...] = ()
+    scheme: str = "implicit"
+    snapshots: tuple[float, ...] = ()
+
+
+@dataclass
+class CaseResult:
+    case: Case
+    exit_status: int
+    wall_seconds: float
+    summary: dict | None = field(default=None)  #: the run's summary.json, if it wrote one
+
+    @property
+    def ok(self) -> bool:
+        """Finished or stopped by a physical criterion (exit status 0)."""
+        return self.exit_status == 0 and self.summary is not None
+
+
+def check_jobs(jobs: int, ranks: int) -> None:
+    """Refuse a sweep that cannot run: bad counts, or a driver started under mpiexec."""
+    if jobs < 1:
+        raise ParameterError(f"--jobs {jobs}: give a whole number >= 1")
+    if ranks < 1:
+        raise ParameterError(f"--ranks {ranks}: give a whole number >= 1")
+    if any(v in os.environ for v in _MPI_LAUNCHER_VARIABLES):
+        raise ParameterError("a sweep is driven from one serial process: run it without mpiexec "
+                             "and use --ranks N to make each case an MPI run")
+    cores = os.cpu_count() or 1
+    if jobs * ranks > cores:
+        log.warning("%d jobs x %d ranks = %d processes on %d cores: the cases will compete for the cores",
+                    jobs, ranks, jobs * ranks, cores)
+
+
+def _command(case: Case, ranks: int) -> list[str]:
+    cmd = [sys.executable, "-m", "hatching_fenicsx.cli", "run", case.model, "--out", str(case.out),
+           "--scheme", case.scheme]
+    for override in case.overrides:
+        cmd += ["--set", override]
+    if case.snapshots:
+        cmd += ["--snapshots", *map(str, case.snapshots)]
+    if ranks > 1:
+        mpiexec = shutil.which("mpiexec", path=str(Path(sys.executable).parent)) or shutil.which("mpiexec")
+        if mpiexec is None:
+            raise ParameterError(f"--ranks {ranks}: no mpiexec found next to {sys.executable} or on PATH")
+        cmd = [mpiexec, "-n", str(ranks), *cmd]
+    return cmd
+
+
+def _run_one(case: Case, ranks: int) -> CaseResult:
+    case.out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    with open(case.out / "run.log", "w") as logfile:
+        status = subprocess.run(_command(case, ranks), stdout=logfile, stderr=subprocess.STDOUT).returncode
+    summary_file = case.out / "summary.json"
+    summary = json.loads(summary_file.read_text()) if status in (0, 3, 4) and summary_file.is_file() else None
+    return CaseResult(case, status, time.perf_counter() - start, summary)
+
+
+def run_cases(cases: list[Case], jobs: int = 1, ranks: int = 1) -> list[CaseResult]:
+    """Run the cases, ``jobs`` at a time; results in the order of ``cases``."""
+    check_jobs(jobs, ranks)
+    results: dict[str, CaseResult] = {}
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        futures = {pool.submit(_run_one, case, ranks): case for case in cases}
+        for done, future in enumerate(as_completed(futures), 1):
+            result = future.result()
+            results[result.case.label] = result
+            s = result.summary or {}
+            log.info("[%d/%d] %s: exit %d, %s, %.0f s (see %s)", done, len(cases), result.case.label,
+                     result.exit_status, s.get("termination", "no summary"), result.wall_seconds,
+                     result.case.out / "run.log")
+    return [results[c.label] for c in cases]

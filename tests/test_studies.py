@@ -1,0 +1,53 @@
+"""Sweeps in parallel processes and the mesh-refinement study (convergence order against a closed form)."""
+
+import json
+
+import pytest
+
+from hatching_fenicsx import parameters as P
+from hatching_fenicsx.closed_forms import compressible_hencky_sphere_pressure
+from hatching_fenicsx.refine import observed_order, refine_levels, refinement_study
+from hatching_fenicsx.sweep import Case, check_jobs, run_cases
+
+TINY = ["mesh.n_meridian=8", "mesh.n_thickness=1"]
+
+
+def test_refinement_study_converges_to_the_closed_form(tmp_path):
+    """Closed zona (elastic, springs): the pressure at V/V0 = 1.5 converges to the compressible Hencky shells
+    joined by springs at high order (S2 elements, exact geometry of revolution up to the facets: ~h^4)."""
+    report = refinement_study("closed", [*TINY, "run.volume_end=1.5"], [1, 2, 4], tmp_path, jobs=2)
+    assert [row["exit_status"] for row in report["levels"]] == [0, 0, 0]
+    assert (tmp_path / "refine.png").is_file()
+    assert json.loads((tmp_path / "refine.json").read_text())["volume_levels_common"] == ["1.5"]
+    exact = compressible_hencky_sphere_pressure(1.5, [1.0, 1.2, 1.4], [1.0, 4.286], [0.499, 0.499], penalty=3.0)
+    errors = [abs(row["pressure_at_volume"]["1.5"] - exact) for row in report["levels"]]
+    assert errors[0] / errors[1] > 8, errors  # at least third order from refine 1 to 2
+    assert report["convergence"]["1.5"]["order"] > 3
+    assert report["levels"][2]["cells"] == 16 * report["levels"][0]["cells"]
+
+
+def test_observed_order_and_richardson_of_a_known_sequence():
+    values = [1 + 0.5**2, 1 + 0.25**2, 1 + 0.125**2]  # Q(h) = 1 + h^2
+    result = observed_order(values, 2.0)
+    assert result["order"] == pytest.approx(2.0) and result["richardson"] == pytest.approx(1.0)
+    assert observed_order([1.0, 1.1, 1.0], 2.0)["order"] is None  # oscillating: no order
+
+
+def test_a_failed_case_does_not_stop_the_sweep(tmp_path):
+    cases = [Case("bad", "closed", tmp_path / "bad", (*TINY, "geometry.theta0=-5")),
+             Case("good", "closed", tmp_path / "good", (*TINY, "run.volume_end=1.02"))]
+    bad, good = run_cases(cases, jobs=2)
+    assert bad.exit_status == 2 and bad.summary is None and "geometry.theta0" in (tmp_path / "bad/run.log").read_text()
+    assert good.ok and good.summary["termination"] == "end volume reached"
+
+
+def test_sweep_input_is_checked(monkeypatch):
+    with pytest.raises(P.ParameterError, match="--jobs 0"):
+        check_jobs(0, 1)
+    with pytest.raises(P.ParameterError, match="--levels 9"):
+        refine_levels([9])
+    with pytest.raises(P.ParameterError, match="increasing"):
+        refine_levels([2, 1])
+    monkeypatch.setenv("PMI_RANK", "0")
+    with pytest.raises(P.ParameterError, match="without mpiexec"):
+        check_jobs(1, 1)
