@@ -115,7 +115,19 @@ def cmd_run(args) -> int:
         out = _out_dir(args, params) if comm.rank == 0 else None
         out = comm.bcast(out, root=0)
     args.scheme = scheme
-    result = run(params, out, comm, scheme=scheme, snapshots=tuple(args.snapshots), resume=args.resume is not None)
+    snapshots = tuple(args.snapshots)
+    if args.movie and not snapshots and not args.snapshot_pressures:
+        from .snapshots import DEFAULT_MOVIE_VOLUMES
+
+        snapshots = DEFAULT_MOVIE_VOLUMES
+    result = run(params, out, comm, scheme=scheme, snapshots=snapshots,
+                 snapshot_pressures=tuple(args.snapshot_pressures), resume=args.resume is not None)
+    if args.movie and comm.rank == 0:
+        from .snapshots import write_movie
+
+        movie = write_movie(out)
+        if movie is not None:
+            print(f"wrote {movie}")
     if comm.rank == 0:
         final = result.summary["final"]
         print(f"{params.name} [{args.scheme}]: {result.termination} ({result.status}) after "
@@ -227,6 +239,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--until-volume", type=float, default=None, metavar="X", help="stop at V/V0 = X")
     run.add_argument("--snapshots", type=float, nargs="+", default=[], metavar="X",
                      help="draw snapshot_XXX.png when V/V0 first reaches each X (e.g. --snapshots 1.5 3 10)")
+    run.add_argument("--snapshot-pressures", type=float, nargs="+", default=[], metavar="P",
+                     help="draw snapshot_XXX.png at p = P [E_i^a] (the time stepper lands on each)")
+    run.add_argument("--movie", action="store_true",
+                     help="write movie.gif from the snapshots (default frames at V/V0 = 1.05 ... 50 if none given)")
     run.set_defaults(func=cmd_run)
     plot = sub.add_parser("plot", help="overlay the p-V curves of run folders into pv.png")
     plot.add_argument("runs", nargs="+", type=Path, help="run folders (with history.csv and summary.json)")

@@ -123,7 +123,8 @@ class LoopState:
     rejected_here: int = 0
     last_row_time: float = 0.0
     next_output: float = 0.0
-    pending_snapshots: list = dataclass_field(default_factory=list)
+    pending_snapshots: list = dataclass_field(default_factory=list)  #: V/V0 values still to draw
+    pending_snapshot_times: list = dataclass_field(default_factory=list)  #: times [t_i] still to draw (must-hit)
     stress_work: float = 0.0
     wall_before: float = 0.0  #: wall seconds of the run's earlier sessions (before a resume)
 
@@ -153,12 +154,14 @@ class _Interruption:
 
 def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, scheme: str = "implicit",
         progress: bool | None = None, sim: Simulation | None = None, on_step=None,
-        snapshots: tuple[float, ...] = (), resume: bool = False) -> RunResult:
+        snapshots: tuple[float, ...] = (), snapshot_pressures: tuple[float, ...] = (),
+        resume: bool = False) -> RunResult:
     """Run to a stopping criterion, writing the results contract into ``out_dir``.
 
     ``sim``: a fresh :class:`Simulation` of ``params`` to use (it is left in the final state);
     ``on_step(sim, row)``: called after every accepted step; ``snapshots``: V/V0 values at which
     to draw snapshot_XXX.png and write the fields (the first recorded step at or beyond each);
+    ``snapshot_pressures``: p values [E_i^a] at which to do the same (the stepper lands on them);
     ``resume``: continue from the checkpoint in ``out_dir`` (see checkpoint.py).
     A run checkpoints every ``run.checkpoint_steps`` steps and ``run.checkpoint_minutes``
     minutes, and when it ends; SIGINT/SIGTERM end it after the current step ("interrupted").
@@ -167,7 +170,9 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, sc
     sim = sim if sim is not None else Simulation(params, comm, scheme)
     controller = StepController(params.numerics)
     r = params.run
-    loop = LoopState(next_output=r.output_interval, pending_snapshots=sorted(snapshots))
+    pdot = params.loading.pdot
+    loop = LoopState(next_output=r.output_interval, pending_snapshots=sorted(snapshots),
+                     pending_snapshot_times=sorted(p / pdot for p in snapshot_pressures if pdot > 0))
     previous_rows = None
     if resume:
         meta = checkpoint.load(out_dir, comm, sim.state)
@@ -192,7 +197,7 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, sc
         recorder.append(row)
         recorder.write_fields(0.0)
     renderer = None
-    if loop.pending_snapshots:
+    if loop.pending_snapshots or loop.pending_snapshot_times:
         from .snapshots import SnapshotRenderer
 
         renderer = SnapshotRenderer(sim, out_dir)
@@ -214,7 +219,7 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, sc
                 break
             t = loop.t
             output_times = [loop.next_output] if r.output_interval > 0 else []
-            dt = sim.scheme.limit_dt(controller.step_to(t, targets + output_times))
+            dt = sim.scheme.limit_dt(controller.step_to(t, targets + output_times + loop.pending_snapshot_times))
             with sim.timings("solve"):
                 outcome = sim.scheme.solve_step(t + dt, dt)
             if not outcome.converged or outcome.error > 1.0:
@@ -232,7 +237,8 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, sc
                 sim.scheme.commit(dt)
             loop.t, loop.step = t + dt, loop.step + 1
             controller.accept(outcome.error, outcome.newton_iterations)
-            if (loop.t - loop.last_row_time >= history_interval * (1 - 1e-9)
+            snapshot_time = bool(loop.pending_snapshot_times) and loop.t >= loop.pending_snapshot_times[0] * (1 - 1e-12)
+            if (loop.t - loop.last_row_time >= history_interval * (1 - 1e-9) or snapshot_time
                     or _stop_reason(params, loop.t, None, loop.step) is not None):
                 with sim.timings("observe"):
                     row = sim.observe(loop.step, loop.t, dt, outcome.newton_iterations, loop.rejected_here)
@@ -241,9 +247,7 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, sc
                 display.update(row)
                 if on_step is not None:
                     on_step(sim, row)
-                if loop.pending_snapshots and row["volume_ratio"] >= loop.pending_snapshots[0]:
-                    while loop.pending_snapshots and row["volume_ratio"] >= loop.pending_snapshots[0]:
-                        loop.pending_snapshots.pop(0)
+                if _snapshot_due(loop, row):
                     renderer.render(row)
                     if r.output_interval > 0:
                         recorder.write_fields(loop.t)
@@ -274,6 +278,18 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, sc
              params.name, scheme, termination, loop.step, controller.rejected, loop.t,
              params.loading.pdot * loop.t, recorder.rows[-1]["volume_ratio"], summary["wall_seconds"])
     return RunResult(status, termination, recorder.rows, summary)
+
+
+def _snapshot_due(loop: LoopState, row: dict) -> bool:
+    """Whether the recorded row reaches the next requested V/V0 or snapshot time (those are then done)."""
+    due = False
+    while loop.pending_snapshots and row["volume_ratio"] >= loop.pending_snapshots[0]:
+        loop.pending_snapshots.pop(0)
+        due = True
+    while loop.pending_snapshot_times and row["time"] >= loop.pending_snapshot_times[0] * (1 - 1e-12):
+        loop.pending_snapshot_times.pop(0)
+        due = True
+    return due
 
 
 def _summary(sim: Simulation, params, scheme, status, termination, rows, controller, wall) -> dict:

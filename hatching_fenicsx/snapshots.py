@@ -1,7 +1,8 @@
-"""Pictures of the deformed shells at requested volume ratios (``hatching run --snapshots``)."""
+"""Pictures of the deformed shells at requested states (``hatching run --snapshots``), and a movie of them."""
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import dolfinx.fem as fem
@@ -10,6 +11,12 @@ import numpy as np
 from . import mesh as M
 from .observables import in_plane_principal
 from .pictures import snapshot_picture
+
+log = logging.getLogger(__name__)
+
+#: V/V0 of the frames of ``hatching run --movie`` when no snapshots are requested
+DEFAULT_MOVIE_VOLUMES = (1.05, 1.1, 1.2, 1.3, 1.5, 1.75, 2.0, 2.5, 3.0, 4.0, 5.0, 6.5, 8.0, 10.0, 13.0, 16.0, 20.0,
+                         25.0, 30.0, 40.0, 50.0)
 
 
 class SnapshotRenderer:
@@ -24,7 +31,7 @@ class SnapshotRenderer:
         self.node_to_dof = np.zeros(len(msh.geometry.x), dtype=np.int64)
         self.node_to_dof[msh.geometry.dofmaps[0][cells].ravel()] = self.V2.dofmap.list[cells].ravel()
         self.reference = M.cell_outlines(sim.shell_mesh)
-        self.count = 0
+        self.count = len(list(self.out_dir.glob("snapshot_*.png")))  # a resumed run goes on numbering
 
     def render(self, row: dict) -> Path | None:
         """Write snapshot_XXX.png of the committed state (rank 0) and return its path."""
@@ -49,3 +56,19 @@ class SnapshotRenderer:
                      f"p = {row['pressure']:.4f} E_i^a, V/V0 = {row['volume_ratio']:.2f}")
             snapshot_picture(self.reference, current, values, title, path)
         return path
+
+
+def write_movie(out_dir: Path, seconds_per_frame: float = 0.6) -> Path | None:
+    """``movie.gif`` from the run's snapshot_XXX.png (Pillow, which matplotlib brings); None if < 2 frames."""
+    from PIL import Image
+
+    frames = sorted(Path(out_dir).glob("snapshot_*.png"))
+    if len(frames) < 2:
+        log.warning("no movie: %d snapshot(s) in %s, a movie needs at least 2", len(frames), out_dir)
+        return None
+    images = [Image.open(f).convert("RGB") for f in frames]
+    size = images[0].size
+    images = [im if im.size == size else im.resize(size) for im in images]
+    path = Path(out_dir) / "movie.gif"
+    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 * seconds_per_frame), loop=0)
+    return path

@@ -37,3 +37,18 @@ def test_run_writes_pictures_and_events(tmp_path):
 def test_plot_refuses_a_folder_without_history(tmp_path, capsys):
     assert cli.main(["plot", str(tmp_path)]) == cli.EXIT_BAD_INPUT
     assert "no history.csv" in capsys.readouterr().err
+
+
+def test_pressure_snapshots_are_hit_exactly_and_make_a_movie(tmp_path):
+    from PIL import Image
+
+    from hatching_fenicsx.runner import read_history
+
+    argv = ["run", "case2", "--set", "mesh.n_meridian=16", "--set", "mesh.n_thickness=1", "--until-pressure", "0.004",
+            "--snapshot-pressures", "0.0015", "0.003", "--snapshots", "1.05", "--movie", "--out", str(tmp_path)]
+    assert cli.main(argv) == 0
+    pressures = list(read_history(tmp_path / "history.csv")["pressure"])
+    for p in (0.0015, 0.003):
+        assert min(abs(q - p) for q in pressures) < 1e-12  # the stepper landed on the requested pressure
+    assert len(list(tmp_path.glob("snapshot_*.png"))) == 3
+    assert Image.open(tmp_path / "movie.gif").n_frames == 3
