@@ -204,17 +204,12 @@ def cmd_refine(args) -> int:
 
 def cmd_plot(args) -> int:
     from .pictures import pv_picture
-    from .runner import history_curve, read_history
+    from .report import run_curve
 
-    curves = []
     for folder in args.runs:
         if not (folder / "history.csv").is_file():
             raise P.ParameterError(f"{folder} has no history.csv: not a run folder")
-        h = read_history(folder / "history.csv")
-        summary = json.loads((folder / "summary.json").read_text()) if (folder / "summary.json").is_file() else {}
-        rows = [{"pressure": p, "volume_ratio": v} for p, v in zip(h["pressure"], h["volume_ratio"])]
-        label = f"{summary.get('case', folder.name)} [{summary.get('scheme', '?')}]"
-        curves.append(history_curve(rows, label, summary.get("events", [])))
+    curves = [run_curve(folder) for folder in args.runs]
     pv_picture(curves, args.out, "p-V of " + ", ".join(c["label"] for c in curves))
     print(f"wrote {args.out}")
     return 0

@@ -13,20 +13,36 @@ from .output import write_atomic
 from .runner import run
 
 VOLUME_LEVELS = (1.02, 1.05, 1.1, 1.25, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
+#: p / E_i^a at which the published cases' volume ratios are tabulated
+PRESSURE_LEVELS = (0.010, 0.0125, 0.0135, 0.015, 0.02, 0.03, 0.04)
 
 
-def pressure_at_volumes(history: list[dict], levels=VOLUME_LEVELS) -> dict[str, float]:
-    """Pressure [E_i^a] at which V/V0 first reaches each level (linear interpolation), as far as reached."""
-    V = np.array([r["volume_ratio"] for r in history])
-    p = np.array([r["pressure"] for r in history])
+def _first_crossing(x: np.ndarray, y: np.ndarray, levels) -> dict[str, float]:
+    """y where x first reaches each level (linear interpolation between rows), for the levels reached."""
     out = {}
     for level in levels:
-        above = np.flatnonzero(V >= level)
+        above = np.flatnonzero(x >= level)
         if len(above) == 0 or above[0] == 0:
             continue
         k = above[0]
-        out[f"{level:g}"] = float(p[k - 1] + (level - V[k - 1]) * (p[k] - p[k - 1]) / (V[k] - V[k - 1]))
+        out[f"{level:g}"] = float(y[k - 1] + (level - x[k - 1]) * (y[k] - y[k - 1]) / (x[k] - x[k - 1]))
     return out
+
+
+def _columns(history: list[dict]):
+    return np.array([r["pressure"] for r in history]), np.array([r["volume_ratio"] for r in history])
+
+
+def volume_at_pressures(history: list[dict], levels=PRESSURE_LEVELS) -> dict[str, float]:
+    """V/V0 when p [E_i^a] first reaches each level, as far as reached."""
+    p, V = _columns(history)
+    return _first_crossing(p, V, levels)
+
+
+def pressure_at_volumes(history: list[dict], levels=VOLUME_LEVELS) -> dict[str, float]:
+    """Pressure [E_i^a] at which V/V0 first reaches each level, as far as reached."""
+    p, V = _columns(history)
+    return _first_crossing(V, p, levels)
 
 
 def compare(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, progress=None) -> dict:

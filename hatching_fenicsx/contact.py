@@ -60,6 +60,7 @@ import math
 import basix
 import dolfinx.fem as fem
 import numpy as np
+from mpi4py import MPI
 from petsc4py import PETSc
 
 from .state import MechanicsState
@@ -475,7 +476,8 @@ class PenaltyInterface:
         contact = np.unique(np.concatenate(pairs))
         contact = contact[(contact // N >= self.n0) & (contact // N < self.n0 + self.n_owned)]
         key = hash(contact.tobytes())
-        if key == self._pattern_key:
+        # the matrix is created collectively: rebuild on every rank when any rank's rows changed
+        if not self.comm.allreduce(key != self._pattern_key, MPI.LOR):
             return
         self._pattern_key = key
         merged = np.union1d(self._form_pairs, contact)

@@ -5,6 +5,8 @@
 * ``limit_point``: the p-V curve's slope dp/d(V/V0) first falls below 1 % of its initial value
   (under the rising pressure this is where the volume runs away: the "pressure maximum")
 * ``stiffening_onset``: the first stress point of the blastocyst beyond eps_s
+* ``half_escaped``: the escaped fraction first reaches 50 % (the hatching time of the sweeps:
+  reached even when the calculation ends before the escape is complete)
 * ``escape_complete``: no contact left and an escaped fraction of at least 90 %
 * ``termination``: the last accepted step
 """
@@ -16,6 +18,7 @@ import math
 BULGING_FRACTION = 0.01
 SEPARATION_DROP = 0.95
 LIMIT_SLOPE = 0.01
+HALF_ESCAPED_FRACTION = 0.5
 ESCAPED_FRACTION = 0.9
 
 
@@ -40,6 +43,8 @@ def detect(history: list[dict]) -> list[dict]:
     for prev, row in zip(history, history[1:]):
         if _finite(row, "escaped_fraction") and row["escaped_fraction"] > BULGING_FRACTION:
             mark("bulging_onset", row)
+            if row["escaped_fraction"] >= HALF_ESCAPED_FRACTION:
+                mark("half_escaped", row)
         if _finite(row, "contact_fraction"):
             best_contact = max(best_contact, prev["contact_fraction"])
             if best_contact > 0 and row["contact_fraction"] < SEPARATION_DROP * best_contact:

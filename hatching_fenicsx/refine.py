@@ -20,7 +20,7 @@ from .compare import pressure_at_volumes
 from .output import write_atomic
 from .parameters import ParameterError
 from .runner import read_history
-from .sweep import Case, run_cases
+from .sweep import Case, is_writer, run_cases
 
 #: V/V0 levels at which the pressure is compared between meshes
 REFINE_VOLUME_LEVELS = (1.5, 2.0, 3.0)
@@ -76,8 +76,9 @@ def refinement_study(model: str, overrides: list[str], levels: list[int], out: P
             convergence = {"note": f"levels {a}, {b}, {c} are not a geometric sequence: no order computed"}
     report = {"model": model, "overrides": list(overrides), "levels": rows, "volume_levels_common": common,
               "convergence": convergence}
-    write_atomic(out / "refine.json", json.dumps(report, indent=2) + "\n")
-    _picture(report, curves, out / "refine.png")
+    if is_writer():
+        write_atomic(out / "refine.json", json.dumps(report, indent=2) + "\n")
+        _picture(report, curves, out / "refine.png")
     return report
 
 

@@ -4,7 +4,9 @@ Each case is a ``hatching run`` in its own process (optionally itself an MPI
 run on ``ranks`` ranks through ``mpiexec``), ``jobs`` of them at a time.  A
 case writes its own folder (``run.log`` holds its output), so the results of
 finished cases are kept whatever happens to later ones; a failed case is
-reported with its exit status and the sweep goes on.
+reported with its exit status and the sweep goes on.  A sweep started under
+``mpiexec`` runs its cases one after the other in this process, each on all
+the ranks (``jobs`` and ``ranks`` are then ignored).
 """
 
 from __future__ import annotations
@@ -53,28 +55,46 @@ class CaseResult:
         return self.exit_status == 0 and self.summary is not None
 
 
+def under_mpi_launcher() -> bool:
+    return any(v in os.environ for v in _MPI_LAUNCHER_VARIABLES)
+
+
+def is_writer() -> bool:
+    """Whether this process writes a sweep's own reports (rank 0 under mpiexec, else always)."""
+    if not under_mpi_launcher():
+        return True
+    from mpi4py import MPI
+
+    return MPI.COMM_WORLD.rank == 0
+
+
 def check_jobs(jobs: int, ranks: int) -> None:
-    """Refuse a sweep that cannot run: bad counts, or a driver started under mpiexec."""
+    """Refuse bad process counts; warn when they oversubscribe the cores."""
     if jobs < 1:
         raise ParameterError(f"--jobs {jobs}: give a whole number >= 1")
     if ranks < 1:
         raise ParameterError(f"--ranks {ranks}: give a whole number >= 1")
-    if any(v in os.environ for v in _MPI_LAUNCHER_VARIABLES):
-        raise ParameterError("a sweep is driven from one serial process: run it without mpiexec "
-                             "and use --ranks N to make each case an MPI run")
+    if under_mpi_launcher():
+        if jobs > 1 or ranks > 1:
+            log.warning("under mpiexec the cases run one after the other on all ranks: --jobs/--ranks ignored")
+        return
     cores = os.cpu_count() or 1
     if jobs * ranks > cores:
         log.warning("%d jobs x %d ranks = %d processes on %d cores: the cases will compete for the cores",
                     jobs, ranks, jobs * ranks, cores)
 
 
-def _command(case: Case, ranks: int) -> list[str]:
-    cmd = [sys.executable, "-m", "hatching_fenicsx.cli", "run", case.model, "--out", str(case.out),
-           "--scheme", case.scheme]
+def _run_arguments(case: Case) -> list[str]:
+    args = ["run", case.model, "--out", str(case.out), "--scheme", case.scheme]
     for override in case.overrides:
-        cmd += ["--set", override]
+        args += ["--set", override]
     if case.snapshots:
-        cmd += ["--snapshots", *map(str, case.snapshots)]
+        args += ["--snapshots", *map(str, case.snapshots)]
+    return args
+
+
+def _command(case: Case, ranks: int) -> list[str]:
+    cmd = [sys.executable, "-m", "hatching_fenicsx.cli", *_run_arguments(case)]
     if ranks > 1:
         mpiexec = shutil.which("mpiexec", path=str(Path(sys.executable).parent)) or shutil.which("mpiexec")
         if mpiexec is None:
@@ -84,18 +104,32 @@ def _command(case: Case, ranks: int) -> list[str]:
 
 
 def _run_one(case: Case, ranks: int) -> CaseResult:
-    case.out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    with open(case.out / "run.log", "w") as logfile:
-        status = subprocess.run(_command(case, ranks), stdout=logfile, stderr=subprocess.STDOUT).returncode
+    if under_mpi_launcher():
+        from mpi4py import MPI
+
+        from .cli import main
+
+        status = main(_run_arguments(case))
+        MPI.COMM_WORLD.Barrier()
+    else:
+        case.out.mkdir(parents=True, exist_ok=True)
+        with open(case.out / "run.log", "w") as logfile:
+            status = subprocess.run(_command(case, ranks), stdout=logfile, stderr=subprocess.STDOUT).returncode
+    return _result(case, status, time.perf_counter() - start)
+
+
+def _result(case: Case, status: int, wall: float) -> CaseResult:
     summary_file = case.out / "summary.json"
     summary = json.loads(summary_file.read_text()) if status in (0, 3, 4) and summary_file.is_file() else None
-    return CaseResult(case, status, time.perf_counter() - start, summary)
+    return CaseResult(case, status, wall, summary)
 
 
 def run_cases(cases: list[Case], jobs: int = 1, ranks: int = 1) -> list[CaseResult]:
     """Run the cases, ``jobs`` at a time; results in the order of ``cases``."""
     check_jobs(jobs, ranks)
+    if under_mpi_launcher():
+        return [_run_one(case, 1) for case in cases]
     results: dict[str, CaseResult] = {}
     with ThreadPoolExecutor(max_workers=jobs) as pool:
         futures = {pool.submit(_run_one, case, ranks): case for case in cases}

@@ -17,7 +17,7 @@ def test_events_follow_their_definitions():
                row(3, 0.3, 1.3, 0.8, 0.1), row(4, 0.3005, 2.0, 0.4, 0.5, 0.1), row(5, 0.301, 4.0, 0.0, 0.95, 0.2)]
     events = {e["name"]: e["step"] for e in detect(history)}
     assert events == {"bulging_onset": 2, "separation_onset": 3, "limit_point": 4, "stiffening_onset": 4,
-                      "escape_complete": 5, "termination": 5}
+                      "half_escaped": 4, "escape_complete": 5, "termination": 5}
 
 
 def test_run_writes_pictures_and_events(tmp_path):

@@ -41,13 +41,10 @@ def test_a_failed_case_does_not_stop_the_sweep(tmp_path):
     assert good.ok and good.summary["termination"] == "end volume reached"
 
 
-def test_sweep_input_is_checked(monkeypatch):
+def test_sweep_input_is_checked():
     with pytest.raises(P.ParameterError, match="--jobs 0"):
         check_jobs(0, 1)
     with pytest.raises(P.ParameterError, match="--levels 9"):
         refine_levels([9])
     with pytest.raises(P.ParameterError, match="increasing"):
         refine_levels([2, 1])
-    monkeypatch.setenv("PMI_RANK", "0")
-    with pytest.raises(P.ParameterError, match="without mpiexec"):
-        check_jobs(1, 1)

@@ -1,0 +1,78 @@
+# ---
+# jupytext: {text_representation: {format_name: percent}}
+# ---
+# %% [markdown]
+# # The large opening: published cases 1-4 (theta0 = 47 deg)
+#
+# The zona's opening is as wide as in the publication's first series.  The four
+# cases differ in the blastocyst's material (linear, or stiffening with
+# E^b/E^a = 3, mu^b/mu^a = 32 past eps_s = 0.9) and in the viscosity of the
+# medium (c_N = 0 or 0.0343):
+#
+# | case | blastocyst | medium |
+# |---|---|---|
+# | 1 | linear | c_N = 0 |
+# | 2 | linear | c_N = 0.0343 |
+# | 3 | stiffening | c_N = 0 |
+# | 4 | stiffening | c_N = 0.0343 |
+#
+# Each case runs with the implicit scheme from p = 0 until the inner shell's
+# tau_1 reaches its E (the publication's calculations fail there).  The demo
+# overlays the four p-V curves with their events, draws case 4 while it bulges,
+# separates and escapes, and prints V/V0 at the tabulated pressures and the
+# event times in hours (t_i = 20 min).
+#
+#     .venv/bin/python demos/demo_large_opening.py            # published mesh, ~15 min
+#     .venv/bin/python demos/demo_large_opening.py --quick    # coarse mesh, early stop (the tests)
+#     mpiexec -n 2 .venv/bin/python demos/demo_large_opening.py --quick
+
+# %%
+import argparse
+from pathlib import Path
+
+from mpi4py import MPI
+
+from hatching_fenicsx import parameters as P
+from hatching_fenicsx.pictures import pv_picture
+from hatching_fenicsx.report import markdown_table, run_curve, run_row
+from hatching_fenicsx.runner import run
+
+CASES = ("case1", "case2", "case3", "case4")
+QUICK = ("mesh.n_meridian=24", "mesh.n_thickness=2", "run.volume_end=1.5")
+
+
+def main(argv=None) -> list[dict]:
+    parser = argparse.ArgumentParser(description="published cases 1-4: p-V overlay, snapshots of case 4, table")
+    parser.add_argument("--quick", action="store_true", help="coarse mesh, stop at V/V0 = 1.5 (what the tests run)")
+    parser.add_argument("--out", type=Path, default=Path("results/demo_large_opening"))
+    args = parser.parse_args(argv)
+    comm = MPI.COMM_WORLD
+    overrides = list(QUICK) if args.quick else []
+    # snapshots of case 4: bulging through the opening, separation, the blastocyst outside
+    snapshots = (1.2, 1.4) if args.quick else (1.5, 3.0, 10.0)
+
+    # %% [markdown]
+    # ## Run the four cases (one after the other, each on all MPI ranks)
+
+    # %%
+    for case in CASES:
+        params = P.load(case, overrides)
+        run(params, args.out / case, comm, snapshots=snapshots if case == "case4" else (),
+            progress=False if args.quick else None)
+
+    # %% [markdown]
+    # ## p-V overlay and the table
+
+    # %%
+    rows = [run_row(args.out / case) for case in CASES]
+    if comm.rank == 0:
+        curves = [run_curve(args.out / case) for case in CASES]
+        pv_picture(curves, args.out / "pv_cases_1-4.png", "large opening (theta0 = 47 deg): cases 1-4")
+        print(markdown_table(rows))
+        print(f"wrote {args.out}/pv_cases_1-4.png; snapshots of case 4 in {args.out}/case4/snapshot_*.png")
+    MPI.COMM_WORLD.Barrier()  # the other ranks return once rank 0 has written the pictures
+    return rows
+
+
+if __name__ == "__main__":
+    main()
