@@ -33,8 +33,7 @@ from pathlib import Path
 from mpi4py import MPI
 
 from hatching_fenicsx import parameters as P
-from hatching_fenicsx.pictures import pv_picture
-from hatching_fenicsx.report import markdown_table, run_curve, run_row
+from hatching_fenicsx.report import overlay_and_table
 from hatching_fenicsx.runner import run
 
 CASES = ("case1", "case2", "case3", "case4")
@@ -64,13 +63,11 @@ def main(argv=None) -> list[dict]:
     # ## p-V overlay and the table
 
     # %%
-    rows = [run_row(args.out / case) for case in CASES]
+    rows, table = overlay_and_table([args.out / case for case in CASES], args.out / "pv_cases_1-4.png",
+                                    "large opening (theta0 = 47 deg): cases 1-4")
     if comm.rank == 0:
-        curves = [run_curve(args.out / case) for case in CASES]
-        pv_picture(curves, args.out / "pv_cases_1-4.png", "large opening (theta0 = 47 deg): cases 1-4")
-        print(markdown_table(rows))
+        print(table)
         print(f"wrote {args.out}/pv_cases_1-4.png; snapshots of case 4 in {args.out}/case4/snapshot_*.png")
-    MPI.COMM_WORLD.Barrier()  # the other ranks return once rank 0 has written the pictures
     return rows
 
 

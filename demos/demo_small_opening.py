@@ -25,8 +25,7 @@ from pathlib import Path
 from mpi4py import MPI
 
 from hatching_fenicsx import parameters as P
-from hatching_fenicsx.pictures import pv_picture
-from hatching_fenicsx.report import markdown_table, run_curve, run_row
+from hatching_fenicsx.report import overlay_and_table
 from hatching_fenicsx.runner import Simulation, run
 from hatching_fenicsx.snapshots import SnapshotRenderer
 
@@ -62,13 +61,11 @@ def main(argv=None) -> list[dict]:
     # ## p-V of both cases and the table
 
     # %%
-    rows = [run_row(args.out / case) for case in CASES]
+    rows, table = overlay_and_table([args.out / case for case in CASES], args.out / "pv_cases_5-6.png",
+                                    "small opening (theta0 = 21.5 deg): cases 5-6")
     if comm.rank == 0:
-        pv_picture([run_curve(args.out / case) for case in CASES], args.out / "pv_cases_5-6.png",
-                   "small opening (theta0 = 21.5 deg): cases 5-6")
-        print(markdown_table(rows))
+        print(table)
         print(f"wrote {args.out}/pv_cases_5-6.png and each case's snapshot_*.png")
-    MPI.COMM_WORLD.Barrier()  # the other ranks return once rank 0 has written the pictures
     return rows
 
 

@@ -51,3 +51,17 @@ def markdown_table(rows: list[dict]) -> str:
         cells += [f"{r['event_hours'][e]:.2f}" if e in r["event_hours"] else "-" for e in TABLE_EVENTS]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def overlay_and_table(folders: list[Path], picture: Path, title: str, comm=None) -> tuple[list[dict], str]:
+    """Rows and markdown table of several run folders; their p-V curves overlaid into ``picture`` (rank 0)."""
+    from mpi4py import MPI
+
+    from .pictures import pv_picture
+
+    comm = comm if comm is not None else MPI.COMM_WORLD
+    rows = [run_row(folder) for folder in folders]
+    if comm.rank == 0:
+        pv_picture([run_curve(folder) for folder in folders], picture, title)
+    comm.Barrier()  # the picture exists on return, on every rank
+    return rows, markdown_table(rows)
