@@ -68,6 +68,31 @@ def test_newton_stays_quadratic_while_sliding_and_coupling_matters(tmp_path):
     assert uncoupled.newton_iterations > full.newton_iterations + 2, (full.residuals, uncoupled.residuals)
 
 
+def test_large_sliding_keeps_contact_without_penetration_spikes(tmp_path):
+    """Case 1 (32x2) to V/V0 = 2.5: blastocyst points stay in contact while their closest zona facet moves on
+    by five facets or more; the contact force never vanishes and the largest penetration stays below
+    4 p/(K/delta_n) (the spring pressure is a few times the cavity pressure at the rim corner; a point
+    snagging on a vertex would spike far above)."""
+    params = P.load("case1", ["mesh.n_meridian=32", "mesh.n_thickness=2", "run.volume_end=2.5"])
+    sim = Simulation(params)
+    facets, in_contact, penetration_ratio, force = [], [], [], []
+
+    def on_step(sim, row):
+        ev = sim.interface._evaluate(sim.interface.surfaces["blastocyst"], sim.interface.surfaces["zona"],
+                                     sim.interface._interface_displacements())
+        facets.append(ev["seg"])
+        in_contact.append(ev["active"])
+        penetration_ratio.append(row["max_penetration"] * params.contact.penalty / row["pressure"])
+        force.append(row["contact_force"])
+
+    run(params, shared_dir(tmp_path), progress=False, sim=sim, on_step=on_step)
+    always = np.all(in_contact, axis=0)
+    travel = np.abs(np.array(facets) - facets[0]).max(axis=0)
+    assert (travel[always] >= 5).sum() >= 5, travel[always]
+    assert min(force) > 0
+    assert max(penetration_ratio) < 4.0
+
+
 def patch_run(tmp_path, refine: int, two_pass: bool):
     """Closed zona on non-matching interface meshes (23 blastocyst / 17 zona facets per half circle, both odd so
     that no point sits on a vertex of the other surface by symmetry), pressed together by the cavity pressure."""
