@@ -1,4 +1,4 @@
-"""The ``hatching`` command line: ``presets``, ``mesh``, ``run``.
+"""The ``hatching`` command line: ``presets``, ``mesh``, ``run``, ``compare``, ``plot``, ``refine``.
 
 Exit status: 0 success or a physical stop, 2 bad input (one-line message, no
 traceback, nothing computed), 3 a numerical failure of the solve, 4 interrupted

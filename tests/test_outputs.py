@@ -2,7 +2,6 @@
 
 import json
 
-
 from hatching_fenicsx import cli
 from hatching_fenicsx.events import detect
 

@@ -48,3 +48,17 @@ def test_sweep_input_is_checked():
         refine_levels([9])
     with pytest.raises(P.ParameterError, match="increasing"):
         refine_levels([2, 1])
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["refine", "case1", "--levels", "9"], "--levels 9"),
+    (["refine", "case1", "--jobs", "0"], "--jobs 0"),
+    (["refine", "case1", "--refine", "2"], "--levels"),
+    (["refine", "case1", "--set", "mesh.n_meridian=-3"], "mesh.n_meridian"),
+])
+def test_refine_command_refuses_bad_input_before_running(tmp_path, capsys, argv, message):
+    from hatching_fenicsx import cli
+
+    assert cli.main([*argv, "--out", str(tmp_path / "study")]) == cli.EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1 and not (tmp_path / "study").exists()
