@@ -34,7 +34,7 @@ from mpi4py import MPI
 
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.report import overlay_and_table
-from hatching_fenicsx.runner import run
+from hatching_fenicsx.sweep import Case, run_cases
 
 CASES = ("case1", "case2", "case3", "case4")
 QUICK = ("mesh.n_meridian=24", "mesh.n_thickness=2", "run.volume_end=1.5")
@@ -43,21 +43,21 @@ QUICK = ("mesh.n_meridian=24", "mesh.n_thickness=2", "run.volume_end=1.5")
 def main(argv=None) -> list[dict]:
     parser = argparse.ArgumentParser(description="published cases 1-4: p-V overlay, snapshots of case 4, table")
     parser.add_argument("--quick", action="store_true", help="coarse mesh, stop at V/V0 = 1.5 (what the tests run)")
+    parser.add_argument("--jobs", type=int, default=1, help="cases run at the same time (processes)")
     parser.add_argument("--out", type=Path, default=Path("results/demo_large_opening"))
     args = parser.parse_args(argv)
-    comm = MPI.COMM_WORLD
-    overrides = list(QUICK) if args.quick else []
+    overrides = tuple(QUICK) if args.quick else ()
     # snapshots of case 4: bulging through the opening, separation, the blastocyst outside
     snapshots = (1.2, 1.4) if args.quick else (1.5, 3.0, 10.0)
+    for case in CASES:  # bad input is refused before anything runs
+        P.load(case, list(overrides))
 
     # %% [markdown]
-    # ## Run the four cases (one after the other, each on all MPI ranks)
+    # ## Run the four cases (each its own process; under mpiexec one after the other on all ranks)
 
     # %%
-    for case in CASES:
-        params = P.load(case, overrides)
-        run(params, args.out / case, comm, snapshots=snapshots if case == "case4" else (),
-            progress=False if args.quick else None)
+    run_cases([Case(case, case, args.out / case, overrides, snapshots=snapshots if case == "case4" else ())
+               for case in CASES], jobs=args.jobs)
 
     # %% [markdown]
     # ## p-V overlay and the table
@@ -65,7 +65,7 @@ def main(argv=None) -> list[dict]:
     # %%
     rows, table = overlay_and_table([args.out / case for case in CASES], args.out / "pv_cases_1-4.png",
                                     "large opening (theta0 = 47 deg): cases 1-4")
-    if comm.rank == 0:
+    if MPI.COMM_WORLD.rank == 0:
         print(table)
         print(f"wrote {args.out}/pv_cases_1-4.png; snapshots of case 4 in {args.out}/case4/snapshot_*.png")
     return rows

@@ -26,8 +26,7 @@ from mpi4py import MPI
 
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.report import overlay_and_table
-from hatching_fenicsx.runner import Simulation, run
-from hatching_fenicsx.snapshots import SnapshotRenderer
+from hatching_fenicsx.sweep import Case, run_cases
 
 CASES = ("case5", "case6")
 QUICK = ("mesh.n_meridian=24", "mesh.n_thickness=2", "run.volume_end=1.3")
@@ -36,26 +35,20 @@ QUICK = ("mesh.n_meridian=24", "mesh.n_thickness=2", "run.volume_end=1.3")
 def main(argv=None) -> list[dict]:
     parser = argparse.ArgumentParser(description="published cases 5-6: p-V, snapshots, tau_1 at the last state")
     parser.add_argument("--quick", action="store_true", help="coarse mesh, stop at V/V0 = 1.3 (what the tests run)")
+    parser.add_argument("--jobs", type=int, default=1, help="cases run at the same time (processes)")
     parser.add_argument("--out", type=Path, default=Path("results/demo_small_opening"))
     args = parser.parse_args(argv)
-    comm = MPI.COMM_WORLD
-    overrides = list(QUICK) if args.quick else []
+    overrides = tuple(QUICK) if args.quick else ()
     snapshots = (1.1, 1.2) if args.quick else (1.5, 3.0, 10.0)
+    for case in CASES:  # bad input is refused before anything runs
+        P.load(case, list(overrides))
 
     # %% [markdown]
-    # ## Run both cases; draw the last state as well
+    # ## Run both cases; draw the last state as well (where tau_1 is about to end the calculation)
 
     # %%
-    for case in CASES:
-        params = P.load(case, overrides)
-        sim = Simulation(params, comm)
-        result = run(params, args.out / case, comm, sim=sim, snapshots=snapshots,
-                     progress=False if args.quick else None)
-        last = SnapshotRenderer(sim, args.out / case).render(result.history[-1])
-        if comm.rank == 0:
-            final = result.summary["final"]
-            print(f"{case}: {result.termination}; last state p = {final['pressure']:.5f} E_i^a, "
-                  f"V/V0 = {final['volume_ratio']:.3f}, tau_1 max = {final['tau1_max']:.3f} E_i^a -> {last}")
+    results = run_cases([Case(case, case, args.out / case, overrides, snapshots=snapshots, snapshot_last=True)
+                         for case in CASES], jobs=args.jobs)
 
     # %% [markdown]
     # ## p-V of both cases and the table
@@ -63,9 +56,14 @@ def main(argv=None) -> list[dict]:
     # %%
     rows, table = overlay_and_table([args.out / case for case in CASES], args.out / "pv_cases_5-6.png",
                                     "small opening (theta0 = 21.5 deg): cases 5-6")
-    if comm.rank == 0:
+    if MPI.COMM_WORLD.rank == 0:
+        for result in results:
+            final = (result.summary or {}).get("final", {})
+            print(f"{result.case.label}: exit {result.exit_status}, last state p = {final.get('pressure', float('nan')):.5f}"
+                  f" E_i^a, V/V0 = {final.get('volume_ratio', float('nan')):.3f}, "
+                  f"tau_1 max = {final.get('tau1_max', float('nan')):.3f} E_i^a")
         print(table)
-        print(f"wrote {args.out}/pv_cases_5-6.png and each case's snapshot_*.png")
+        print(f"wrote {args.out}/pv_cases_5-6.png and each case's snapshot_*.png (the last one: the last state)")
     return rows
 
 

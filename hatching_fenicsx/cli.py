@@ -121,7 +121,8 @@ def cmd_run(args) -> int:
 
         snapshots = DEFAULT_MOVIE_VOLUMES
     result = run(params, out, comm, scheme=scheme, snapshots=snapshots,
-                 snapshot_pressures=tuple(args.snapshot_pressures), resume=args.resume is not None)
+                 snapshot_pressures=tuple(args.snapshot_pressures), snapshot_last=args.snapshot_last,
+                 resume=args.resume is not None)
     if args.movie and comm.rank == 0:
         from .snapshots import write_movie
 
@@ -236,6 +237,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="draw snapshot_XXX.png when V/V0 first reaches each X (e.g. --snapshots 1.5 3 10)")
     run.add_argument("--snapshot-pressures", type=float, nargs="+", default=[], metavar="P",
                      help="draw snapshot_XXX.png at p = P [E_i^a] (the time stepper lands on each)")
+    run.add_argument("--snapshot-last", action="store_true",
+                     help="draw the last state as well (where the run ended, coloured by tau_1)")
     run.add_argument("--movie", action="store_true",
                      help="write movie.gif from the snapshots (default frames at V/V0 = 1.05 ... 50 if none given)")
     run.set_defaults(func=cmd_run)

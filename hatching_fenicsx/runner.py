@@ -155,13 +155,14 @@ class _Interruption:
 def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, scheme: str = "implicit",
         progress: bool | None = None, sim: Simulation | None = None, on_step=None,
         snapshots: tuple[float, ...] = (), snapshot_pressures: tuple[float, ...] = (),
-        resume: bool = False) -> RunResult:
+        snapshot_last: bool = False, resume: bool = False) -> RunResult:
     """Run to a stopping criterion, writing the results contract into ``out_dir``.
 
     ``sim``: a fresh :class:`Simulation` of ``params`` to use (it is left in the final state);
     ``on_step(sim, row)``: called after every accepted step; ``snapshots``: V/V0 values at which
     to draw snapshot_XXX.png and write the fields (the first recorded step at or beyond each);
     ``snapshot_pressures``: p values [E_i^a] at which to do the same (the stepper lands on them);
+    ``snapshot_last``: draw the last accepted state as well (where the run ended);
     ``resume``: continue from the checkpoint in ``out_dir`` (see checkpoint.py).
     A run checkpoints every ``run.checkpoint_steps`` steps and ``run.checkpoint_minutes``
     minutes, and when it ends; SIGINT/SIGTERM end it after the current step ("interrupted").
@@ -197,7 +198,7 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, sc
         recorder.append(row)
         recorder.write_fields(0.0)
     renderer = None
-    if loop.pending_snapshots or loop.pending_snapshot_times:
+    if loop.pending_snapshots or loop.pending_snapshot_times or snapshot_last:
         from .snapshots import SnapshotRenderer
 
         renderer = SnapshotRenderer(sim, out_dir)
@@ -264,6 +265,8 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, sc
     if recorder.rows[-1]["step"] != loop.step:  # the last accepted step had no row yet
         row = sim.observe(loop.step, loop.t, 0.0, 0, loop.rejected_here)
         recorder.append(row)
+    if snapshot_last:
+        renderer.render(recorder.rows[-1])
     if r.output_interval > 0 or status != "finished":
         recorder.write_fields(loop.t)
     save_checkpoint()

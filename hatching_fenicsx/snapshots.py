@@ -31,7 +31,9 @@ class SnapshotRenderer:
         self.node_to_dof = np.zeros(len(msh.geometry.x), dtype=np.int64)
         self.node_to_dof[msh.geometry.dofmaps[0][cells].ravel()] = self.V2.dofmap.list[cells].ravel()
         self.reference = M.cell_outlines(sim.shell_mesh)
-        self.count = len(list(self.out_dir.glob("snapshot_*.png")))  # a resumed run goes on numbering
+        # a resumed run goes on numbering; rank 0 writes the files, so it counts them
+        existing = len(list(self.out_dir.glob("snapshot_*.png"))) if sim.shell_mesh.comm.rank == 0 else 0
+        self.count = sim.shell_mesh.comm.bcast(existing, root=0)
 
     def render(self, row: dict) -> Path | None:
         """Write snapshot_XXX.png of the committed state (rank 0) and return its path."""

@@ -39,7 +39,8 @@ class Case:
     out: Path
     overrides: tuple[str, ...] = ()
     scheme: str = "implicit"
-    snapshots: tuple[float, ...] = ()
+    snapshots: tuple[float, ...] = ()  #: V/V0 values to draw
+    snapshot_last: bool = False  #: draw the last state too
 
 
 @dataclass
@@ -90,6 +91,8 @@ def _run_arguments(case: Case) -> list[str]:
         args += ["--set", override]
     if case.snapshots:
         args += ["--snapshots", *map(str, case.snapshots)]
+    if case.snapshot_last:
+        args.append("--snapshot-last")
     return args
 
 
