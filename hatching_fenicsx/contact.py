@@ -25,7 +25,9 @@ shells overlap at rest by up to the sagitta l^2/(8R) (1.8e-4 R_i on the
 published mesh) and loads the zona's mid-facet nodes only through its own points.
 
 Large sliding: the closest facet is searched at every residual evaluation
-from the current positions.  At the start of each step the candidate facets
+from the current positions: the closest point is projected onto every
+candidate facet curve (Newton's method, Gauss-Newton where the distance is not
+convex in xi, i.e. far from a strongly curved facet) and the closest facet wins.  At the start of each step the candidate facets
 of every point are fixed (a window of ``WINDOW`` facets on each side of its
 current closest facet along the master surface) and the Jacobian's sparsity
 pattern is enlarged for them; if a point's closest facet leaves its window
@@ -33,7 +35,9 @@ during the step, the step is rejected (and retried smaller).  A point whose
 projection falls beyond a free end of the master surface (the zona's rim
 corner at theta0) slides off through the opening: its spring fades out over
 ``contact.end_rounding`` facet lengths (a rounded corner, see ``_end_factor``;
-0 releases it at once, which makes the residual discontinuous).
+0 releases it at once, which makes the residual discontinuous); there the end
+facet is continued by its tangent line (a quadratic extrapolated that far may
+curl back on a distorted corner element).
 With ``contact.rim = true`` the zona's opening rim face belongs to the zona's
 contact surface, so the blastocyst cannot pass through the rim corner.  At the
 symmetry axis the surface continues by symmetry: points there stay paired.
@@ -45,7 +49,12 @@ would stall at (spring force x kink angle), ~1e-8 here: on non-matching meshes
 points sit exactly at vertices by symmetry.  Within a step a point therefore
 keeps the facet of its previous evaluation while its parameter stays within
 ``VERTEX_HYSTERESIS`` beyond the facet's ends (the quadratic continued by a
-thousandth of a facet), and changes facet only past that.
+thousandth of a facet), and changes facet only past that.  A point that has
+penetrated a kink of the master surface (the zona's crushed rim corner,
+measured: normals 40 deg apart, penetration 0.03 R_i) projects beyond the ends of
+both facets, by a quarter facet each; it keeps its facet while no other facet
+contains its projection (up to ``KINK_HYSTERESIS``), otherwise Newton cycles
+between the two normals (measured: residual 2e-7 -> 2e-2 and back).
 
 Parallel: the interface data (a few hundred points) are gathered on every
 rank once; the interface displacements are gathered at each evaluation; each
@@ -74,10 +83,12 @@ WINDOW = 4
 SEARCH_RADIUS = 0.1
 #: tolerance on xi at the free ends of a master surface
 END_TOLERANCE = 1e-6
-#: Newton iterations of the closest-point projection on a quadratic facet
-PROJECTION_ITERATIONS = 6
-#: a point keeps its facet while its chord parameter stays within [-h, 1 + h] (hysteresis at vertices)
+#: Newton iterations (at most) of the closest-point projection on a facet curve
+PROJECTION_ITERATIONS = 10
+#: a point keeps its facet while its parameter stays within [-h, 1 + h] (hysteresis at vertices)
 VERTEX_HYSTERESIS = 1e-3
+#: ... and within [-h, 1 + h] with this h while no other facet contains its projection (inside a kink)
+KINK_HYSTERESIS = 0.5
 
 
 def _rot90(v):
@@ -88,11 +99,26 @@ _SECOND_DERIVATIVE = np.array([4.0, -8.0, 4.0])
 
 
 def _lagrange(xi):
-    """Quadratic Lagrange basis on the nodes 0, 1/2, 1 and its first and second derivatives, (..., 3) each."""
+    """Quadratic Lagrange basis on the nodes 0, 1/2, 1 and its first derivative, (..., 3) each."""
     xi = np.asarray(xi, dtype=float)[..., None]
     L = np.concatenate([2 * (xi - 0.5) * (xi - 1), -4 * xi * (xi - 1), 2 * xi * (xi - 0.5)], axis=-1)
     dL = np.concatenate([4 * xi - 3, 4 - 8 * xi, 4 * xi - 1], axis=-1)
-    return L, dL, _SECOND_DERIVATIVE
+    return L, dL
+
+
+def _facet_basis(xi, linear):
+    """Basis of a facet curve at xi and its first and second xi-derivatives, (..., 3) each.
+
+    The quadratic Lagrange basis, except where ``linear``: there the facet is continued
+    beyond its nearer end by its tangent line at that end (C1; used beyond a free end).
+    """
+    xi = np.asarray(xi, dtype=float)
+    end = np.clip(xi, 0.0, 1.0)
+    L, dL = _lagrange(np.where(linear, end, xi))
+    lin = np.asarray(linear)[..., None]
+    L = np.where(lin, L + (xi - end)[..., None] * dL, L)
+    d2L = np.where(lin, 0.0, np.broadcast_to(_SECOND_DERIVATIVE, L.shape))
+    return L, dL, d2L
 
 
 class _Surface:
@@ -110,7 +136,7 @@ class _Surface:
         self.seg_sign = seg_sign  #: (S,) +1/-1: outward normal = sign * rot90(dx/dxi) / |dx/dxi|
         self.free_start, self.free_end = free_start, free_end  #: whether the surface's ends are free edges
         s, w = basix.make_quadrature(basix.CellType.interval, 2 * q - 1)
-        L, dL, _ = _lagrange(s[:, 0])
+        L, dL = _lagrange(s[:, 0])
         S = len(seg_nodes)
         self.points_X = np.einsum("qj,sjc->sqc", L, seg_X).reshape(-1, 2)  #: (P, 2) Gauss points at rest
         self.point_nodes = np.repeat(seg_nodes, len(w), axis=0)  #: (P, 3) nodes of each point's facet
@@ -237,43 +263,42 @@ class PenaltyInterface:
                   held=None) -> dict:
         """Closest point, gap and normal of the points ``points`` of ``s`` on the master surface ``m``.
 
-        ``candidates``: (P, C) facet indices to search (default: all facets).  The
-        closest facet is chosen on the chords, then xi is found on the facet curve
-        by Newton's method on (x_s - x_m(xi)) . x_m'(xi) = 0.  ``held``: (P,) facet of
-        each point's previous evaluation, kept near its ends (``VERTEX_HYSTERESIS``).
+        ``candidates``: (P, C) facet indices to search (default: all facets).  On every
+        candidate facet curve xi is found by Newton's method on (x_s - x_m(xi)) . x_m'(xi) = 0;
+        the closest facet (its curve point at xi clipped to [0, 1]) is chosen.  ``held``:
+        (P,) facet of each point's previous evaluation, kept near its ends
+        (``VERTEX_HYSTERESIS``).  Beyond a free end the end facet continues as its tangent line.
         """
         idx = np.arange(len(s.points_X)) if points is None else points
         x_s = s.points_X[idx] + np.einsum("pa,pac->pc", s.point_basis[idx], u_nodes[s.point_rows[idx]])
         y = m.seg_X + np.einsum("sjb,sbc->sjc", m.seg_basis, u_nodes[m.seg_rows])  # (S, 3, 2) current
         S = len(m.seg_nodes)
         cand = np.broadcast_to(np.arange(S), (len(x_s), S)) if candidates is None else candidates
-        x1, x2 = y[cand, 0], y[cand, 2]  # chords (P, C, 2)
-        t = x2 - x1
-        xi = np.einsum("pci,pci->pc", x_s[:, None, :] - x1, t) / np.einsum("pci,pci->pc", t, t)
-        dist = np.linalg.norm(x_s[:, None, :] - (x1 + np.clip(xi, 0, 1)[..., None] * t), axis=-1)
+        Yc = y[cand]  # (P, C, 3, 2)
+        t = Yc[:, :, 2] - Yc[:, :, 0]
+        chord_xi = np.einsum("pci,pci->pc", x_s[:, None, :] - Yc[:, :, 0], t) / np.einsum("pci,pci->pc", t, t)
+        xi = self._project(m, x_s[:, None, :], Yc, cand, np.clip(chord_xi, 0.0, 1.0))
+        L, _, _ = _facet_basis(np.clip(xi, 0.0, 1.0), False)
+        dist = np.linalg.norm(x_s[:, None, :] - np.einsum("pcj,pcjk->pck", L, Yc), axis=-1)
         in_range = (xi >= 0) & (xi <= 1)
         best = np.argmin(dist - 1e-12 * in_range, axis=1)  # a tie at a vertex: prefer a facet that projects
         rows = np.arange(len(x_s))
         if held is not None:
             is_held = cand == held[:, None]
             j = np.argmax(is_held, axis=1)
-            xi_held = xi[rows, j]
-            stay = is_held.any(axis=1) & (xi_held >= -VERTEX_HYSTERESIS) & (xi_held <= 1 + VERTEX_HYSTERESIS)
-            best = np.where(stay, j, best)
+            xi_held, dist_held = xi[rows, j], dist[rows, j]
+            near_vertex = (xi_held >= -VERTEX_HYSTERESIS) & (xi_held <= 1 + VERTEX_HYSTERESIS)
+            # in the overlap of two facets' continuations (a point inside a kink) no facet
+            # contains the projection: keep the held one until another one does
+            contained_elsewhere = (in_range & (dist < dist_held[:, None])).any(axis=1)
+            in_kink = (np.abs(xi_held - 0.5) <= 0.5 + KINK_HYSTERESIS) & ~contained_elsewhere
+            best = np.where(is_held.any(axis=1) & (near_vertex | in_kink), j, best)
         seg, xi_b, dist_b = cand[rows, best], xi[rows, best], dist[rows, best]
         Y = y[seg]
-        curv = np.einsum("j,pjc->pc", _SECOND_DERIVATIVE, Y)  # constant along a quadratic facet
-        for _ in range(PROJECTION_ITERATIONS):
-            L, dL, _ = _lagrange(xi_b)
-            r = x_s - np.einsum("pj,pjc->pc", L, Y)
-            tau = np.einsum("pj,pjc->pc", dL, Y)
-            step = np.einsum("pc,pc->p", r, tau) / (np.einsum("pc,pc->p", r, curv) - np.einsum("pc,pc->p", tau, tau))
-            xi_b = xi_b - step
-            if np.abs(step).max(initial=0.0) < 1e-14:
-                break
-        L, dL, _ = _lagrange(xi_b)
+        L, dL, d2L = _facet_basis(xi_b, self._continued(m, seg, xi_b))
         x_m = np.einsum("pj,pjc->pc", L, Y)
         tau = np.einsum("pj,pjc->pc", dL, Y)
+        curv = np.einsum("pj,pjc->pc", d2L, Y)  # x_m'': constant along a quadratic facet, 0 on a continuation
         l2 = np.einsum("pc,pc->p", tau, tau)
         n = m.seg_sign[seg][:, None] * _rot90(tau) / np.sqrt(l2)[:, None]
         g = np.einsum("pi,pi->p", x_s - x_m, n)
@@ -285,7 +310,37 @@ class PenaltyInterface:
             self.pairing_escaped |= bool(np.any(active & beyond))
         return {"points": idx, "seg": seg, "xi": xi_b, "g": g, "n": n, "tau": tau, "l2": l2, "curvature": curv,
                 "kappa": np.einsum("pc,pc->p", n, curv), "active": active, "dist": dist_b,
-                "phi": phi, "dphi": dphi, "d2phi": d2phi}
+                "phi": phi, "dphi": dphi, "d2phi": d2phi, "basis": (L, dL, d2L)}
+
+    @staticmethod
+    def _continued(m: _Surface, seg, xi):
+        """Where xi lies beyond a free end of the master surface (the facet continues as a straight line)."""
+        S = len(m.seg_nodes)
+        return (m.free_start & (seg == 0) & (xi < 0)) | (m.free_end & (seg == S - 1) & (xi > 1))
+
+    def _project(self, m: _Surface, x_s, Y, seg, xi):
+        """Newton's method for the closest point xi of x_s (..., 2) on the facet curves Y (..., 3, 2).
+
+        Inner facets are searched within [-1/2, 3/2] (beyond, a neighbour is closer), facets at
+        a free end as far as their fading continuation reaches."""
+        reach = 1.0 + max(self.end_rounding, 0.0)
+        low = np.where(m.free_start & (seg == 0), -reach, -0.5)
+        high = np.where(m.free_end & (seg == len(m.seg_nodes) - 1), 1.0 + reach, 1.5)
+        for _ in range(PROJECTION_ITERATIONS):
+            L, dL, d2L = _facet_basis(xi, self._continued(m, seg, xi))
+            r = x_s - np.einsum("...j,...jc->...c", L, Y)
+            tau = np.einsum("...j,...jc->...c", dL, Y)
+            curv = np.einsum("...j,...jc->...c", d2L, Y)
+            l2 = np.einsum("...c,...c->...", tau, tau)
+            hessian = l2 - np.einsum("...c,...c->...", r, curv)  # of 1/2 |x_s - x_m(xi)|^2
+            # far from a curved facet the distance is not convex in xi: Gauss-Newton step there
+            hessian = np.where(hessian > 0.1 * l2, hessian, l2)
+            new = np.clip(xi + np.einsum("...c,...c->...", r, tau) / hessian, low, high)
+            converged = np.abs(new - xi).max(initial=0.0) < 1e-14
+            xi = new
+            if converged:
+                break
+        return xi
 
     def _end_factor(self, m: _Surface, seg: np.ndarray, xi: np.ndarray):
         """Penalty factor phi(xi) and its xi-derivatives: 1 on the surface, fading beyond a free end.
@@ -325,7 +380,7 @@ class PenaltyInterface:
         pts, seg = ev["points"][act], ev["seg"][act]
         k = self.penalty * weight * s.weights[pts]
         nodes = np.concatenate([s.point_nodes[pts], m.seg_nodes[seg]], axis=1)  # (A, 6)
-        L, dL, _ = _lagrange(ev["xi"][act])
+        L, dL, d2L = (B[act] for B in ev["basis"])
         M = np.einsum("aj,ajb->ab", L, m.seg_basis[seg])
         dM = np.einsum("aj,ajb->ab", dL, m.seg_basis[seg])
         N = s.point_basis[pts]
@@ -353,7 +408,7 @@ class PenaltyInterface:
         if len(fading):  # beyond the rim corner phi depends on xi: add 1/2 k g^2 phi' d2xi
             f = fading
             K[f] += (0.5 * k[f] * g[f] ** 2 * dphi[f])[:, None, None] * self._xi_hessian(
-                N[f], M[f], dM[f], np.einsum("j,ajb->ab", _SECOND_DERIVATIVE, m.seg_basis[seg[f]]),
+                N[f], M[f], dM[f], np.einsum("aj,ajb->ab", d2L[f], m.seg_basis[seg[f]]),
                 n[f], tau[f], ev["curvature"][act][f], g[f], mm[f], dxi[f])
         if not self.coupling:  # drop the blocks that couple the two bodies (for comparison only)
             K[:, :6, 6:] = 0.0

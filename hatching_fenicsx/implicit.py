@@ -46,10 +46,14 @@ SNES_REASONS = {getattr(PETSc.SNES.ConvergedReason, k): k for k in dir(PETSc.SNE
 DEFAULT_PETSC_OPTIONS = {
     "snes_type": "newtonls",
     "snes_linesearch_type": "basic",
+    "snes_force_iteration": True,  # never accept the predictor unchecked: one Newton update at least
     "ksp_type": "preonly",
     "pc_type": "lu",
     "pc_factor_mat_solver_type": "mumps",
 }
+
+#: a step converged on the update norm must also have its residual below this fraction of the first
+SMALL_UPDATE_RESIDUAL_DROP = 1e-6
 
 
 @dataclass
@@ -158,10 +162,22 @@ class ImplicitScheme:
         if reason <= 0 or not finite:
             name = SNES_REASONS.get(reason, str(reason)) if finite else "NAN_IN_SOLUTION"
             return StepOutcome(False, name, its, residuals=residuals)
+        if SNES_REASONS.get(reason) == "CONVERGED_SNORM_RELATIVE" and not self._residual_fell(residuals):
+            return StepOutcome(False, "SMALL_UPDATE_LARGE_RESIDUAL", its, residuals=residuals)
         if self.interface is not None and self.interface.pairing_escaped:
             return StepOutcome(False, "CONTACT_PAIRING_LEFT_WINDOW", its, residuals=residuals)
         error = self._deformation_error() / p.numerics.error_tolerance
         return StepOutcome(True, SNES_REASONS.get(reason, str(reason)), its, error, residuals)
+
+    def _residual_fell(self, residuals: list) -> bool:
+        """Whether a step that stopped on a small update (``newton_stol``) also has a small residual.
+
+        The update stalls near roundoff at tiny dt (then the residual has fallen by
+        orders of magnitude), but also when the residual jumps at a discontinuity of
+        the contact (a point switching facets): such a state is not an equilibrium.
+        """
+        n = self.state.params.numerics
+        return residuals[-1] <= max(SMALL_UPDATE_RESIDUAL_DROP * residuals[0], 1e3 * n.newton_atol)
 
     def checkpoint_state(self) -> dict:
         return {"newton_iterations": self.newton_iterations, "residual_assemblies": self.residual_assemblies}

@@ -59,7 +59,7 @@ def test_newton_stays_quadratic_while_sliding_and_coupling_matters(tmp_path):
     sim.scheme.snes.setTolerances(rtol=1e-14, atol=1e-12, stol=0.0, max_it=40)
     full = sim.scheme.solve_step(t + dt, dt)
     assert full.converged
-    r = [x for x in full.residuals if x > 1e-13]
+    r = [x for x in full.residuals if x > 1e-11]  # above the roundoff floor (~1e-12 here)
     orders = [np.log(r[k + 1] / r[k]) / np.log(r[k] / r[k - 1]) for k in range(1, len(r) - 1)]
     assert max(orders[-2:]) > 1.8, (r, orders)
     sim.state.restore(start)
