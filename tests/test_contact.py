@@ -68,6 +68,44 @@ def test_newton_stays_quadratic_while_sliding_and_coupling_matters(tmp_path):
     assert uncoupled.newton_iterations > full.newton_iterations + 2, (full.residuals, uncoupled.residuals)
 
 
+def test_closest_point_on_distorted_facets_matches_brute_force():
+    """The closest-point search against an independent one: the zona's interface facets bent strongly
+    (mid-side nodes moved by 0.03 R_i on facets 0.16 R_i long), blastocyst points pushed up to 0.06 R_i
+    into and away from the zona; the distance to the chosen facet must equal the minimum over all facets
+    sampled at 20001 points each (wherever that minimum lies inside the surface, not at the rim corner)."""
+    params = P.load("case1", ["mesh.n_meridian=24", "mesh.n_thickness=2"])
+    sim = Simulation(params)
+    itf = sim.interface
+    zona, blastocyst = itf.surfaces["zona"], itf.surfaces["blastocyst"]
+    rng = np.random.default_rng(7)
+    u = sim.state.u.x.array.reshape(-1, 2)  # serial: local node = global node
+    mid = np.unique(zona.seg_nodes[:, 2])
+    u[mid] = rng.uniform(-0.03, 0.03, (len(mid), 2))
+    b_nodes = blastocyst.seg_nodes[:, [0, 2, 1]].ravel()  # the nodes at xi = 0, 1/2, 1 of each facet
+    X = blastocyst.seg_X.reshape(-1, 2)
+    u[b_nodes] = X / np.linalg.norm(X, axis=1)[:, None] * rng.uniform(-0.06, 0.06, (len(b_nodes), 1))
+    u_nodes = itf._interface_displacements()
+    ev = itf._evaluate(blastocyst, zona, u_nodes)
+
+    x_s = blastocyst.points_X + np.einsum("pa,pac->pc", blastocyst.point_basis, u_nodes[blastocyst.point_rows])
+    y = zona.seg_X + np.einsum("sjb,sbc->sjc", zona.seg_basis, u_nodes[zona.seg_rows])
+    xi = np.linspace(0.0, 1.0, 20001)
+    L = np.stack([2 * (xi - 0.5) * (xi - 1), -4 * xi * (xi - 1), 2 * xi * (xi - 0.5)], axis=1)
+    curves = np.einsum("qj,sjc->sqc", L, y).reshape(-1, 2)  # every facet, densely sampled
+    d = np.linalg.norm(x_s[:, None, :] - curves[None], axis=-1)
+    nearest = d.argmin(axis=1)
+    brute = d.min(axis=1)
+    at_rim_corner = nearest < 50  # the nearest sample is the free end of facet 0
+    chosen = y[ev["seg"]]
+    L_b = np.stack([f(np.clip(ev["xi"], 0, 1)) for f in (lambda t: 2 * (t - 0.5) * (t - 1),
+                                                           lambda t: -4 * t * (t - 1), lambda t: 2 * t * (t - 0.5))],
+                   axis=1)
+    found = np.linalg.norm(x_s - np.einsum("pj,pjc->pc", L_b, chosen), axis=1)
+    inside = ~at_rim_corner & (brute < 0.2)
+    assert inside.sum() > 40
+    np.testing.assert_allclose(found[inside], brute[inside], atol=1e-7)
+
+
 def test_large_sliding_keeps_contact_without_penetration_spikes(tmp_path):
     """Case 1 (32x2) to V/V0 = 2.5: blastocyst points stay in contact while their closest zona facet moves on
     by five facets or more; the contact force never vanishes and the largest penetration stays below
