@@ -20,9 +20,15 @@ one- and two-pass runs; one-pass uses the blastocyst's points only (w_pass = 1).
 
 The master facet is by default the element's own quadratic facet (so the two
 meshes' surfaces coincide at rest); ``contact.facet = "segment"`` uses the
-straight chord between its vertices as the publication did, which makes the
-shells overlap at rest by up to the sagitta l^2/(8R) (1.8e-4 R_i on the
-published mesh) and loads the zona's mid-facet nodes only through its own points.
+straight chord between its vertices as the publication did, for both roles of
+a surface: its slave points lie on the chords and move with the two vertices
+(the mid-side nodes carry no spring force), so matching meshes coincide at
+rest (measured gap 3e-11 R_i on the published mesh) and non-matching ones
+overlap by up to the sagitta l^2/(8R).  Chords have no curvature, so the
+closest point is unique however deep a point penetrates; quadratic facets
+are the more accurate surface (closed-zona checks, patch test) but their
+projection becomes ill-posed where a point penetrates as deep as the facet's
+radius of curvature (see the presets case2/case4).
 
 Large sliding: the closest facet is searched at every residual evaluation
 from the current positions: the closest point is projected onto every

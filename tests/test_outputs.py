@@ -44,7 +44,7 @@ def test_pressure_snapshots_are_hit_exactly_and_make_a_movie(tmp_path):
     from hatching_fenicsx.runner import read_history
 
     argv = ["run", "case2", "--set", "mesh.n_meridian=16", "--set", "mesh.n_thickness=1", "--until-pressure", "0.004",
-            "--snapshot-pressures", "0.0015", "0.003", "--snapshots", "1.05", "--movie", "--out", str(tmp_path)]
+            "--snapshot-pressures", "0.0015", "0.003", "--snapshots", "1.07", "--movie", "--out", str(tmp_path)]
     assert cli.main(argv) == 0
     pressures = list(read_history(tmp_path / "history.csv")["pressure"])
     for p in (0.0015, 0.003):
