@@ -89,18 +89,16 @@ def test_closest_point_on_distorted_facets_matches_brute_force():
 
     x_s = blastocyst.points_X + np.einsum("pa,pac->pc", blastocyst.point_basis, u_nodes[blastocyst.point_rows])
     y = zona.seg_X + np.einsum("sjb,sbc->sjc", zona.seg_basis, u_nodes[zona.seg_rows])
-    xi = np.linspace(0.0, 1.0, 20001)
-    L = np.stack([2 * (xi - 0.5) * (xi - 1), -4 * xi * (xi - 1), 2 * xi * (xi - 0.5)], axis=1)
-    curves = np.einsum("qj,sjc->sqc", L, y).reshape(-1, 2)  # every facet, densely sampled
+    def quadratic_basis(t):  # on the nodes 0, 1/2, 1 (written out here, independently of contact.py)
+        return np.stack([2 * (t - 0.5) * (t - 1), -4 * t * (t - 1), 2 * t * (t - 0.5)], axis=1)
+
+    curves = np.einsum("qj,sjc->sqc", quadratic_basis(np.linspace(0.0, 1.0, 20001)), y).reshape(-1, 2)
     d = np.linalg.norm(x_s[:, None, :] - curves[None], axis=-1)
     nearest = d.argmin(axis=1)
     brute = d.min(axis=1)
     at_rim_corner = nearest < 50  # the nearest sample is the free end of facet 0
     chosen = y[ev["seg"]]
-    L_b = np.stack([f(np.clip(ev["xi"], 0, 1)) for f in (lambda t: 2 * (t - 0.5) * (t - 1),
-                                                           lambda t: -4 * t * (t - 1), lambda t: 2 * t * (t - 0.5))],
-                   axis=1)
-    found = np.linalg.norm(x_s - np.einsum("pj,pjc->pc", L_b, chosen), axis=1)
+    found = np.linalg.norm(x_s - np.einsum("pj,pjc->pc", quadratic_basis(np.clip(ev["xi"], 0, 1)), chosen), axis=1)
     inside = ~at_rim_corner & (brute < 0.2)
     assert inside.sum() > 40
     np.testing.assert_allclose(found[inside], brute[inside], atol=1e-7)
