@@ -54,7 +54,7 @@ class SnapshotRenderer:
         self.count += 1
         if sim.shell_mesh.comm.rank == 0:
             p = sim.params
-            title = (f"{p.name} [{sim.scheme.name}]: t = {row['time']:.2f} t_i ({row['hours']:.1f} h), "
+            title = (f"{p.name} [{sim.scheme.name}]\nt = {row['time']:.2f} t_i ({row['hours']:.1f} h), "
                      f"p = {row['pressure']:.4f} E_i^a, V/V0 = {row['volume_ratio']:.2f}")
             snapshot_picture(self.reference, current, values, title, path)
         return path
