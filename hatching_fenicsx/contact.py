@@ -89,7 +89,9 @@ WINDOW = 4
 SEARCH_RADIUS = 0.1
 #: tolerance on xi at the free ends of a master surface
 END_TOLERANCE = 1e-6
-#: Newton iterations (at most) of the closest-point projection on a facet curve
+#: Newton iterations of the closest-point projection on the candidate facets (to choose one) ...
+SELECTION_ITERATIONS = 3
+#: ... and at most on the chosen facet (to roundoff)
 PROJECTION_ITERATIONS = 10
 #: a point keeps its facet while its parameter stays within [-h, 1 + h] (hysteresis at vertices)
 VERTEX_HYSTERESIS = 1e-3
@@ -119,7 +121,7 @@ def _facet_basis(xi, linear):
     beyond its nearer end by its tangent line at that end (C1; used beyond a free end).
     """
     xi = np.asarray(xi, dtype=float)
-    end = np.clip(xi, 0.0, 1.0)
+    end = np.minimum(np.maximum(xi, 0.0), 1.0)  # (np.clip is several times slower on small arrays)
     L, dL = _lagrange(np.where(linear, end, xi))
     lin = np.asarray(linear)[..., None]
     L = np.where(lin, L + (xi - end)[..., None] * dL, L)
@@ -280,26 +282,38 @@ class PenaltyInterface:
         y = m.seg_X + np.einsum("sjb,sbc->sjc", m.seg_basis, u_nodes[m.seg_rows])  # (S, 3, 2) current
         S = len(m.seg_nodes)
         cand = np.broadcast_to(np.arange(S), (len(x_s), S)) if candidates is None else candidates
-        Yc = y[cand]  # (P, C, 3, 2)
-        t = Yc[:, :, 2] - Yc[:, :, 0]
-        chord_xi = np.einsum("pci,pci->pc", x_s[:, None, :] - Yc[:, :, 0], t) / np.einsum("pci,pci->pc", t, t)
-        xi = self._project(m, x_s[:, None, :], Yc, cand, np.clip(chord_xi, 0.0, 1.0))
-        L, _, _ = _facet_basis(np.clip(xi, 0.0, 1.0), False)
-        dist = np.linalg.norm(x_s[:, None, :] - np.einsum("pcj,pcjk->pck", L, Yc), axis=-1)
-        in_range = (xi >= 0) & (xi <= 1)
-        best = np.argmin(dist - 1e-12 * in_range, axis=1)  # a tie at a vertex: prefer a facet that projects
         rows = np.arange(len(x_s))
+        # the closest chord and its two neighbours (and the held facet) are projected on
+        x1, x2 = y[cand, 0], y[cand, 2]  # chords (P, C, 2)
+        t = x2 - x1
+        chord_xi = np.einsum("pci,pci->pc", x_s[:, None, :] - x1, t) / np.einsum("pci,pci->pc", t, t)
+        chord_dist = np.linalg.norm(x_s[:, None, :] - (x1 + np.clip(chord_xi, 0, 1)[..., None] * t), axis=-1)
+        nearest = np.argmin(chord_dist - 1e-12 * ((chord_xi >= 0) & (chord_xi <= 1)), axis=1)
+        columns = [nearest - 1, nearest, nearest + 1]
         if held is not None:
             is_held = cand == held[:, None]
-            j = np.argmax(is_held, axis=1)
-            xi_held, dist_held = xi[rows, j], dist[rows, j]
+            columns.append(np.where(is_held.any(axis=1), np.argmax(is_held, axis=1), nearest))
+        cols = np.clip(np.stack(columns, axis=1), 0, cand.shape[1] - 1)  # (P, K) columns of cand
+        sub = cand[rows[:, None], cols]
+        Yc = y[sub]  # (P, K, 3, 2)
+        xi = self._project(m, x_s[:, None, :], Yc, sub, np.clip(chord_xi[rows[:, None], cols], 0.0, 1.0),
+                           SELECTION_ITERATIONS)
+        L, _, _ = _facet_basis(np.clip(xi, 0.0, 1.0), False)
+        dist = np.linalg.norm(x_s[:, None, :] - np.einsum("pkj,pkjc->pkc", L, Yc), axis=-1)
+        in_range = (xi >= 0) & (xi <= 1)
+        best = np.argmin(dist - 1e-12 * in_range, axis=1)  # a tie at a vertex: prefer a facet that projects
+        if held is not None:
+            j = len(columns) - 1  # the held facet's column (the nearest chord's if not among the candidates)
+            xi_held, dist_held = xi[:, j], dist[:, j]
             near_vertex = (xi_held >= -VERTEX_HYSTERESIS) & (xi_held <= 1 + VERTEX_HYSTERESIS)
             # in the overlap of two facets' continuations (a point inside a kink) no facet
             # contains the projection: keep the held one until another one does
             contained_elsewhere = (in_range & (dist < dist_held[:, None])).any(axis=1)
             in_kink = (np.abs(xi_held - 0.5) <= 0.5 + KINK_HYSTERESIS) & ~contained_elsewhere
             best = np.where(is_held.any(axis=1) & (near_vertex | in_kink), j, best)
-        seg, xi_b, dist_b = cand[rows, best], xi[rows, best], dist[rows, best]
+        seg, xi_b, dist_b = sub[rows, best], xi[rows, best], dist[rows, best]
+        best = cols[rows, best]  # as a column of the candidate window
+        xi_b = self._project(m, x_s, y[seg], seg, xi_b, PROJECTION_ITERATIONS)  # to roundoff on the chosen facet
         Y = y[seg]
         L, dL, d2L = _facet_basis(xi_b, self._continued(m, seg, xi_b))
         x_m = np.einsum("pj,pjc->pc", L, Y)
@@ -324,7 +338,7 @@ class PenaltyInterface:
         S = len(m.seg_nodes)
         return (m.free_start & (seg == 0) & (xi < 0)) | (m.free_end & (seg == S - 1) & (xi > 1))
 
-    def _project(self, m: _Surface, x_s, Y, seg, xi):
+    def _project(self, m: _Surface, x_s, Y, seg, xi, iterations: int):
         """Newton's method for the closest point xi of x_s (..., 2) on the facet curves Y (..., 3, 2).
 
         Inner facets are searched within [-1/2, 3/2] (beyond, a neighbour is closer), facets at
@@ -332,7 +346,7 @@ class PenaltyInterface:
         reach = 1.0 + max(self.end_rounding, 0.0)
         low = np.where(m.free_start & (seg == 0), -reach, -0.5)
         high = np.where(m.free_end & (seg == len(m.seg_nodes) - 1), 1.0 + reach, 1.5)
-        for _ in range(PROJECTION_ITERATIONS):
+        for _ in range(iterations):
             L, dL, d2L = _facet_basis(xi, self._continued(m, seg, xi))
             r = x_s - np.einsum("...j,...jc->...c", L, Y)
             tau = np.einsum("...j,...jc->...c", dL, Y)
@@ -341,7 +355,7 @@ class PenaltyInterface:
             hessian = l2 - np.einsum("...c,...c->...", r, curv)  # of 1/2 |x_s - x_m(xi)|^2
             # far from a curved facet the distance is not convex in xi: Gauss-Newton step there
             hessian = np.where(hessian > 0.1 * l2, hessian, l2)
-            new = np.clip(xi + np.einsum("...c,...c->...", r, tau) / hessian, low, high)
+            new = np.minimum(np.maximum(xi + np.einsum("...c,...c->...", r, tau) / hessian, low), high)
             converged = np.abs(new - xi).max(initial=0.0) < 1e-14
             xi = new
             if converged:
