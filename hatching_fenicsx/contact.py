@@ -28,7 +28,7 @@ overlap by up to the sagitta l^2/(8R).  Chords have no curvature, so the
 closest point is unique however deep a point penetrates; quadratic facets
 are the more accurate surface (closed-zona checks, patch test) but their
 projection becomes ill-posed where a point penetrates as deep as the facet's
-radius of curvature (see the presets case2/case4).
+radius of curvature (see the presets case2, case4, case6).
 
 Large sliding: the closest facet is searched at every residual evaluation
 from the current positions: the closest point is projected onto every
