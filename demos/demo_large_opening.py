@@ -27,30 +27,22 @@
 #     mpiexec -n 2 .venv/bin/python demos/demo_large_opening.py --quick
 
 # %%
-import argparse
 from pathlib import Path
 
 from mpi4py import MPI
 
-from hatching_fenicsx import parameters as P
 from hatching_fenicsx.report import overlay_and_table
-from hatching_fenicsx.sweep import Case, run_cases
+from hatching_fenicsx.sweep import Case, published_cases_arguments, run_cases
 
 CASES = ("case1", "case2", "case3", "case4")
-QUICK = ("mesh.n_meridian=24", "mesh.n_thickness=2", "run.volume_end=1.5")
 
 
 def main(argv=None) -> list[dict]:
-    parser = argparse.ArgumentParser(description="published cases 1-4: p-V overlay, snapshots of case 4, table")
-    parser.add_argument("--quick", action="store_true", help="coarse mesh, stop at V/V0 = 1.5 (what the tests run)")
-    parser.add_argument("--jobs", type=int, default=1, help="cases run at the same time (processes)")
-    parser.add_argument("--out", type=Path, default=Path("results/demo_large_opening"))
-    args = parser.parse_args(argv)
-    overrides = tuple(QUICK) if args.quick else ()
+    args, overrides = published_cases_arguments(
+        "published cases 1-4: p-V overlay, snapshots of case 4, table",
+        quick_volume=1.5, default_out=Path("results/demo_large_opening"), cases=CASES, argv=argv)
     # snapshots of case 4: bulging through the opening, separation, the blastocyst outside
     snapshots = (1.2, 1.4) if args.quick else (1.5, 3.0, 10.0)
-    for case in CASES:  # bad input is refused before anything runs
-        P.load(case, list(overrides))
 
     # %% [markdown]
     # ## Run the four cases (each its own process; under mpiexec one after the other on all ranks)

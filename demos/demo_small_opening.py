@@ -19,29 +19,21 @@
 #     .venv/bin/python demos/demo_small_opening.py --quick    # coarse mesh, early stop (the tests)
 
 # %%
-import argparse
 from pathlib import Path
 
 from mpi4py import MPI
 
-from hatching_fenicsx import parameters as P
 from hatching_fenicsx.report import overlay_and_table
-from hatching_fenicsx.sweep import Case, run_cases
+from hatching_fenicsx.sweep import Case, published_cases_arguments, run_cases
 
 CASES = ("case5", "case6")
-QUICK = ("mesh.n_meridian=24", "mesh.n_thickness=2", "run.volume_end=1.3")
 
 
 def main(argv=None) -> list[dict]:
-    parser = argparse.ArgumentParser(description="published cases 5-6: p-V, snapshots, tau_1 at the last state")
-    parser.add_argument("--quick", action="store_true", help="coarse mesh, stop at V/V0 = 1.3 (what the tests run)")
-    parser.add_argument("--jobs", type=int, default=1, help="cases run at the same time (processes)")
-    parser.add_argument("--out", type=Path, default=Path("results/demo_small_opening"))
-    args = parser.parse_args(argv)
-    overrides = tuple(QUICK) if args.quick else ()
+    args, overrides = published_cases_arguments(
+        "published cases 5-6: p-V, snapshots, tau_1 at the last state",
+        quick_volume=1.3, default_out=Path("results/demo_small_opening"), cases=CASES, argv=argv)
     snapshots = (1.1, 1.2) if args.quick else (1.5, 3.0, 10.0)
-    for case in CASES:  # bad input is refused before anything runs
-        P.load(case, list(overrides))
 
     # %% [markdown]
     # ## Run both cases; draw the last state as well (where tau_1 is about to end the calculation)
