@@ -1,4 +1,4 @@
-"""Closed-form references (MODEL.md §7), independent of the finite-element code."""
+"""Closed-form references (docs/model.md §7), independent of the finite-element code."""
 
 from __future__ import annotations
 
@@ -14,13 +14,17 @@ def _integrate(f, lo: float, hi: float) -> float:
     return float(0.5 * (hi - lo) * np.sum(_GAUSS_W * f(x)))
 
 
-def hencky_sphere_pressure(volume_ratio: float, radii: list[float], moduli: list[float]) -> float:
+def hencky_sphere_pressure(volume_ratio: float, radii: list[float], moduli: list[float],
+                           stiffening: list[tuple[float, float]] | None = None) -> float:
     """Pressure inflating incompressible Hencky shells (bonded or frictionless, no opening).
 
     ``radii`` = [A, B1, B2, ...]: reference radii of the inner surface and of each
     shell's outer surface; ``moduli`` = Young's modulus of each shell.  With the
-    current inner radius a = A (V/V0)^(1/3) and R(r) = (r^3 - a^3 + A^3)^(1/3),
-    p = sum_shells int (4E/r) ln(r/R(r)) dr.
+    current inner radius a = A (V/V0)^(1/3), R(r) = (r^3 - a^3 + A^3)^(1/3) and the
+    hoop log strain eps = ln(r/R), p = sum_shells int 2 (sigma_t - sigma_r)/r dr with
+    sigma_t - sigma_r = 2 E eps.  ``stiffening``: per shell (E_b, eps_t), the hypoelastic
+    switch of Eqs. 10-11 under fixed principal axes: the stress difference grows
+    with 2 E_b beyond the log strain eps_t, 2 E eps_t + 2 E_b (eps - eps_t).
     """
     A = radii[0]
     a = A * volume_ratio ** (1.0 / 3.0)
@@ -30,8 +34,13 @@ def hencky_sphere_pressure(volume_ratio: float, radii: list[float], moduli: list
         return (R**3 + shift) ** (1.0 / 3.0)
 
     total = 0.0
-    for (R_in, R_out), E in zip(zip(radii[:-1], radii[1:]), moduli):
-        total += _integrate(lambda r: 4.0 * E / r * np.log(r / np.cbrt(r**3 - shift)), current(R_in), current(R_out))
+    laws = stiffening or [(E, math.inf) for E in moduli]
+    for (R_in, R_out), E, (E_b, eps_t) in zip(zip(radii[:-1], radii[1:]), moduli, laws):
+        def difference(r, E=E, E_b=E_b, eps_t=eps_t):
+            eps = np.log(r / np.cbrt(r**3 - shift))
+            return 2 * E * np.minimum(eps, eps_t) + 2 * E_b * np.maximum(eps - eps_t, 0.0)
+
+        total += _integrate(lambda r: 2.0 * difference(r) / r, current(R_in), current(R_out))
     return total
 
 
@@ -47,14 +56,15 @@ def viscous_membrane_stress(t: float, strain_rate: float, mu: float, E: float) -
 
 
 def interface_overlap(volume_ratio: float, radii: list[float], moduli: list[float], poisson: list[float],
-                      penalty: float) -> float:
+                      penalty: float, spring_area: str = "current", two_pass: bool = True) -> float:
     """Overlap of the two shells' current radii at the interface (see below), from the same shooting."""
-    return _shoot(volume_ratio, radii, moduli, poisson, penalty, 400)[1]
+    return _shoot(volume_ratio, radii, moduli, poisson, penalty, 400, (spring_area, two_pass))[1]
 
 
 def compressible_hencky_sphere_pressure(volume_ratio: float, radii: list[float], moduli: list[float],
                                         poisson: list[float], penalty: float | None = None,
-                                        steps: int = 400) -> float:
+                                        steps: int = 400, spring_area: str = "current",
+                                        two_pass: bool = True) -> float:
     """Pressure inflating compressible Hencky shells (hyperelastic in log strain), by shooting.
 
     Spherical symmetry, reference radius R, current r(R); stretches x = dr/dR
@@ -64,15 +74,35 @@ def compressible_hencky_sphere_pressure(volume_ratio: float, radii: list[float],
     integrated (RK4 in R) from the inner surface, where y = (V/V0)^(1/3), for the
     unknown x(A) that makes the outer surface traction-free; the radial stress
     is continuous across each interface.  With ``penalty`` = K/delta_n the shells
-    are joined by penalty springs per reference area instead of bonded: the
-    overlap of the current radii is pen = -sigma_r r^2 / (K/delta_n R^2), and the
-    spring force F = -4 pi r^2 sigma_r acts on both faces (sigma_r jumps by the area ratio).
-    Returns p = -sigma_r(A).
+    are joined by penalty springs instead of bonded: the spring force
+    F = -4 pi r^2 sigma_r (r the inner shell's outer current radius) acts on both
+    faces (sigma_r jumps by the area ratio) and equals (K/delta_n) pen A with pen
+    the overlap of the current radii and A the spring area: the reference area
+    4 pi R^2 (``spring_area="reference"``) or the current one [Eq. 4]: the
+    inner face's 4 pi r^2 (one pass, ``two_pass=False``), or the mean of the two
+    faces' current areas 2 pi (r^2 + (r - pen)^2), as the symmetric two-pass
+    springs integrate it.  Returns p = -sigma_r(A).
     """
-    return _shoot(volume_ratio, radii, moduli, poisson, penalty, steps)[0]
+    return _shoot(volume_ratio, radii, moduli, poisson, penalty, steps, (spring_area, two_pass))[0]
 
 
-def _shoot(volume_ratio, radii, moduli, poisson, penalty, steps):
+def _spring_overlap(force: float, r: float, R: float, penalty: float, springs: tuple[str, bool]) -> float:
+    """Overlap pen of springs (area, two_pass) carrying ``force`` [E_i^a R_i^2] at current radius r (reference R)."""
+    spring_area, two_pass = springs
+    if spring_area == "reference":
+        return force / (penalty * 4 * math.pi * R**2)
+    pen = force / (penalty * 4 * math.pi * r**2)
+    if not two_pass:
+        return pen
+    for _ in range(50):  # fixed point: the area depends (weakly) on the overlap
+        new = force / (penalty * 2 * math.pi * (r**2 + (r - pen) ** 2))
+        if abs(new - pen) < 1e-15:
+            break
+        pen = new
+    return pen
+
+
+def _shoot(volume_ratio, radii, moduli, poisson, penalty, steps, springs):
     """(p, overlap at the first interface) of the compressible Hencky shells, see above."""
     shells = [(E / (2 * (1 + nu)), E / (3 * (1 - 2 * nu))) for E, nu in zip(moduli, poisson)]
 
@@ -109,7 +139,7 @@ def _shoot(volume_ratio, radii, moduli, poisson, penalty, steps):
             if k > 0:
                 if penalty is not None:
                     r = y * radii[k]
-                    overlap[0] = -stress * r * r / (penalty * radii[k] ** 2)
+                    overlap[0] = _spring_overlap(-stress * 4 * math.pi * r * r, r, radii[k], penalty, springs)
                     y = (r - overlap[0]) / radii[k]
                     stress *= r**2 / (y * radii[k]) ** 2  # the same spring force on the smaller zona radius
                 x = radial_stretch_for(stress, y, G, K, x)
@@ -128,7 +158,7 @@ def _shoot(volume_ratio, radii, moduli, poisson, penalty, steps):
         return stress
 
     y0 = volume_ratio ** (1.0 / 3.0)
-    s0, s1 = 1.0 / y0**2, 1.0 / y0**2 * 0.99  # incompressible guess: x = 1/y^2 at the inner surface
+    s0, s1 = 1.0 / y0**2, 1.0 / y0**2 * 0.999  # incompressible guess: x = 1/y^2 at the inner surface
     f0, f1 = outer_traction(s0), outer_traction(s1)
     for _ in range(60):  # secant
         if f1 == f0:

@@ -9,12 +9,15 @@ Geometry of one pass (slave points of one body against the other body, the maste
              x_m(xi)                    element's own facet, or its chord with contact.facet = "segment")
              n: unit normal at x_m(xi) pointing OUT of the master body
 
-Traction on the slave T = -(K/delta_n) g n for g <= 0, 0 otherwise.  The
-contact energy of a pass is w_pass * int 1/2 (K/delta_n) <-g>^2 dS over the
-slave's *reference* interface (2 pi R dS), so the residual is its gradient and
-the Jacobian its exact Hessian (the normal and the projection xi move with the
-master's nodes, which couples the shells and keeps Newton quadratic while they
-slide).  The symmetric two-pass scheme (default) runs blastocyst -> zona and
+Traction on the slave T = -(K/delta_n) g n for g <= 0, 0 otherwise, and its
+virtual work [Eq. 4] per pass w_pass * int T . d[u] dS over the slave's
+*current* interface (``contact.area = "current"``: dS = 2 pi r |dx/dxi| dxi, as
+the publication writes it) or over its *reference* interface (``"reference"``:
+2 pi R |dX/dxi| dxi, which makes the springs the gradient of the energy
+w_pass * int 1/2 (K/delta_n) <-g>^2 dS).  The Jacobian is the exact derivative
+(the normal and the projection xi move with the master's nodes, which couples
+the shells and keeps Newton quadratic while they slide; with the current area
+the weight moves with the slave's nodes too, which makes it unsymmetric).  The symmetric two-pass scheme (default) runs blastocyst -> zona and
 zona -> blastocyst with w_pass = 1/2 each, so the penalty means the same in
 one- and two-pass runs; one-pass uses the blastocyst's points only (w_pass = 1).
 
@@ -149,9 +152,11 @@ class _Surface:
         self.points_X = np.einsum("qj,sjc->sqc", L, seg_X).reshape(-1, 2)  #: (P, 2) Gauss points at rest
         self.point_nodes = np.repeat(seg_nodes, len(w), axis=0)  #: (P, 3) nodes of each point's facet
         self.point_basis = np.einsum("qj,sjb->sqb", L, seg_basis).reshape(-1, 3)  #: (P, 3) basis values
-        speed = np.linalg.norm(np.einsum("qj,sjc->sqc", dL, seg_X), axis=-1)
+        self.point_dbasis = np.einsum("qj,sjb->sqb", dL, seg_basis).reshape(-1, 3)  #: (P, 3) their d/dxi
+        self.points_dX = np.einsum("qj,sjc->sqc", dL, seg_X).reshape(-1, 2)  #: (P, 2) dX/dxi at rest
+        self.rule_weights = np.tile(w, S)  #: (P,) weights of the facet rule on 0 <= xi <= 1
         #: (P,) quadrature weight x |dX/dxi| x 2 pi R (reference)
-        self.weights = (w[None, :] * speed * 2 * math.pi * self.points_X.reshape(S, -1, 2)[..., 0]).ravel()
+        self.weights = self.rule_weights * np.linalg.norm(self.points_dX, axis=-1) * 2 * math.pi * self.points_X[:, 0]
 
 
 class PenaltyInterface:
@@ -162,6 +167,7 @@ class PenaltyInterface:
         self.penalty = p.contact.penalty
         self.coupling = p.contact.coupling
         self.end_rounding = p.contact.end_rounding
+        self.current_area = p.contact.area == "current"
         self.comm = state.shell_mesh.comm
         self.R_i = p.geometry.R_i
         self.imap = state.V.dofmap.index_map
@@ -328,7 +334,8 @@ class PenaltyInterface:
             beyond = (((best == 0) & (xi_b < 0) & (seg > 0))
                       | ((best == cand.shape[1] - 1) & (xi_b > 1) & (seg < S - 1)))
             self.pairing_escaped |= bool(np.any(active & beyond))
-        return {"points": idx, "seg": seg, "xi": xi_b, "g": g, "n": n, "tau": tau, "l2": l2, "curvature": curv,
+        return {"points": idx, "x_s": x_s, "seg": seg, "xi": xi_b, "g": g, "n": n, "tau": tau, "l2": l2,
+                "curvature": curv,
                 "kappa": np.einsum("pc,pc->p", n, curv), "active": active, "dist": dist_b,
                 "phi": phi, "dphi": dphi, "d2phi": d2phi, "basis": (L, dL, d2L)}
 
@@ -386,7 +393,24 @@ class PenaltyInterface:
         d2phi = np.where(inside & (over > 0), (12 * r**2 - 4) / rho**2, 0.0)
         return phi, dphi, d2phi
 
-    def _point_terms(self, s: _Surface, m: _Surface, ev: dict, weight: float, want_matrix: bool):
+    def _slave_weights(self, s: _Surface, x: np.ndarray, u_nodes: np.ndarray, pts: np.ndarray):
+        """Area weights of slave points ``pts`` (current positions ``x``) and their derivative
+        w.r.t. the slave's 6 dofs (None for the reference area).
+
+        Reference: w = w_q 2 pi R |dX/dxi| (constant).  Current [Eq. 4]: w = w_q 2 pi r |t|,
+        t = dx/dxi = sum_a N_a' x_a, so dw/dx_a = w_q 2 pi (N_a |t| e_r + r N_a' t/|t|).
+        """
+        if not self.current_area:
+            return s.weights[pts], None
+        t = s.points_dX[pts] + np.einsum("pa,pac->pc", s.point_dbasis[pts], u_nodes[s.point_rows[pts]])
+        speed = np.linalg.norm(t, axis=-1)
+        scale = 2 * math.pi * s.rule_weights[pts]
+        dw = (scale[:, None, None] * (s.point_basis[pts][:, :, None] * (speed[:, None] * [1.0, 0.0])[:, None, :]
+                                      + (x[:, 0] / speed)[:, None, None] * s.point_dbasis[pts][:, :, None]
+                                      * t[:, None, :])).reshape(len(pts), 6)
+        return scale * x[:, 0] * speed, dw
+
+    def _point_terms(self, s: _Surface, m: _Surface, ev: dict, u_nodes, weight: float, want_matrix: bool):
         """Residual (and Jacobian) of the active points of a pass, in terms of their 12 dofs.
 
         The dofs of a point: its facet's 3 nodes (basis N_a) x 2 components, then
@@ -394,11 +418,14 @@ class PenaltyInterface:
         kappa = n.x_m'', m = l^2 - g kappa and the dof vectors
             c = (N n, -M n),  a = (N tau, -M tau),  b = (0, M' n):
             grad g = c,   Hess g = -kappa/(l^2 m) a a^T - (a b^T + b a^T)/m - g/m b b^T.
+        Per point the residual is k w G, G = grad(1/2 phi g^2), k = K/delta_n x w_pass, w the
+        area weight; the Jacobian k w Hess(1/2 phi g^2) + k G (dw/dq)^T.
         """
         act = np.flatnonzero(ev["active"])
         g, n, tau, l2, kappa = (ev[k][act] for k in ("g", "n", "tau", "l2", "kappa"))
         pts, seg = ev["points"][act], ev["seg"][act]
-        k = self.penalty * weight * s.weights[pts]
+        area, darea = self._slave_weights(s, ev["x_s"][act], u_nodes, pts)
+        k = self.penalty * weight * area
         nodes = np.concatenate([s.point_nodes[pts], m.seg_nodes[seg]], axis=1)  # (A, 6)
         L, dL, d2L = (B[act] for B in ev["basis"])
         M = np.einsum("aj,ajb->ab", L, m.seg_basis[seg])
@@ -430,6 +457,8 @@ class PenaltyInterface:
             K[f] += (0.5 * k[f] * g[f] ** 2 * dphi[f])[:, None, None] * self._xi_hessian(
                 N[f], M[f], dM[f], np.einsum("aj,ajb->ab", d2L[f], m.seg_basis[seg[f]]),
                 n[f], tau[f], ev["curvature"][act][f], g[f], mm[f], dxi[f])
+        if darea is not None:  # the current area moves with the slave's nodes
+            K[:, :, :6] += residual[:, :, None] / area[:, None, None] * darea[:, None, :]
         if not self.coupling:  # drop the blocks that couple the two bodies (for comparison only)
             K[:, :6, 6:] = 0.0
             K[:, 6:, :6] = 0.0
@@ -469,7 +498,7 @@ class PenaltyInterface:
             s, m = self.surfaces[slave], self.surfaces[master]
             ev = self._evaluate(s, m, u_nodes, idx, cand, self.held[(slave, master)])
             self.held[(slave, master)] = ev["seg"]
-            yield self._point_terms(s, m, ev, weight, want_matrix)
+            yield self._point_terms(s, m, ev, u_nodes, weight, want_matrix)
 
     # ----------------------------------------------------- SNES hooks
     def begin_step(self) -> None:
@@ -589,7 +618,8 @@ class PenaltyInterface:
         return out
 
     def observables(self) -> dict:
-        """contact_fraction (of the blastocyst's interface area), max_penetration [R_i], contact_force."""
+        """contact_fraction (of the blastocyst's reference interface area), max_penetration [R_i],
+        contact_force (the springs' total force [E_i^a R_i^2], on the area of ``contact.area``)."""
         u_nodes = self._interface_displacements()
         fraction, penetration, force = 0.0, 0.0, 0.0
         for slave, master, weight in self.passes:
@@ -600,7 +630,8 @@ class PenaltyInterface:
                 fraction = float(s.weights[act].sum() / s.weights.sum())
             if act.any():
                 penetration = max(penetration, float(-ev["g"][act].min()) / self.R_i)
-            force += float(np.sum(weight * self.penalty * s.weights[act] * -ev["g"][act]))
+            area, _ = self._slave_weights(s, ev["x_s"][act], u_nodes, np.flatnonzero(act))
+            force += float(np.sum(weight * self.penalty * area * -ev["g"][act]))
         return {"contact_fraction": fraction, "max_penetration": penetration, "contact_force": force}
 
 

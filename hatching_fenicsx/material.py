@@ -1,4 +1,4 @@
-"""Hypoelastic-viscous Kirchhoff stress law (MODEL.md §4, Eqs. 6-11) and its incremental update.
+"""Hypoelastic-viscous Kirchhoff stress law (docs/model.md §4, Eqs. 6-11) and its incremental update.
 
 Rate form [Eq. 9], with tau' the deviator of the Kirchhoff stress tau and
 hat(tau) its Jaumann rate:
@@ -22,7 +22,17 @@ One step n -> n+1 (``kirchhoff_update``), objective by construction:
   so tr tau = 3K ln J whenever K has not changed.
 
 Stiffening [Eqs. 10, 11]: E, mu switch from the *_a to the *_b values at a
-material point while its maximum principal log strain exceeds eps_s.  The switch
+material point while its maximum principal strain eps_mx exceeds eps_s.  The
+publication does not name the strain measure; ``Shell.strain_measure`` chooses
+it.  All three readings are increasing functions of the largest principal
+stretch lambda_max, so the switch is a threshold on ln lambda_max
+(``log_strain_threshold``):
+
+    nominal: lambda_max - 1 > eps_s      <=>  ln lambda_max > ln(1 + eps_s)
+    log:     ln lambda_max > eps_s
+    green:   (lambda_max^2 - 1)/2 > eps_s <=>  ln lambda_max > ln(1 + 2 eps_s)/2
+
+The switch
 is *lagged*: the strain of the last converged step decides the moduli of the
 next step (stored per quadrature point as 0/1), which keeps the Newton
 Jacobian smooth.  The stress is continuous across the switch (only its rate changes).
@@ -67,6 +77,16 @@ def shell_moduli(shell: Shell, dt: float, stiff: bool) -> StepModuli:
     if stiff:
         return step_moduli(shell.E_b, shell.mu_b, shell.nu, dt)
     return step_moduli(shell.E_a, shell.mu_a, shell.nu, dt)
+
+
+def log_strain_threshold(shell: Shell) -> float:
+    """The stiffening strain eps_s of ``shell`` as a threshold on ln lambda_max [Eqs. 10, 11]."""
+    eps_s = shell.eps_s
+    if shell.strain_measure == "nominal":
+        return math.log1p(eps_s)
+    if shell.strain_measure == "green":
+        return 0.5 * math.log1p(2.0 * eps_s)
+    return eps_s
 
 
 def _sym(A, ops):
@@ -153,5 +173,5 @@ class PointDriver:
         m = shell_moduli(self.shell, dt, self.stiff)
         self.tau = kirchhoff_update(self.F, F_new, self.tau, m, NUMPY_ALGEBRA)
         self.F = np.array(F_new, dtype=float)
-        self.stiff = bool(principal_log_strains(self.F)[-1] > self.shell.eps_s)
+        self.stiff = bool(principal_log_strains(self.F)[-1] > log_strain_threshold(self.shell))
         return self.tau

@@ -14,6 +14,7 @@ from mpi4py import MPI
 
 from . import kinematics as kin
 from .forms import VirtualWork, body_cells
+from .material import log_strain_threshold
 from .state import MechanicsState
 
 
@@ -74,11 +75,12 @@ class Observables:
         return 0.5 * np.log(np.maximum(in_plane_principal(b), 1e-300))
 
     def stiffening_flags(self, body: str, cells: np.ndarray) -> np.ndarray:
-        """0/1 per stress point of ``cells``: max principal log strain of ``u`` above the body's eps_s."""
+        """0/1 per stress point of ``cells``: the max principal strain of ``u`` (in the body's
+        ``strain_measure``) above its eps_s [Eqs. 10, 11]."""
         msh = self.state.shell_mesh.mesh
         b = self._left_cauchy_green.eval(msh, cells).reshape(-1, self.npts, 4)
         eps = 0.5 * np.log(np.maximum(in_plane_principal(b), 1e-300)).max(axis=-1)
-        return (eps > getattr(self.state.params, body).eps_s).astype(float)
+        return (eps > log_strain_threshold(getattr(self.state.params, body))).astype(float)
 
     def current_points(self, body: str) -> np.ndarray:
         """(owned cells, points, 2) current positions of the stress points of ``u``."""

@@ -48,7 +48,7 @@ class Shell:
 
     Stresses in units of E_i^a, viscosities in units of E_i^a t_i.  The
     properties switch from ``*_a`` to ``*_b`` once the maximum principal
-    logarithmic strain exceeds ``eps_s``.
+    strain, in the measure ``strain_measure``, exceeds ``eps_s`` [Eqs. 10, 11].
     """
 
     E_a: float = 1.0  #: Young's modulus before stiffening
@@ -56,7 +56,14 @@ class Shell:
     mu_a: float = 2.0 / 3.0  #: viscosity before stiffening (inf: elastic)
     mu_b: float = 2.0 / 3.0  #: viscosity after stiffening (inf: elastic)
     eps_s: float = math.inf  #: stiffening strain (inf: never)
+    #: measure of the maximum principal strain compared with eps_s: "nominal" (lambda_max - 1),
+    #: "log" (ln lambda_max) or "green" ((lambda_max^2 - 1)/2); see docs/validation.md for the default
+    strain_measure: str = "nominal"
     nu: float = 0.49  #: Poisson's ratio of the elastic part (not given in the publication)
+
+
+#: readings of the "maximum principal strain" of Eqs. 10-11 (the publication does not name the measure)
+STRAIN_MEASURES = ("nominal", "log", "green")
 
 
 def _zona_default() -> Shell:
@@ -81,6 +88,8 @@ class Contact:
     coupling: bool = True  #: keep the Jacobian blocks coupling the shells (False only to compare)
     end_rounding: float = 1.0  #: springs fade out over this many facet lengths beyond the rim corner (0: at once)
     facet: str = "quadratic"  #: master facet: "quadratic" (the element's) or "segment" (straight, publication)
+    #: slave surface the springs are integrated over: "current" (deformed, as Eq. 4) or "reference"
+    area: str = "current"
 
 
 @dataclass(frozen=True)
@@ -330,11 +339,14 @@ def validate(p: Parameters) -> None:
             v = getattr(s, key)
             _check(f"{body}.{key}", v, not math.isnan(v) and v > 0, "> 0 (inf: elastic)")
         _check(f"{body}.eps_s", s.eps_s, not math.isnan(s.eps_s) and s.eps_s > 0, "> 0 (inf: no stiffening)")
+        _check(f"{body}.strain_measure", s.strain_measure, s.strain_measure in STRAIN_MEASURES,
+               " or ".join(f'"{m}"' for m in STRAIN_MEASURES))
         _check(f"{body}.nu", s.nu, _finite(s.nu) and 0 <= s.nu < 0.5, "0 <= nu < 0.5")
     _check("medium.c", p.medium.c, _finite(p.medium.c) and p.medium.c >= 0, "a finite number >= 0")
     _check("contact.penalty", p.contact.penalty, _finite(p.contact.penalty) and p.contact.penalty > 0,
            "a finite number > 0")
     _check("contact.facet", p.contact.facet, p.contact.facet in ("quadratic", "segment"), '"quadratic" or "segment"')
+    _check("contact.area", p.contact.area, p.contact.area in ("current", "reference"), '"current" or "reference"')
     _check("contact.end_rounding", p.contact.end_rounding,
            _finite(p.contact.end_rounding) and 0 <= p.contact.end_rounding <= 5, "0 to 5 facet lengths")
     _check("contact.points_per_facet", p.contact.points_per_facet, 1 <= p.contact.points_per_facet <= 10, "1 to 10")

@@ -13,26 +13,72 @@ RADII, MODULI = [1.0, 1.2, 1.4], [1.0, 4.286]
 COARSE = ["mesh.n_meridian=16", "mesh.n_thickness=2"]
 
 
-def closed_run(tmp_path, penalty: float, volume_end: float = 1.5):
-    params = P.load("closed", [*COARSE, f"contact.penalty={penalty}", f"run.volume_end={volume_end}"])
-    result = run(params, shared_dir(tmp_path) / f"k{penalty}", progress=False)
+def closed_run(tmp_path, penalty: float, volume_end: float = 1.5, area: str = "current"):
+    params = P.load("closed", [*COARSE, f"contact.penalty={penalty}", f"run.volume_end={volume_end}",
+                               f"contact.area={area}"])
+    result = run(params, shared_dir(tmp_path) / f"k{penalty}{area}", progress=False)
     assert result.status == "finished" and result.termination == "end volume reached"
     rows = [r for r in result.history if r["volume_ratio"] > 1.05]
     return params, rows[::10] + rows[-1:]
 
 
-def test_closed_zona_matches_sphere_with_penalty_springs(tmp_path):
+@pytest.mark.parametrize("area", ["current", "reference"])
+def test_closed_zona_matches_sphere_with_penalty_springs(tmp_path, area):
     """Complete zona, elastic, K/delta_n = 3: the pressure and the overlap follow the compressible Hencky shells
-    joined by the same springs (spherical symmetry: the frictionless interface carries the radial stress)."""
-    params, rows = closed_run(tmp_path, 3.0)
+    joined by the same springs (spherical symmetry: the frictionless interface carries the radial stress), with
+    the springs on the current or the reference area (at V/V0 = 1.5 the two differ by 3 % in p, 9 % in overlap)."""
+    params, rows = closed_run(tmp_path, 3.0, area=area)
     nu = [params.blastocyst.nu, params.zona.nu]
     assert rows[-1]["volume_ratio"] >= 1.5
     for row in rows:
         V = row["volume_ratio"]
-        p_ref = compressible_hencky_sphere_pressure(V, RADII, MODULI, nu, penalty=3.0)
+        p_ref = compressible_hencky_sphere_pressure(V, RADII, MODULI, nu, penalty=3.0, spring_area=area)
         assert row["pressure"] == pytest.approx(p_ref, rel=0.01)
-        assert row["max_penetration"] == pytest.approx(interface_overlap(V, RADII, MODULI, nu, 3.0), rel=0.05)
+        assert row["max_penetration"] == pytest.approx(interface_overlap(V, RADII, MODULI, nu, 3.0, area), rel=0.05)
         assert row["contact_fraction"] == 1.0
+
+
+@pytest.mark.parametrize("area, facet", [("current", "quadratic"), ("reference", "quadratic"), ("current", "segment")])
+def test_contact_jacobian_matches_finite_differences(area, facet):
+    """The assembled spring Jacobian against central differences of the spring residual, at a state with the
+    blastocyst pushed unevenly into the zona and every node perturbed (coupling, sliding and area terms)."""
+    params = P.load("case1", ["mesh.n_meridian=24", "mesh.n_thickness=2", "numerics.element=Q",
+                              f"contact.area={area}", f"contact.facet={facet}"])
+    sim = Simulation(params)
+    itf, state, bcs = sim.interface, sim.state, sim.scheme.bcs
+    X = state.V.tabulate_dof_coordinates()[:, :2]
+    rho, theta = np.hypot(X[:, 0], X[:, 1]), np.arctan2(X[:, 0], X[:, 1])
+    rng = np.random.default_rng(3)
+    u = state.u.x.array.reshape(-1, 2)
+    blastocyst = rho < 1.2 + 1e-9
+    u[blastocyst] = 0.15 * (X / rho[:, None])[blastocyst] * (1 + 0.3 * np.cos(3 * theta[blastocyst]))[:, None]
+    u[~blastocyst] = 0.05 * X[~blastocyst] * [1.0, 0.7]
+    u += 0.01 * rng.standard_normal(u.shape)
+    itf.begin_step()
+    A = itf._matrix
+    A.zeroEntries()
+    itf.add_jacobian(A, bcs)
+    A.assemble()
+
+    def residual():
+        b = A.createVecLeft()
+        b.set(0.0)
+        itf.add_residual(b, bcs)
+        return b.getArray().copy()
+
+    assert itf.observables()["max_penetration"] > 0.01
+    du = rng.standard_normal(state.u.x.array.shape) * itf._free_dofs(bcs)[: state.u.x.array.size]
+    x0 = state.u.x.array.copy()
+    v, Adu = A.createVecs()
+    v.setArray(du)
+    A.mult(v, Adu)
+    h = 1e-6
+    state.u.x.array[:] = x0 + h * du
+    plus = residual()
+    state.u.x.array[:] = x0 - h * du
+    minus = residual()
+    fd = (plus - minus) / (2 * h)
+    assert np.linalg.norm(fd - Adu.getArray()) < 1e-7 * np.linalg.norm(fd)
 
 
 def test_stiff_penalty_approaches_bonded_hencky_integral(tmp_path):
@@ -138,7 +184,8 @@ def patch_run(tmp_path, refine: int, two_pass: bool):
     result = run(params, shared_dir(tmp_path) / f"patch{refine}{two_pass}", progress=False, sim=sim)
     assert result.termination == "end volume reached"
     V = result.history[-1]["volume_ratio"]
-    p_exact = 3.0 * interface_overlap(V, RADII, MODULI, [params.blastocyst.nu, params.zona.nu], 3.0)
+    p_exact = 3.0 * interface_overlap(V, RADII, MODULI, [params.blastocyst.nu, params.zona.nu], 3.0,
+                                      two_pass=two_pass)
     return {body: np.abs(pc / p_exact - 1).max() for body, (_, pc) in sim.interface.contact_pressures().items()}
 
 

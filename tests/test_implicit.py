@@ -38,6 +38,35 @@ def test_thick_sphere_matches_hencky_and_converges(tmp_path):
     assert fine_comp < coarse_comp / 4
 
 
+#: the measures of Eqs. 10-11 as thresholds on the principal log strain for eps_s (written from their definitions)
+LOG_THRESHOLD = {"log": lambda e: e, "nominal": math.log1p, "green": lambda e: 0.5 * math.log1p(2 * e)}
+
+
+@pytest.mark.parametrize("measure", sorted(LOG_THRESHOLD))
+def test_stiffening_thick_sphere_switches_where_its_strain_measure_crosses_eps_s(tmp_path, measure):
+    """Elastic thick sphere B/A = 1.2 stiffening from E_a = 1 to E_b = 3 at eps_s = 0.15 in each strain measure:
+    the first stiffened stress point appears when the innermost Gauss points' hoop strain crosses eps_s in that
+    measure (incompressible kinematics), and p(V) follows the switched Hencky sphere of that measure to 2 %,
+    while the other measures' switched spheres differ from it by more than 5 % at V/V0 = 2."""
+    eps_s = 0.15
+    params = P.load("thick-sphere", [*COARSE, "blastocyst.E_b=3", f"blastocyst.eps_s={eps_s}",
+                                     f"blastocyst.strain_measure={measure}", "run.volume_end=2.0"])
+    result = run(params, shared_dir(tmp_path) / measure, progress=False)
+    assert result.termination == "end volume reached"
+    h = read_history(shared_dir(tmp_path) / measure / "history.csv")
+    V, p = h["volume_ratio"], h["pressure"]
+    # innermost stress points: 2-point Gauss rule in the first of n_thickness = 2 elements
+    R_gauss = 1.0 + 0.1 * (0.5 - 0.5 / math.sqrt(3.0))
+    V_cross = 1.0 + R_gauss**3 * (math.exp(3 * LOG_THRESHOLD[measure](eps_s)) - 1.0)
+    assert V[np.argmax(h["stiffened_fraction"] > 0)] == pytest.approx(V_cross, rel=0.01)
+    reference = {m: [hencky_sphere_pressure(v, [1.0, 1.2], [1.0], [(3.0, f(eps_s))]) for v in V]
+                 for m, f in LOG_THRESHOLD.items()}
+    keep = V > 1.02
+    assert np.abs(p[keep] / np.array(reference[measure])[keep] - 1).max() < 0.02
+    for other in set(LOG_THRESHOLD) - {measure}:
+        assert abs(reference[other][-1] / reference[measure][-1] - 1) > 0.05
+
+
 def test_zero_pressure_stays_at_rest(tmp_path):
     params = P.load("free-blastocyst", [*COARSE, "loading.pdot=0", "run.t_end=20"])
     result = run(params, shared_dir(tmp_path), progress=False)

@@ -98,8 +98,15 @@ def test_pure_rigid_rotation_rotates_stress_exactly():
     assert np.allclose(tau1, Q @ tau0 @ Q.T, atol=1e-13)
 
 
-def test_stiffening_switch_changes_the_rate_not_the_stress():
-    shell = Shell(E_a=1.0, E_b=3.0, mu_a=math.inf, mu_b=math.inf, eps_s=0.1, nu=0.3)
+#: the measures of Eqs. 10-11, each written from the principal stretch
+STRAIN_OF_STRETCH = {"log": np.log, "nominal": lambda lam: lam - 1.0, "green": lambda lam: 0.5 * (lam**2 - 1.0)}
+
+
+@pytest.mark.parametrize("measure", sorted(STRAIN_OF_STRETCH))
+def test_stiffening_switch_changes_the_rate_not_the_stress(measure):
+    """Equal triaxial stretch through eps_s = 0.1 in each strain measure: tr tau = 3K ln J with K_a until
+    the step that starts beyond eps_s, K_b from there on (lagged switch), continuous in between."""
+    shell = Shell(E_a=1.0, E_b=3.0, mu_a=math.inf, mu_b=math.inf, eps_s=0.1, nu=0.3, strain_measure=measure)
     driver = PointDriver(shell)
     K_a, K_b = 1.0 / (3 * 0.4), 3.0 / (3 * 0.4)
     stretches = np.exp(np.linspace(0, 0.2, 41))[1:]
@@ -107,7 +114,9 @@ def test_stiffening_switch_changes_the_rate_not_the_stress():
         tau = driver.step(lam * np.eye(3), 1.0)
     # lagged switch: every step that starts beyond eps_s uses K_b
     eps = np.log(stretches)
-    n_a = int(np.sum(np.concatenate([[0.0], eps[:-1]]) <= 0.1))
+    measured = STRAIN_OF_STRETCH[measure](np.concatenate([[1.0], stretches[:-1]]))
+    n_a = int(np.sum(measured <= 0.1))
+    assert 0 < n_a < len(stretches)
     increments = np.diff(np.concatenate([[0.0], 3 * eps]))
     expected = 3 * (K_a * increments[:n_a].sum() + K_b * increments[n_a:].sum())
     assert np.trace(tau) == pytest.approx(expected, rel=1e-12)
