@@ -22,6 +22,7 @@ import ufl
 from petsc4py import PETSc
 
 from . import parameters as P
+from .mesh import ShellMesh
 from .observables import in_plane_principal
 from .state import MechanicsState
 
@@ -96,28 +97,62 @@ class Recorder:
             write_atomic(self.out_dir / "summary.json", json.dumps(summary, indent=2, default=float) + "\n")
 
 
-class _FieldOutput:
-    """Displacement and tau_1 interpolated/projected onto Q2 Lagrange for VTX."""
+#: Gauss points per direction of the projection's mass matrix: on 9-node cells phi_i phi_j |J| is of degree
+#: 2 + 2 + 3 per direction, which 4 points integrate exactly (the stress-point rule makes Q2's matrix singular)
+MASS_POINTS = 4
 
-    def __init__(self, state: MechanicsState, path: Path):
-        msh = state.shell_mesh.mesh
-        self.state = state
-        self.V = fem.functionspace(msh, ("Lagrange", 2, (2,)))
-        self.S = fem.functionspace(msh, ("Lagrange", 2))
-        self.displacement = fem.Function(self.V, name="displacement")
-        self.tau1 = fem.Function(self.S, name="tau1")
-        self._tau1_points = fem.Function(state.Q_scalar)
-        dx = ufl.Measure("dx", domain=msh, metadata={"quadrature_degree": state.stress_degree})
-        phi, psi = ufl.TrialFunction(self.S), ufl.TestFunction(self.S)
-        self._mass = dolfinx.fem.petsc.assemble_matrix(fem.form(phi * psi * dx))
+
+class StressPointProjection:
+    """L2 projection of values q at the stress points onto the Lagrange space S of ``target``:
+
+        t in S:  int t s dA = int q s dA   for all s in S
+
+    with dA = dR dZ, the meridian plane ParaView shows (with the 2 x 2 stress points it returns fields bilinear
+    in R, Z exactly on rectangles; a weight 2 pi R would only return 1 and Z).  ``source``: the Function of q
+    (a quadrature space of ``stress_points``^2 Gauss points per cell); the right side is integrated on those
+    points, the mass matrix with ``MASS_POINTS``^2 and factorised once.
+    """
+
+    def __init__(self, shell_mesh: ShellMesh, source: fem.Function, target: fem.Function, stress_points: int):
+        S = target.function_space
+        phi, s = ufl.TrialFunction(S), ufl.TestFunction(S)
+        self.target = target
+        self._mass = dolfinx.fem.petsc.assemble_matrix(fem.form(phi * s * shell_mesh.dx(None, MASS_POINTS)))
         self._mass.assemble()
-        self._rhs_form = fem.form(self._tau1_points * psi * dx)
-        self._rhs = dolfinx.fem.petsc.create_vector(self.S)
-        self._ksp = PETSc.KSP().create(msh.comm)
+        self._rhs_form = fem.form(source * s * shell_mesh.dx(None, stress_points))
+        self._rhs = dolfinx.fem.petsc.create_vector(S)
+        self._ksp = PETSc.KSP().create(shell_mesh.comm)
         self._ksp.setOperators(self._mass)
         self._ksp.setType("preonly")
         self._ksp.getPC().setType("lu")
         self._ksp.getPC().setFactorSolverType("mumps")
+
+    def __call__(self) -> None:
+        """Update ``target`` from the current values of ``source``."""
+        with self._rhs.localForm() as local:
+            local.set(0.0)
+        dolfinx.fem.petsc.assemble_vector(self._rhs, self._rhs_form)
+        self._rhs.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        self._ksp.solve(self._rhs, self.target.x.petsc_vec)
+        self.target.x.scatter_forward()
+
+    def destroy(self) -> None:
+        self._ksp.destroy()
+        self._mass.destroy()
+        self._rhs.destroy()
+
+
+class _FieldOutput:
+    """Displacement interpolated and tau_1 projected onto Q2 Lagrange for VTX."""
+
+    def __init__(self, state: MechanicsState, path: Path):
+        msh = state.shell_mesh.mesh
+        self.state = state
+        self.displacement = fem.Function(fem.functionspace(msh, ("Lagrange", 2, (2,))), name="displacement")
+        self.tau1 = fem.Function(fem.functionspace(msh, ("Lagrange", 2)), name="tau1")
+        self._tau1_points = fem.Function(state.Q_scalar)
+        self._project = StressPointProjection(state.shell_mesh, self._tau1_points, self.tau1,
+                                              state.params.numerics.stress_points)
         self._writer = dolfinx.io.VTXWriter(msh.comm, str(path), [self.displacement, self.tau1], engine="BP4")
 
     def write(self, time: float) -> None:
@@ -126,16 +161,9 @@ class _FieldOutput:
         npts = s.Q_scalar.dofmap.dof_layout.num_dofs
         tau = s.tau_n.x.array.reshape(-1, npts, 4)
         self._tau1_points.x.array[:] = in_plane_principal(tau).max(axis=-1).ravel()
-        with self._rhs.localForm() as local:
-            local.set(0.0)
-        dolfinx.fem.petsc.assemble_vector(self._rhs, self._rhs_form)
-        self._rhs.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-        self._ksp.solve(self._rhs, self.tau1.x.petsc_vec)
-        self.tau1.x.scatter_forward()
+        self._project()
         self._writer.write(time)
 
     def close(self) -> None:
         self._writer.close()
-        self._ksp.destroy()
-        self._mass.destroy()
-        self._rhs.destroy()
+        self._project.destroy()

@@ -2,8 +2,22 @@
 
 import json
 
-from hatching_fenicsx import cli
+import dolfinx.fem as fem
+import dolfinx.mesh
+import numpy as np
+import pytest
+import ufl
+from conftest import shared_dir
+from mpi4py import MPI
+
+from hatching_fenicsx import cli, output
+from hatching_fenicsx import mesh as M
+from hatching_fenicsx import parameters as P
 from hatching_fenicsx.events import detect
+from hatching_fenicsx.geometry.two_shells import CELL_TAGS
+from hatching_fenicsx.observables import in_plane_principal
+from hatching_fenicsx.runner import run
+from hatching_fenicsx.state import MechanicsState
 
 
 def row(step, p, V, contact, escaped, stiff=0.0):
@@ -51,3 +65,82 @@ def test_pressure_snapshots_are_hit_exactly_and_make_a_movie(tmp_path):
         assert min(abs(q - p) for q in pressures) < 1e-12  # the stepper landed on the requested pressure
     assert len(list(tmp_path.glob("snapshot_*.png"))) == 3
     assert Image.open(tmp_path / "movie.gif").n_frames == 3
+
+
+def stress_point_field(state, f):
+    """f(x) (UFL) at the stress points of ``state``, and its Q2 interpolant (numpy f) for comparison."""
+    msh = state.shell_mesh.mesh
+    source = fem.Function(state.Q_scalar)
+    source.interpolate(fem.Expression(f(ufl.SpatialCoordinate(msh)), state.Q_scalar.element.interpolation_points))
+    exact = fem.Function(fem.functionspace(msh, ("Lagrange", 2)))
+    exact.interpolate(f)
+    return source, exact
+
+
+def projected(state, source, exact):
+    """The projection of ``source`` onto the space of ``exact``, as an array of its nodal values."""
+    target = fem.Function(exact.function_space)
+    projection = output.StressPointProjection(state.shell_mesh, source, target, state.params.numerics.stress_points)
+    projection()
+    projection.destroy()
+    return target.x.array
+
+
+@pytest.mark.mpi
+def test_projection_reproduces_bilinear_fields_on_straight_cells():
+    """On rectangles f phi (f bilinear, phi in Q2) is of degree 3 per direction: the 2 x 2 stress-point rule
+    integrates the right side exactly, the mass rule the matrix, so the projection returns f (cells touch r = 0)."""
+    msh = dolfinx.mesh.create_rectangle(MPI.COMM_WORLD, [[0.0, -1.0], [1.5, 1.0]], [5, 4],
+                                        dolfinx.mesh.CellType.quadrilateral)
+    cells = np.arange(msh.topology.index_map(2).size_local, dtype=np.int32)
+    tags = dolfinx.mesh.meshtags(msh, 2, cells, np.full_like(cells, CELL_TAGS["blastocyst"]))
+    no_facets = dolfinx.mesh.meshtags(msh, 1, np.zeros(0, np.int32), np.zeros(0, np.int32))
+    state = MechanicsState(M.ShellMesh(msh, tags, no_facets, 0, 0.0), P.load("case1"))
+    source, exact = stress_point_field(state, lambda x: 1.0 + 2.0 * x[0] - 3.0 * x[1] + 0.5 * x[0] * x[1])
+    assert np.abs(projected(state, source, exact) - exact.x.array).max() < 1e-12
+
+
+@pytest.mark.mpi
+def test_projection_converges_on_the_shell_mesh(coarse):
+    """Cells with one curved side: the 2 x 2 right side is no longer exact, the nodal error is of first order
+    (4.7 % and 2.4 % of max |f| on these meshes)."""
+    errors = []
+    for n_meridian, n_thickness in ((16, 2), (32, 4)):
+        params = coarse("case1", n_meridian=n_meridian, n_thickness=n_thickness)
+        state = MechanicsState(M.create(params), params)
+        source, exact = stress_point_field(state, lambda x: 1.0 + x[0] ** 2 - x[0] * x[1] + 0.5 * x[1])
+        errors.append(np.abs(projected(state, source, exact) - exact.x.array).max() / np.abs(exact.x.array).max())
+    assert errors[0] < 0.08 and errors[1] < 0.6 * errors[0], errors
+
+
+@pytest.mark.mpi
+def test_written_tau1_agrees_with_the_stress_points(coarse, tmp_path, monkeypatch):
+    """tau1 written to fields.bp against history.csv's tau1_max and the stress-point values it projects.
+
+    Its nodal max exceeds tau1_max (1.16-1.35 on this mesh, less on finer ones): the peak is at the zona's
+    inner rim corner, beyond the outermost stress points; the L2 fit undershoots a little next to it."""
+    written = {}
+    write = output._FieldOutput.write
+
+    def recording_write(self, time):
+        write(self, time)
+        s, comm = self.state, MPI.COMM_WORLD
+        msh = s.shell_mesh.mesh
+        cells = np.arange(msh.topology.index_map(2).size_local, dtype=np.int32)
+        points = s.Q_scalar.element.interpolation_points
+        at_points = fem.Expression(self.tau1, points).eval(msh, cells).reshape(len(cells), -1)
+        tau = s.tau_n.x.array.reshape(-1, points.shape[0], 4)[cells]
+        deviation = at_points - in_plane_principal(tau).max(axis=-1)
+        rms = np.sqrt(comm.allreduce(float((deviation**2).sum()), MPI.SUM) / comm.allreduce(deviation.size, MPI.SUM))
+        nodal = self.tau1.x.array
+        written[time] = (comm.allreduce(nodal.min(), MPI.MIN), comm.allreduce(nodal.max(), MPI.MAX), rms)
+
+    monkeypatch.setattr(output._FieldOutput, "write", recording_write)
+    result = run(coarse("case1", "run.t_end=20"), shared_dir(tmp_path), progress=False)
+    tau1_max = {row["time"]: row["tau1_max"] for row in result.history}
+    assert len(written) > 5
+    for time, (low, high, rms) in written.items():
+        reference = tau1_max[time]
+        if time > 0:
+            assert 0.9 * reference < high < 1.5 * reference, (time, high, reference)
+            assert low > -0.2 * reference and rms < 0.1 * reference, (time, low, rms, reference)
