@@ -1,4 +1,4 @@
-"""The ``hatching`` command line: ``presets``, ``mesh``, ``run``, ``compare``, ``plot``, ``refine``.
+"""The ``hatching`` command line: ``presets``, ``mesh``, ``run``, ``compare``, ``plot``, ``refine``, ``validate``.
 
 Exit status: 0 success or a physical stop, 2 bad input (one-line message, no
 traceback, nothing computed), 3 a numerical failure of the solve, 4 interrupted
@@ -216,6 +216,34 @@ def cmd_plot(args) -> int:
     return 0
 
 
+def cmd_validate(args) -> int:
+    from .sweep import check_jobs
+    from .validate import RUNS, parameters_of, run_all, write_report
+
+    labels = tuple(args.only) if args.only else None
+    known = [r.label for r in RUNS]
+    for label in labels or ():
+        if label not in known:
+            raise P.ParameterError(f"validate: --only {label!r}: valid are {', '.join(known)}")
+    check_jobs(args.jobs, 1)
+    for r in RUNS:  # every run's input is checked before anything runs
+        parameters_of(r, tuple(args.set))
+    runs = run_all(args.out, args.jobs, tuple(args.set), args.rerun, labels)
+    missing = [label for label, folder in runs.items() if not (folder / "summary.json").is_file()]
+    for label in missing:
+        print(f"hatching: {label} wrote no summary (see {runs[label] / 'run.log'}): left out of the report",
+              file=sys.stderr)
+    done = {label: folder for label, folder in runs.items() if label not in missing}
+    report = args.report if args.report is not None else args.out
+    rows = write_report(done, report)
+    for row in rows:
+        diff = f"{100 * row['difference']:+6.1f} %" if row["difference"] is not None else "       -"
+        print(f"[{row['statement']}] {diff}  {row['quantity']}: publication {row['publication']}, "
+              f"this solver {row['solver']:.4g}")
+    print(f"wrote {report}/validation.md, validation.json, pv_large_opening.png, pv_small_opening.png, pictures/")
+    return 0 if not missing else EXIT_NUMERICAL_FAILURE
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hatching", description="Mechanics of blastocyst hatching (FEniCSx)")
     parser.add_argument("-v", "--verbose", action="store_true", help="log at debug level")
@@ -260,6 +288,17 @@ def build_parser() -> argparse.ArgumentParser:
     ref.add_argument("--jobs", type=int, default=1, metavar="N", help="levels run at the same time (processes)")
     ref.add_argument("--ranks", type=int, default=1, metavar="N", help="MPI ranks of each level's run")
     ref.set_defaults(func=cmd_refine)
+    val = sub.add_parser("validate", help="run the published cases, compare with the publication's statements")
+    val.add_argument("--out", type=Path, default=Path("results/validation"), help="run folders (one per case)")
+    val.add_argument("--report", type=Path, default=None,
+                     help="folder of validation.md/json and pictures (default: --out; docs/ for the checked-in one)")
+    val.add_argument("--jobs", type=int, default=1, metavar="N", help="runs at the same time (processes)")
+    val.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                     help="override a parameter in every run (a sensitivity study)")
+    val.add_argument("--only", nargs="+", default=None, metavar="RUN", help="only these runs (e.g. case1 case4)")
+    val.add_argument("--rerun", action="store_true", help="run again even where a finished run of the same "
+                                                          "parameters exists")
+    val.set_defaults(func=cmd_validate)
     return parser
 
 

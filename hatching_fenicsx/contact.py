@@ -100,6 +100,10 @@ PROJECTION_ITERATIONS = 10
 VERTEX_HYSTERESIS = 1e-3
 #: ... and within [-h, 1 + h] with this h while no other facet contains its projection (inside a kink)
 KINK_HYSTERESIS = 0.5
+#: a zona point counts as touching the blastocyst while its gap is below this [R_i] (5 % of the zona's
+#: thickness): with the viscous medium the shells stay a hair apart in places (gaps ~1e-4 R_i) long before
+#: they separate
+TOUCHING_GAP = 0.01
 
 
 def _rot90(v):
@@ -618,20 +622,27 @@ class PenaltyInterface:
         return out
 
     def observables(self) -> dict:
-        """contact_fraction (of the blastocyst's reference interface area), max_penetration [R_i],
-        contact_force (the springs' total force [E_i^a R_i^2], on the area of ``contact.area``)."""
+        """contact_fraction (of the blastocyst's reference interface area with active springs),
+        zona_contact_fraction (of the zona's interface area touching the blastocyst, gap below
+        ``TOUCHING_GAP``: it falls when the blastocyst separates from the zona),
+        max_penetration [R_i], contact_force (the springs' total force [E_i^a R_i^2], on the area
+        of ``contact.area``)."""
         u_nodes = self._interface_displacements()
-        fraction, penetration, force = 0.0, 0.0, 0.0
+        fraction, penetration, force = {}, 0.0, 0.0
         for slave, master, weight in self.passes:
             s = self.surfaces[slave]
             ev = self._evaluate(s, self.surfaces[master], u_nodes)
             act = ev["active"]
-            if slave == "blastocyst":
-                fraction = float(s.weights[act].sum() / s.weights.sum())
+            touching = act if slave == "blastocyst" else (ev["g"] < TOUCHING_GAP * self.R_i) & (ev["phi"] > 0)
+            fraction[slave] = float(s.weights[touching].sum() / s.weights.sum())
             if act.any():
                 penetration = max(penetration, float(-ev["g"][act].min()) / self.R_i)
             area, _ = self._slave_weights(s, ev["x_s"][act], u_nodes, np.flatnonzero(act))
             force += float(np.sum(weight * self.penalty * area * -ev["g"][act]))
-        return {"contact_fraction": fraction, "max_penetration": penetration, "contact_force": force}
-
-
+        if "zona" not in fraction:  # one pass: the zona's points are not springs, but their contact is seen
+            s = self.surfaces["zona"]
+            ev = self._evaluate(s, self.surfaces["blastocyst"], u_nodes)
+            touching = (ev["g"] < TOUCHING_GAP * self.R_i) & (ev["phi"] > 0)
+            fraction["zona"] = float(s.weights[touching].sum() / s.weights.sum())
+        return {"contact_fraction": fraction["blastocyst"], "zona_contact_fraction": fraction["zona"],
+                "max_penetration": penetration, "contact_force": force}

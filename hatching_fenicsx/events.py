@@ -1,12 +1,16 @@
 """Hatching events detected from a run's history (written to summary.json ``events``).
 
 * ``bulging_onset``: the escaped fraction (see ``Observables.escaped_fraction``) first exceeds 1 %
-* ``separation_onset``: the contact fraction first falls below 95 % of its maximum so far
+* ``separation_onset``: the zona's contact fraction (of its interface area in contact with the
+  blastocyst) first falls below 95 % of its maximum so far: the blastocyst leaves the zona's inner
+  surface.  (While it bulges through the opening it stays in contact with the whole zona; only the
+  blastocyst's own contact fraction falls then.)
 * ``limit_point``: the p-V curve's slope dp/d(V/V0) first falls below 1 % of its initial value
   (under the rising pressure this is where the volume runs away: the "pressure maximum")
 * ``stiffening_onset``: the first stress point of the blastocyst beyond eps_s
 * ``half_escaped``: the escaped fraction first reaches 50 % (the hatching time of the sweeps:
   reached even when the calculation ends before the escape is complete)
+* ``nearly_escaped``: the escaped fraction first reaches 90 % ("hatching essentially complete")
 * ``escape_complete``: no contact left and an escaped fraction of at least 90 %
 * ``termination``: the last accepted step
 """
@@ -19,7 +23,7 @@ BULGING_FRACTION = 0.01
 SEPARATION_DROP = 0.95
 LIMIT_SLOPE = 0.01
 HALF_ESCAPED_FRACTION = 0.5
-ESCAPED_FRACTION = 0.9
+ESCAPED_FRACTION = 0.9  #: nearly_escaped, and with no contact left escape_complete
 
 
 def _event(name: str, row: dict) -> dict:
@@ -45,10 +49,13 @@ def detect(history: list[dict]) -> list[dict]:
             mark("bulging_onset", row)
             if row["escaped_fraction"] >= HALF_ESCAPED_FRACTION:
                 mark("half_escaped", row)
-        if _finite(row, "contact_fraction"):
-            best_contact = max(best_contact, prev["contact_fraction"])
-            if best_contact > 0 and row["contact_fraction"] < SEPARATION_DROP * best_contact:
+            if row["escaped_fraction"] >= ESCAPED_FRACTION:
+                mark("nearly_escaped", row)
+        if _finite(row, "zona_contact_fraction"):
+            best_contact = max(best_contact, prev["zona_contact_fraction"])
+            if best_contact > 0 and row["zona_contact_fraction"] < SEPARATION_DROP * best_contact:
                 mark("separation_onset", row)
+        if _finite(row, "contact_fraction"):
             if row["contact_fraction"] == 0 and row.get("escaped_fraction", 0) >= ESCAPED_FRACTION:
                 mark("escape_complete", row)
         dV = row["volume_ratio"] - prev["volume_ratio"]

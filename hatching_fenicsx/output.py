@@ -28,7 +28,8 @@ from .state import MechanicsState
 
 HISTORY_COLUMNS = [
     "step", "time", "hours", "dt", "pressure", "volume_ratio", "tau1_max", "newton_its", "rejected",
-    "contact_fraction", "max_penetration", "contact_force", "escaped_fraction", "stiffened_fraction",
+    "contact_fraction", "zona_contact_fraction", "max_penetration", "contact_force", "escaped_fraction",
+    "stiffened_fraction",
     "tau1_blastocyst", "tau1_zona",
     "eps_max_blastocyst", "eps_max_zona", "kinetic_energy", "stress_work", "external_work", "energy_error",
 ]

@@ -33,14 +33,15 @@ def mesh_picture(outlines: dict, title: str, path: Path) -> None:
     plt.close(fig)
 
 
-def pv_picture(runs: list[dict], path: Path, title: str) -> None:
-    """V/V0 against p/E_i^a of one or more runs, with their events marked.
+def pv_picture(runs: list[dict], path: Path, title: str, linear: bool = False) -> None:
+    """V/V0 against p/E_i^a of one or more runs, with their events marked (``linear``: a linear V/V0 axis,
+    as in the publication's figures, instead of a logarithmic one).
 
     ``runs``: dicts with ``label``, ``pressure``, ``volume_ratio`` (sequences) and ``events``.
     """
     fig, ax = plt.subplots(figsize=(7, 5))
     markers = {"bulging_onset": "^", "separation_onset": "v", "limit_point": "D", "stiffening_onset": "s",
-               "escape_complete": "*", "termination": "x"}
+               "half_escaped": "P", "nearly_escaped": "h", "escape_complete": "*", "termination": "x"}
     for run in runs:
         line, = ax.plot(run["pressure"], run["volume_ratio"], lw=1.8, label=run["label"])
         for e in run.get("events", []):
@@ -50,7 +51,8 @@ def pv_picture(runs: list[dict], path: Path, title: str) -> None:
         ax.plot([], [], marker, color="k", mfc="none", label=name.replace("_", " "))
     ax.set_xlabel("internal pressure p / E_i^a")
     ax.set_ylabel("cavity volume V / V0")
-    ax.set_yscale("log")
+    if not linear:
+        ax.set_yscale("log")
     ax.set_title(title)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8, loc="upper left")

@@ -10,10 +10,11 @@ from .events import detect
 from .runner import history_curve, read_history
 
 #: events shown in the tables, in their order in a hatching run
-TABLE_EVENTS = ("bulging_onset", "separation_onset", "limit_point", "half_escaped", "escape_complete", "termination")
+TABLE_EVENTS = ("bulging_onset", "separation_onset", "limit_point", "half_escaped", "nearly_escaped", "escape_complete",
+                "termination")
 
 
-def _history_rows(folder: Path) -> list[dict]:
+def history_rows(folder: Path) -> list[dict]:
     h = read_history(Path(folder) / "history.csv")
     return [dict(zip(h, values)) for values in zip(*h.values())]
 
@@ -24,14 +25,14 @@ def run_curve(folder: Path) -> dict:
     summary_file = folder / "summary.json"
     summary = json.loads(summary_file.read_text()) if summary_file.is_file() else {}
     label = f"{summary.get('case', folder.name)} [{summary.get('scheme', '?')}]"
-    return history_curve(_history_rows(folder), label, summary.get("events", []))
+    return history_curve(history_rows(folder), label, summary.get("events", []))
 
 
 def run_row(folder: Path) -> dict:
     """One run folder (history.csv, summary.json) as a table row."""
     folder = Path(folder)
     summary = json.loads((folder / "summary.json").read_text())
-    history = _history_rows(folder)
+    history = history_rows(folder)
     events = {e["name"]: e for e in detect(history)}  # from the history: the current event definitions
     return {"case": summary["case"], "scheme": summary["scheme"], "termination": summary["termination"],
             "steps": summary["steps"], "rejected": summary["rejected_steps"], "wall_seconds": summary["wall_seconds"],

@@ -86,6 +86,7 @@ class Simulation:
             row[f"tau1_{body}"] = e.tau1 if e else math.nan
             row[f"eps_max_{body}"] = e.eps_max if e else math.nan
         row["tau1_max"] = max(e.tau1 for e in extremes.values())
+        row["tau1_at"] = {b: e.tau1_at for b, e in extremes.items()}
         row["tau1_ratio"] = {b: e.tau1_ratio for b, e in extremes.items()}
         if self.interface is not None:
             row.update(self.interface.observables())
@@ -315,7 +316,9 @@ def _summary(sim: Simulation, params, scheme, status, termination, rows, control
         "wall_seconds": wall,
         "timings": sim.timings.as_dict(),
         "final": {"time": last["time"], "hours": last["hours"], "pressure": last["pressure"],
-                  "volume_ratio": last["volume_ratio"], "tau1_max": last["tau1_max"]},
+                  "volume_ratio": last["volume_ratio"], "tau1_max": last["tau1_max"],
+                  # reference polar angle from +z [deg] of each body's tau_1 maximum (0: the north pole)
+                  "tau1_at_deg": {b: math.degrees(math.atan2(R, Z)) for b, (R, Z) in last.get("tau1_at", {}).items()}},
     }
 
 

@@ -40,6 +40,7 @@ class Case:
     overrides: tuple[str, ...] = ()
     scheme: str = "implicit"
     snapshots: tuple[float, ...] = ()  #: V/V0 values to draw
+    snapshot_pressures: tuple[float, ...] = ()  #: pressures [E_i^a] to draw (the stepper lands on each)
     snapshot_last: bool = False  #: draw the last state too
 
 
@@ -111,6 +112,8 @@ def _run_arguments(case: Case) -> list[str]:
         args += ["--set", override]
     if case.snapshots:
         args += ["--snapshots", *map(str, case.snapshots)]
+    if case.snapshot_pressures:
+        args += ["--snapshot-pressures", *map(repr, case.snapshot_pressures)]
     if case.snapshot_last:
         args.append("--snapshot-last")
     return args

@@ -1,0 +1,300 @@
+"""``hatching validate``: the published cases against every statement of the publication's results.
+
+Runs the six published cases and the free blastocyst (in parallel processes
+with ``--jobs``, through :func:`sweep.run_cases`), then
+writes into its output folder
+
+* ``validation.md`` / ``validation.json``: each statement of docs/model.md §5.3
+  with the publication's value, this solver's and their relative difference;
+* ``pv_large_opening.png``, ``pv_small_opening.png``: p-V of cases 1-4 and 5-6
+  on linear axes, as the publication's Figs. 3 and 8;
+* ``pictures/CASE_tT.png``: snapshots at the publication's figure times.
+
+A run folder that already holds a finished run of the same parameters (its
+config.toml equal to theirs) is reused, not run again (``--rerun`` forces it).
+
+Definitions used for the solver's values (times in t_i, pressures in E_i^a):
+separation begins when the zona's contact fraction falls below 95 % of its
+maximum (``events.separation_onset``), hatching is essentially complete when
+90 % of the blastocyst's volume is outside the zona (``nearly_escaped``), and
+the average membrane stress [Eq. 14] is read as the thin incompressible
+membrane's sigma = p (V/V0) R_i / (2 h_0), h_0 = R_s - R_i (Eq. 13's relation
+p = 2 (h_0/R_0) sigma / lambda^3 with lambda^3 = V/V0).
+
+Statement 9's run without inertia is not reproduced: case 1 has no medium
+(c = 0), so without inertia nothing but ``numerics.drag_regularisation``
+resists the snap of the escape, and the implicit quasi-static run crawls there
+(24 x 2 mesh: dt ~ 1e-6 t_i at V/V0 = 3.0, p = 0.01269, after 10,500 steps).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import parameters as P
+from .closed_forms import membrane_pressure
+from .events import detect
+from .report import history_rows, run_curve
+from .runner import read_history
+from .sweep import Case, run_cases
+
+log = logging.getLogger(__name__)
+
+#: field output every t_i (the published runs would otherwise write every step)
+COMMON_OVERRIDES = ("run.output_interval=1.0",)
+
+
+@dataclass(frozen=True)
+class ValidationRun:
+    label: str
+    preset: str
+    overrides: tuple[str, ...] = ()
+    figure_times: tuple[float, ...] = ()  #: times [t_i] of the publication's snapshot figures
+
+
+RUNS = (
+    ValidationRun("case1", "case1", (), (33.3, 36.1)),
+    ValidationRun("case2", "case2", (), (35.5, 38.0)),
+    ValidationRun("case3", "case3", (), (27.7, 36.2)),
+    ValidationRun("case4", "case4", (), (28.9, 35.5, 37.8, 44.4)),
+    ValidationRun("case5", "case5", (), (43.7, 59.0)),
+    ValidationRun("case6", "case6", (), (62.7, 99.0, 103.9, 107.6)),
+    ValidationRun("free-blastocyst", "free-blastocyst"),
+)
+
+
+def parameters_of(run: ValidationRun, extra: tuple[str, ...] = ()) -> P.Parameters:
+    return P.load(run.preset, [*COMMON_OVERRIDES, *run.overrides, *extra])
+
+
+def _is_done(out: Path, params: P.Parameters) -> bool:
+    """A finished run of exactly these parameters is in ``out``."""
+    try:
+        summary = json.loads((out / "summary.json").read_text())
+        return summary["status"] == "finished" and (out / "config.toml").read_text() == P.to_toml(params)
+    except (OSError, ValueError, KeyError):
+        return False
+
+
+def run_all(out: Path, jobs: int = 1, extra: tuple[str, ...] = (), rerun: bool = False,
+            labels: tuple[str, ...] | None = None) -> dict[str, Path]:
+    """Run (or reuse) every validation run into out/LABEL; returns label -> folder."""
+    chosen = [r for r in RUNS if labels is None or r.label in labels]
+    cases = []
+    for r in chosen:
+        params = parameters_of(r, extra)  # every input checked before anything runs
+        folder = out / r.label
+        if not rerun and _is_done(folder, params):
+            log.info("%s: reusing the finished run in %s", r.label, folder)
+            continue
+        if folder.exists():
+            shutil.rmtree(folder)
+        pressures = tuple(params.loading.pdot * t for t in r.figure_times)
+        cases.append(Case(r.label, r.preset, folder, (*COMMON_OVERRIDES, *r.overrides, *extra),
+                          snapshot_pressures=pressures))
+    if cases:
+        run_cases(cases, jobs=jobs)
+    return {r.label: out / r.label for r in chosen}
+
+
+# ------------------------------------------------------------- statements
+
+class _Run:
+    """One finished run as the statements read it."""
+
+    def __init__(self, folder: Path):
+        self.folder = folder
+        self.h = read_history(folder / "history.csv")
+        self.summary = json.loads((folder / "summary.json").read_text())
+        self.events = {e["name"]: e for e in detect(history_rows(folder))}
+        self.params = P.load(str(folder / "config.toml"))
+
+    def volume_at(self, p: float) -> float:
+        """V/V0 when the pressure first reaches p (NaN if it never does)."""
+        return _first(self.h["pressure"], self.h["volume_ratio"], p)
+
+    def pressure_at_volume(self, v: float) -> float:
+        return _first(self.h["volume_ratio"], self.h["pressure"], v)
+
+    def event(self, name: str, key: str = "time") -> float:
+        return self.events[name][key] if name in self.events else math.nan
+
+    def membrane_stress(self, p: float) -> float:
+        """sigma / E_i^a = p (V/V0) R_i / (2 h_0) at the pressure p [Eq. 14, see the module docstring]."""
+        g = self.params.geometry
+        return p * self.volume_at(p) * g.R_i / (2 * (g.R_s - g.R_i))
+
+    @property
+    def final(self) -> dict:
+        return self.summary["final"]
+
+
+def _first(x: np.ndarray, y: np.ndarray, level: float) -> float:
+    above = np.flatnonzero(x >= level)
+    if len(above) == 0 or above[0] == 0:
+        return math.nan
+    k = above[0]
+    return float(y[k - 1] + (level - x[k - 1]) * (y[k] - y[k - 1]) / (x[k] - x[k - 1]))
+
+
+def _agreement_limit(runs: list[_Run], tolerance: float = 0.02) -> float:
+    """The pressure up to which the runs' V/V0 agree within ``tolerance`` (on a common pressure grid)."""
+    top = min(r.h["pressure"].max() for r in runs)
+    grid = np.linspace(1e-4, top, 2000)
+    V = np.array([np.interp(grid, r.h["pressure"], r.h["volume_ratio"]) for r in runs])
+    apart = np.flatnonzero(V.max(axis=0) / V.min(axis=0) - 1 > tolerance)
+    return float(grid[apart[0]]) if len(apart) else float(top)
+
+
+def _difference(publication, solver) -> float | None:
+    if isinstance(publication, (int, float)) and isinstance(solver, (int, float)) and math.isfinite(solver):
+        return solver / publication - 1 if publication != 0 else solver - publication
+    return None
+
+
+def _share(run: _Run) -> float:
+    """Time from the start of separation to the essentially complete escape, over the total time."""
+    return (run.event("nearly_escaped") - run.event("separation_onset")) / run.event("nearly_escaped")
+
+
+def _kinetic_share(run: _Run) -> float:
+    """Largest kinetic energy over the stress work late in the run (p > 0.013)."""
+    late = run.h["pressure"] > 0.013
+    return float(np.max(run.h["kinetic_energy"][late] / np.abs(run.h["stress_work"][late]))) if late.any() else math.nan
+
+
+def _elastic_membrane_maximum(run: _Run) -> float:
+    """p_m = 4/(3e) (h_0/R_0) E [Eq. 17] of the run's blastocyst, R_0 the mid-surface radius."""
+    g = run.params.geometry
+    return membrane_pressure(1.0 / 3.0, run.params.blastocyst.E_a, (g.R_s - g.R_i) / (0.5 * (g.R_i + g.R_s)))
+
+
+#: (statement, quantity, publication's value, runs needed, solver's value from those runs, unit)
+STATEMENTS = (
+    (1, "cases 1-4: p up to which V/V0 agree within 2 %", 0.0125, ("case1", "case2", "case3", "case4"),
+     lambda *c: _agreement_limit(list(c)), "E_i^a"),
+    *((1, f"case {k}: p at the start of separation (none before p ~ 0.0125)", 0.0125, (f"case{k}",),
+       lambda c: c.event("separation_onset", "pressure"), "E_i^a") for k in (1, 2, 3, 4)),
+    (2, "medium, no stiffening: V/V0 of case 2 over case 1 at p = 0.0135 (small effect)", "small",
+     ("case1", "case2"), lambda c1, c2: c2.volume_at(0.0135) / c1.volume_at(0.0135), ""),
+    (2, "medium, stiffening: V/V0 of case 4 over case 3 at p = 0.01382 (large effect)", "large",
+     ("case3", "case4"), lambda c3, c4: c4.volume_at(0.01382) / c3.volume_at(0.01382), ""),
+    (2, "medium, stiffening: hatching time of case 4 over case 3 (slow expansion)", "large",
+     ("case3", "case4"), lambda c3, c4: c4.event("nearly_escaped") / c3.event("nearly_escaped"), ""),
+    (3, "case 1: p of the rapid volume growth (mean of p at V/V0 = 4 and 12)", 0.014, ("case1",),
+     lambda c: 0.5 * (c.pressure_at_volume(4.0) + c.pressure_at_volume(12.0)), "E_i^a"),
+    (3, "case 1: p where hatching is essentially complete", 0.0135, ("case1",),
+     lambda c: c.event("nearly_escaped", "pressure"), "E_i^a"),
+    (3, "case 1: average membrane stress sigma/E at p = 0.0135 [Eq. 14]", 0.24, ("case1",),
+     lambda c: c.membrane_stress(0.0135), ""),
+    (3, "case 2: average membrane stress sigma/E at p = 0.0143 [Eq. 14]", 0.37, ("case2",),
+     lambda c: c.membrane_stress(0.0143), ""),
+    (3, "case 2: p where tau_1 reaches E and the run ends ('shortly after' 0.0143)", 0.0143, ("case2",),
+     lambda c: c.final["pressure"], "E_i^a"),
+    (3, "case 2: polar angle of the blastocyst's tau_1 maximum at the end (0: on the z-axis)", 0.0, ("case2",),
+     lambda c: c.final.get("tau1_at_deg", {}).get("blastocyst", math.nan), "deg"),
+    (4, "V/V0 of case 1 at p = 0.01382", 12.2, ("case1",), lambda c: c.volume_at(0.01382), ""),
+    (4, "V/V0 of case 3 at p = 0.01382", 7.1, ("case3",), lambda c: c.volume_at(0.01382), ""),
+    (5, "case 4: time where hatching is essentially complete", 44.4, ("case4",),
+     lambda c: c.event("nearly_escaped"), "t_i"),
+    (5, "case 4: start of separation to complete, share of the total time", 0.18, ("case4",), _share, ""),
+    (6, "cases 1-4: highest pressure reached (below 0.02)", 0.02, ("case1", "case2", "case3", "case4"),
+     lambda *c: max(x.h["pressure"].max() for x in c), "E_i^a"),
+    (6, "case 5: time of the numerical end (early in the bulging)", "before separation", ("case5",),
+     lambda c: c.final["time"], "t_i"),
+    (6, "case 5: time of the start of separation (none before the end)", "none", ("case5",),
+     lambda c: c.event("separation_onset"), "t_i"),
+    (6, "case 6: time of the start of separation", 103.9, ("case6",), lambda c: c.event("separation_onset"), "t_i"),
+    (6, "case 6: time where the escape is nearly complete", 107.6, ("case6",),
+     lambda c: c.event("nearly_escaped"), "t_i"),
+    (6, "case 6: start of separation to complete, share of the total time", 0.04, ("case6",), _share, ""),
+    (7, "hatching time, 47 deg (case 4)", 14.8, ("case4",), lambda c: c.event("nearly_escaped", "hours"), "h"),
+    (7, "hatching time, 21.5 deg (case 6)", 35.8, ("case6",), lambda c: c.event("nearly_escaped", "hours"), "h"),
+    (8, "free blastocyst: pressure maximum p_m (limit point)", 0.012, ("free-blastocyst",),
+     lambda c: c.event("limit_point", "pressure"), "E_i^a"),
+    (8, "elastic membrane estimate of p_m [Eq. 17], R_0 = (R_i + R_s)/2 (closed form)", 0.09, ("free-blastocyst",),
+     _elastic_membrane_maximum, "E_i^a"),
+    (9, "case 1 with inertia: p at V/V0 = 16", 0.0136, ("case1",), lambda c: c.pressure_at_volume(16.0), "E_i^a"),
+    (9, "case 1: largest kinetic energy over stress work late in the run (p > 0.013; up to 6 %)", 0.06, ("case1",),
+     _kinetic_share, ""),
+)
+
+
+def statements(folders: dict[str, Path]) -> list[dict]:
+    """The statements of docs/model.md §5.3 whose runs are in ``folders``, each with the publication's value,
+    this solver's and their relative difference (absolute where the publication's value is 0)."""
+    runs = {label: _Run(folder) for label, folder in folders.items()}
+    rows = []
+    for number, quantity, publication, needed, value, unit in STATEMENTS:
+        if all(label in runs for label in needed):
+            solver = float(value(*(runs[label] for label in needed)))
+            rows.append({"statement": number, "quantity": quantity, "publication": publication, "solver": solver,
+                         "unit": unit, "difference": _difference(publication, solver)})
+    return rows
+
+
+# ------------------------------------------------------------------ report
+
+def _cell(value, unit: str = "") -> str:
+    if isinstance(value, float):
+        return "-" if not math.isfinite(value) else f"{value:.4g}"
+    return str(value)
+
+
+def markdown(rows: list[dict], runs: dict[str, Path]) -> str:
+    lines = ["| # | quantity | publication | this solver | unit | difference |", "|---|---|---|---|---|---|"]
+    for row in rows:
+        diff = f"{100 * row['difference']:+.1f} %" if row["difference"] is not None else "-"
+        lines.append(f"| {row['statement']} | {row['quantity']} | {_cell(row['publication'])} | "
+                     f"{_cell(row['solver'])} | {row['unit']} | {diff} |")
+    lines += ["", "| run | termination | steps | rejected | wall s | final t [t_i] | final p | final V/V0 |",
+              "|---|---|---|---|---|---|---|---|"]
+    for label, folder in runs.items():
+        s = json.loads((folder / "summary.json").read_text())
+        f = s["final"]
+        lines.append(f"| {label} | {s['termination']} | {s['steps']} | {s['rejected_steps']} | "
+                     f"{s['wall_seconds']:.0f} | {f['time']:.2f} | {f['pressure']:.5f} | {f['volume_ratio']:.3g} |")
+    return "\n".join(lines) + "\n"
+
+
+def collect_pictures(runs: dict[str, Path], out: Path) -> list[Path]:
+    """Copy each run's snapshots at the figure times to out/pictures/LABEL_tT.png."""
+    by_label = {r.label: r for r in RUNS}
+    target = out / "pictures"
+    target.mkdir(parents=True, exist_ok=True)
+    written = []
+    for label, folder in runs.items():
+        shots = sorted(folder.glob("snapshot_*.png"))
+        for t, shot in zip(by_label[label].figure_times, shots):
+            path = target / f"{label}_t{t:g}.png"
+            shutil.copyfile(shot, path)
+            written.append(path)
+    return written
+
+
+def write_report(runs: dict[str, Path], out: Path) -> list[dict]:
+    """validation.json, validation.md and the p-V overlays from finished run folders."""
+    from .pictures import pv_picture
+
+    rows = statements(runs)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "validation.json").write_text(json.dumps({"statements": rows, "runs": {k: str(v) for k, v in runs.items()}},
+                                                   indent=2, default=str) + "\n")
+    pictures = collect_pictures(runs, out)
+    for name, labels, title in (("pv_large_opening.png", ("case1", "case2", "case3", "case4"), "cases 1-4 (47 deg)"),
+                                ("pv_small_opening.png", ("case5", "case6"), "cases 5-6 (21.5 deg)")):
+        pv_picture([run_curve(runs[k]) for k in labels if k in runs], out / name, f"p-V, {title}", linear=True)
+    text = ["# Validation against the publication's statements", "",
+            "Generated by `hatching validate`; statement numbers as in docs/model.md §5.3; definitions of the",
+            "solver's values in `hatching_fenicsx/validate.py`.", "", markdown(rows, runs),
+            "![p-V, cases 1-4](pv_large_opening.png)", "", "![p-V, cases 5-6](pv_small_opening.png)", ""]
+    text += [f"![{p.stem}](pictures/{p.name})" for p in pictures]
+    (out / "validation.md").write_text("\n".join(text) + "\n")
+    return rows
