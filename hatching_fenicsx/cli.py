@@ -218,7 +218,7 @@ def cmd_plot(args) -> int:
 
 def cmd_validate(args) -> int:
     from .sweep import check_jobs
-    from .validate import RUNS, parameters_of, run_all, write_report
+    from .validate import RUNS, SENSITIVITY, SENSITIVITY_RUNS, parameters_of, run_all, sensitivity, write_report
 
     labels = tuple(args.only) if args.only else None
     known = [r.label for r in RUNS]
@@ -228,19 +228,22 @@ def cmd_validate(args) -> int:
     check_jobs(args.jobs, 1)
     for r in RUNS:  # every run's input is checked before anything runs
         parameters_of(r, tuple(args.set))
+        for _, overrides in SENSITIVITY if args.sensitivity and r.label in SENSITIVITY_RUNS else ():
+            parameters_of(r, (*args.set, *overrides))
     runs = run_all(args.out, args.jobs, tuple(args.set), args.rerun, labels)
     missing = [label for label, folder in runs.items() if not (folder / "summary.json").is_file()]
     for label in missing:
         print(f"hatching: {label} wrote no summary (see {runs[label] / 'run.log'}): left out of the report",
               file=sys.stderr)
     done = {label: folder for label, folder in runs.items() if label not in missing}
+    tables = sensitivity(args.out / "sensitivity", done, args.jobs, args.rerun) if args.sensitivity else None
     report = args.report if args.report is not None else args.out
-    rows = write_report(done, report)
+    rows = write_report(done, report, tables)
     for row in rows:
         diff = f"{100 * row['difference']:+6.1f} %" if row["difference"] is not None else "       -"
         print(f"[{row['statement']}] {diff}  {row['quantity']}: publication {row['publication']}, "
               f"this solver {row['solver']:.4g}")
-    print(f"wrote {report}/validation.md, validation.json, pv_large_opening.png, pv_small_opening.png, pictures/")
+    print(f"wrote {report}/validation.md, validation.json and validation/ (p-V overlays, snapshots)")
     return 0 if not missing else EXIT_NUMERICAL_FAILURE
 
 
@@ -296,6 +299,8 @@ def build_parser() -> argparse.ArgumentParser:
     val.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                      help="override a parameter in every run (a sensitivity study)")
     val.add_argument("--only", nargs="+", default=None, metavar="RUN", help="only these runs (e.g. case1 case4)")
+    val.add_argument("--sensitivity", action="store_true",
+                     help="also run cases 1 and 4 under each modelling/numerical choice (about 30 runs)")
     val.add_argument("--rerun", action="store_true", help="run again even where a finished run of the same "
                                                           "parameters exists")
     val.set_defaults(func=cmd_validate)

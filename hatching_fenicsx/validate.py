@@ -57,16 +57,17 @@ class ValidationRun:
     preset: str
     overrides: tuple[str, ...] = ()
     figure_times: tuple[float, ...] = ()  #: times [t_i] of the publication's snapshot figures
+    minutes: float = 5.0  #: rough wall time on the published mesh, one core (the longest are started first)
 
 
 RUNS = (
-    ValidationRun("case1", "case1", (), (33.3, 36.1)),
-    ValidationRun("case2", "case2", (), (35.5, 38.0)),
-    ValidationRun("case3", "case3", (), (27.7, 36.2)),
-    ValidationRun("case4", "case4", (), (28.9, 35.5, 37.8, 44.4)),
-    ValidationRun("case5", "case5", (), (43.7, 59.0)),
-    ValidationRun("case6", "case6", (), (62.7, 99.0, 103.9, 107.6)),
-    ValidationRun("free-blastocyst", "free-blastocyst"),
+    ValidationRun("case1", "case1", (), (33.3, 36.1), 2),
+    ValidationRun("case2", "case2", (), (35.5, 38.0), 1),
+    ValidationRun("case3", "case3", (), (27.7, 36.2), 3),
+    ValidationRun("case4", "case4", (), (28.9, 35.5, 37.8, 44.4), 3),
+    ValidationRun("case5", "case5", (), (43.7, 59.0), 5),
+    ValidationRun("case6", "case6", (), (62.7, 99.0, 103.9, 107.6), 45),
+    ValidationRun("free-blastocyst", "free-blastocyst", (), (), 1),
 )
 
 
@@ -83,12 +84,37 @@ def _is_done(out: Path, params: P.Parameters) -> bool:
         return False
 
 
-def run_all(out: Path, jobs: int = 1, extra: tuple[str, ...] = (), rerun: bool = False,
-            labels: tuple[str, ...] | None = None) -> dict[str, Path]:
-    """Run (or reuse) every validation run into out/LABEL; returns label -> folder."""
+#: modelling and numerical choices varied by ``hatching validate --sensitivity`` (name, overrides)
+SENSITIVITY = (
+    ("nu = 0.495", ("blastocyst.nu=0.495", "zona.nu=0.495")),
+    ("nu = 0.499", ("blastocyst.nu=0.499", "zona.nu=0.499")),
+    ("K/delta_n x 1/2", ("contact.penalty=1.5",)),
+    ("K/delta_n x 2", ("contact.penalty=6.0",)),
+    ("springs on the reference area", ("contact.area=reference",)),
+    ("quadratic master facets", ("contact.facet=quadratic",)),
+    ("straight master facets", ("contact.facet=segment",)),
+    ("rim face in the contact surface", ("contact.rim=true",)),
+    ("end rounding 0.5 facet", ("contact.end_rounding=0.5",)),
+    ("Newmark gamma = 1/2 (no damping)", ("numerics.newmark_gamma=0.5", "numerics.newmark_beta=0.25")),
+    ("error tolerance / 3", ("numerics.error_tolerance=3.33e-4",)),
+    ("stiffening in log strain", ("blastocyst.strain_measure=log",)),
+    ("stiffening in Green strain", ("blastocyst.strain_measure=green",)),
+    ("mesh refine 2", ("mesh.refine=2",)),
+)
+#: the runs of the sensitivity study
+SENSITIVITY_RUNS = ("case1", "case4")
+
+
+def _slug(name: str) -> str:
+    return "".join(c if c.isalnum() else "-" for c in name).strip("-")
+
+
+def pending(out: Path, extra: tuple[str, ...] = (), rerun: bool = False,
+            labels: tuple[str, ...] | None = None) -> tuple[dict[str, Path], list[Case]]:
+    """Folders out/LABEL of the chosen runs and the cases still to run there (longest first)."""
     chosen = [r for r in RUNS if labels is None or r.label in labels]
     cases = []
-    for r in chosen:
+    for r in sorted(chosen, key=lambda r: -r.minutes):
         params = parameters_of(r, extra)  # every input checked before anything runs
         folder = out / r.label
         if not rerun and _is_done(folder, params):
@@ -97,11 +123,52 @@ def run_all(out: Path, jobs: int = 1, extra: tuple[str, ...] = (), rerun: bool =
         if folder.exists():
             shutil.rmtree(folder)
         pressures = tuple(params.loading.pdot * t for t in r.figure_times)
-        cases.append(Case(r.label, r.preset, folder, (*COMMON_OVERRIDES, *r.overrides, *extra),
+        cases.append(Case(f"{out.name}/{r.label}", r.preset, folder, (*COMMON_OVERRIDES, *r.overrides, *extra),
                           snapshot_pressures=pressures))
+    return {r.label: out / r.label for r in chosen}, cases
+
+
+def run_all(out: Path, jobs: int = 1, extra: tuple[str, ...] = (), rerun: bool = False,
+            labels: tuple[str, ...] | None = None) -> dict[str, Path]:
+    """Run (or reuse) every validation run into out/LABEL; returns label -> folder."""
+    folders, cases = pending(out, extra, rerun, labels)
     if cases:
         run_cases(cases, jobs=jobs)
-    return {r.label: out / r.label for r in chosen}
+    return folders
+
+
+def sensitivity(out: Path, baseline: dict[str, Path], jobs: int = 1, rerun: bool = False) -> dict[str, list[dict]]:
+    """Run SENSITIVITY_RUNS under each choice of SENSITIVITY into out/SLUG/ (all in one pool of ``jobs``
+    processes); returns variant name -> its statements, "defaults" first (from ``baseline``)."""
+    variants, cases = {}, []
+    for name, overrides in SENSITIVITY:
+        folders, todo = pending(out / _slug(name), overrides, rerun, SENSITIVITY_RUNS)
+        variants[name] = folders
+        cases += todo
+    if cases:
+        run_cases(sorted(cases, key=lambda c: "refine" not in c.label), jobs=jobs)
+    tables = {"defaults": statements({k: baseline[k] for k in SENSITIVITY_RUNS})}
+    for name, folders in variants.items():
+        done = {k: f for k, f in folders.items() if (f / "summary.json").is_file()}
+        tables[name] = statements(done) if len(done) == len(folders) else []
+    return tables
+
+
+def sensitivity_markdown(tables: dict[str, list[dict]]) -> str:
+    """One row per statement, one column per choice: the solver's value (and its change from the defaults)."""
+    base = tables["defaults"]
+    names = list(tables)
+    lines = ["| # | quantity | publication | " + " | ".join(names) + " |", "|---|---|---|" + "---|" * len(names)]
+    for k, row in enumerate(base):
+        cells = []
+        for name in names:
+            rows = tables[name]
+            value = rows[k]["solver"] if len(rows) == len(base) else math.nan
+            change = value / row["solver"] - 1 if name != "defaults" and row["solver"] else math.nan
+            cells.append(_cell(value) + (f" ({100 * change:+.1f} %)" if math.isfinite(change) else ""))
+        lines.append(f"| {row['statement']} | {row['quantity']} | {_cell(row['publication'])} | "
+                     + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 # ------------------------------------------------------------- statements
@@ -154,8 +221,8 @@ def _agreement_limit(runs: list[_Run], tolerance: float = 0.02) -> float:
 
 
 def _difference(publication, solver) -> float | None:
-    if isinstance(publication, (int, float)) and isinstance(solver, (int, float)) and math.isfinite(solver):
-        return solver / publication - 1 if publication != 0 else solver - publication
+    if isinstance(publication, (int, float)) and publication != 0 and math.isfinite(solver):
+        return solver / publication - 1
     return None
 
 
@@ -219,6 +286,8 @@ STATEMENTS = (
     (7, "hatching time, 21.5 deg (case 6)", 35.8, ("case6",), lambda c: c.event("nearly_escaped", "hours"), "h"),
     (8, "free blastocyst: pressure maximum p_m (limit point)", 0.012, ("free-blastocyst",),
      lambda c: c.event("limit_point", "pressure"), "E_i^a"),
+    (8, "free blastocyst: highest pressure reached (where tau_1 reaches E)", 0.012, ("free-blastocyst",),
+     lambda c: c.final["pressure"], "E_i^a"),
     (8, "elastic membrane estimate of p_m [Eq. 17], R_0 = (R_i + R_s)/2 (closed form)", 0.09, ("free-blastocyst",),
      _elastic_membrane_maximum, "E_i^a"),
     (9, "case 1 with inertia: p at V/V0 = 16", 0.0136, ("case1",), lambda c: c.pressure_at_volume(16.0), "E_i^a"),
@@ -264,11 +333,9 @@ def markdown(rows: list[dict], runs: dict[str, Path]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def collect_pictures(runs: dict[str, Path], out: Path) -> list[Path]:
-    """Copy each run's snapshots at the figure times to out/pictures/LABEL_tT.png."""
+def collect_pictures(runs: dict[str, Path], target: Path) -> list[Path]:
+    """Copy each run's snapshots at the figure times to target/LABEL_tT.png."""
     by_label = {r.label: r for r in RUNS}
-    target = out / "pictures"
-    target.mkdir(parents=True, exist_ok=True)
     written = []
     for label, folder in runs.items():
         shots = sorted(folder.glob("snapshot_*.png"))
@@ -279,22 +346,51 @@ def collect_pictures(runs: dict[str, Path], out: Path) -> list[Path]:
     return written
 
 
-def write_report(runs: dict[str, Path], out: Path) -> list[dict]:
-    """validation.json, validation.md and the p-V overlays from finished run folders."""
+def _largest_changes(tables: dict[str, list[dict]]) -> str:
+    """Per choice: the largest relative change of a statement's value from the defaults, and which one."""
+    base = tables["defaults"]
+    lines = ["| choice | largest change | statement | matters (> 5 %) |", "|---|---|---|---|"]
+    for name, rows in tables.items():
+        if name == "defaults":
+            continue
+        if len(rows) != len(base):
+            lines.append(f"| {name} | run failed or missing | - | - |")
+            continue
+        changes = [(abs(r["solver"] / b["solver"] - 1), b) for r, b in zip(rows, base)
+                   if b["solver"] and math.isfinite(r["solver"]) and math.isfinite(b["solver"])]
+        big, row = max(changes, key=lambda c: c[0])
+        lines.append(f"| {name} | {100 * big:.1f} % | [{row['statement']}] {row['quantity']} | "
+                     f"{'yes' if big > 0.05 else 'no'} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_report(runs: dict[str, Path], out: Path, tables: dict[str, list[dict]] | None = None) -> list[dict]:
+    """validation.md and validation.json in ``out``, the p-V overlays and snapshots in out/validation/,
+    from finished run folders (``tables``: the sensitivity study, if it ran)."""
     from .pictures import pv_picture
 
     rows = statements(runs)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "validation.json").write_text(json.dumps({"statements": rows, "runs": {k: str(v) for k, v in runs.items()}},
-                                                   indent=2, default=str) + "\n")
-    pictures = collect_pictures(runs, out)
+    pictures_dir = out / "validation"
+    pictures_dir.mkdir(parents=True, exist_ok=True)
+    (out / "validation.json").write_text(json.dumps({"statements": rows, "runs": {k: str(v) for k, v in runs.items()},
+                                                    "sensitivity": tables}, indent=2, default=str) + "\n")
+    pictures = collect_pictures(runs, pictures_dir)
     for name, labels, title in (("pv_large_opening.png", ("case1", "case2", "case3", "case4"), "cases 1-4 (47 deg)"),
                                 ("pv_small_opening.png", ("case5", "case6"), "cases 5-6 (21.5 deg)")):
-        pv_picture([run_curve(runs[k]) for k in labels if k in runs], out / name, f"p-V, {title}", linear=True)
+        pv_picture([run_curve(runs[k]) for k in labels if k in runs], pictures_dir / name, f"p-V, {title}",
+                   linear=True)
     text = ["# Validation against the publication's statements", "",
-            "Generated by `hatching validate`; statement numbers as in docs/model.md §5.3; definitions of the",
-            "solver's values in `hatching_fenicsx/validate.py`.", "", markdown(rows, runs),
-            "![p-V, cases 1-4](pv_large_opening.png)", "", "![p-V, cases 5-6](pv_small_opening.png)", ""]
-    text += [f"![{p.stem}](pictures/{p.name})" for p in pictures]
+            "Generated by `hatching validate` (the statements as numbered in docs/model.md §5.3; how each of this",
+            "solver's values is defined: `hatching_fenicsx/validate.py`). Differences are relative to the",
+            "publication's value.", "", markdown(rows, runs),
+            "![p-V, cases 1-4](validation/pv_large_opening.png)", "",
+            "![p-V, cases 5-6](validation/pv_small_opening.png)", "", "## Snapshots at the publication's figure times",
+            ""]
+    text += [f"![{p.stem}](validation/{p.name})" for p in pictures]
+    if tables:
+        text += ["", "## Sensitivity", "",
+                 f"`hatching validate --sensitivity`: cases {', '.join(SENSITIVITY_RUNS)} again under each choice "
+                 "below (everything else at its default); each cell is the solver's value and its change from the "
+                 "defaults.", "", _largest_changes(tables), "", sensitivity_markdown(tables)]
     (out / "validation.md").write_text("\n".join(text) + "\n")
     return rows

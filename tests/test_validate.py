@@ -1,0 +1,48 @@
+"""hatching validate: the definitions of the solver's values, and the command end to end on a tiny mesh."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from hatching_fenicsx import cli
+from hatching_fenicsx.validate import STATEMENTS, _agreement_limit, _first
+
+
+class _Curve:
+    def __init__(self, p, V):
+        self.h = {"pressure": np.asarray(p), "volume_ratio": np.asarray(V)}
+
+
+def test_first_crossing_interpolates_and_reports_none_reached():
+    x, y = np.array([0.0, 1.0, 2.0]), np.array([10.0, 20.0, 40.0])
+    assert _first(x, y, 1.5) == pytest.approx(30.0)
+    assert math.isnan(_first(x, y, 3.0))
+
+
+def test_agreement_limit_is_where_the_curves_part_by_the_tolerance():
+    """V = 1 + p and V = 1 + p + (p - 0.5)_+ part by 2 % where (p - 0.5)/(1 + p) = 0.02, i.e. p = 1.52/0.98."""
+    p = np.linspace(0.0, 2.0, 2001)
+    a, b = _Curve(p, 1 + p), _Curve(p, 1 + p + np.maximum(p - 0.5, 0.0))
+    assert _agreement_limit([a, b]) == pytest.approx(0.52 / 0.98, abs=2e-3)
+
+
+def test_every_statement_of_the_publication_is_covered():
+    assert sorted({s[0] for s in STATEMENTS}) == list(range(1, 10))
+
+
+def test_validate_runs_end_to_end_and_reuses_finished_runs(tmp_path):
+    argv = ["validate", "--only", "case1", "case4", "--out", str(tmp_path), "--set", "mesh.n_meridian=8",
+            "--set", "mesh.n_thickness=1", "--set", "run.t_end=34"]
+    assert cli.main(argv) == 0
+    report = json.loads((tmp_path / "validation.json").read_text())
+    numbers = {row["statement"] for row in report["statements"]}
+    assert {3, 4, 5, 7, 9} <= numbers  # those of cases 1 and 4 alone
+    assert (tmp_path / "validation" / "pv_large_opening.png").is_file()
+    assert (tmp_path / "validation" / "case4_t28.9.png").is_file()  # a figure time reached before t = 34
+    unreached = [r for r in report["statements"] if r["quantity"] == "V/V0 of case 1 at p = 0.01382"]
+    assert math.isnan(unreached[0]["solver"]) and unreached[0]["difference"] is None  # p not reached by t = 34
+    mtime = (tmp_path / "case1" / "history.csv").stat().st_mtime
+    assert cli.main(argv) == 0
+    assert (tmp_path / "case1" / "history.csv").stat().st_mtime == mtime  # reused, not run again
