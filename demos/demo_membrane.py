@@ -14,7 +14,7 @@
 #
 # Here the finite-element model (the blastocyst alone, no zona) is made thin,
 # h_0/R_0 = 0.05/1.025, and compared with both: the elastic p(eps) against
-# Eq. 13 and against the exact thick-sphere (Hencky) integral of MODEL.md §7;
+# Eq. 13 and against the exact thick-sphere (Hencky) integral of docs/model.md §7;
 # the viscous run's membrane stress sigma = p lambda^3 / (2 h_0/R_0) against
 # Eq. 22 integrated along the run's own eps(t).  eps is the mid-surface strain,
 # from the cavity volume and incompressibility.

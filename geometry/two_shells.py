@@ -1,4 +1,4 @@
-"""Gmsh geometry of the two shells in the meridian half-plane (MODEL.md §1).
+"""Gmsh geometry of the two shells in the meridian half-plane (docs/model.md §1).
 
 Polar angle theta from the +z axis (north pole, theta = 0) to the south pole
 (theta = 180 deg); r = rho sin(theta), z = rho cos(theta).

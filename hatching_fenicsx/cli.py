@@ -218,7 +218,7 @@ def cmd_plot(args) -> int:
 
 def cmd_validate(args) -> int:
     from .sweep import check_jobs
-    from .validate import RUNS, SENSITIVITY, SENSITIVITY_RUNS, parameters_of, run_all, sensitivity, write_report
+    from .validate import RUNS, parameters_of, run_all, sensitivity, sensitivity_variants, write_report
 
     labels = tuple(args.only) if args.only else None
     known = [r.label for r in RUNS]
@@ -228,8 +228,9 @@ def cmd_validate(args) -> int:
     check_jobs(args.jobs, 1)
     for r in RUNS:  # every run's input is checked before anything runs
         parameters_of(r, tuple(args.set))
-        for _, overrides in SENSITIVITY if args.sensitivity and r.label in SENSITIVITY_RUNS else ():
-            parameters_of(r, (*args.set, *overrides))
+        for _, overrides, labels in sensitivity_variants() if args.sensitivity else []:
+            if r.label in labels:
+                parameters_of(r, (*args.set, *overrides))
     runs = run_all(args.out, args.jobs, tuple(args.set), args.rerun, labels)
     missing = [label for label, folder in runs.items() if not (folder / "summary.json").is_file()]
     for label in missing:

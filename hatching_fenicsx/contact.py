@@ -1,4 +1,4 @@
-"""Frictionless penalty springs between the two shells with large sliding [MODEL.md §3, Eqs. 4-5].
+"""Frictionless penalty springs between the two shells with large sliding [docs/model.md §3, Eqs. 4-5].
 
 Geometry of one pass (slave points of one body against the other body, the master)::
 

@@ -1,4 +1,4 @@
-"""The explicit reference scheme of the publication (MODEL.md §6): central differences.
+"""The explicit reference scheme of the publication (docs/model.md §6): central differences.
 
 Newmark beta = 0, gamma = 1/2 with a lumped mass M and the medium's drag
 C = (c/rho) M lumped alike, on the same virtual-work forms, material update,

@@ -201,7 +201,7 @@ class ImplicitScheme:
         """max |u - u_pred| once each body's mean z-translation error is removed [R_i].
 
         The bodies' rigid motion along z is left to inertia and viscosity by the
-        model (MODEL.md §2); its oscillation on the contact springs does not
+        model (docs/model.md §2); its oscillation on the contact springs does not
         change the shapes, so it must not dictate the step.
         """
         comm = self.state.shell_mesh.comm

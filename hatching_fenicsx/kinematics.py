@@ -1,4 +1,4 @@
-"""Axisymmetric finite-deformation kinematics in the meridian half-plane (MODEL.md §2).
+"""Axisymmetric finite-deformation kinematics in the meridian half-plane (docs/model.md §2).
 
 Components are ordered (r, z, theta).  For u = (u_r, u_z):
 

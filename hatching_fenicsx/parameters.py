@@ -1,6 +1,6 @@
 """Typed, immutable model parameters, their TOML form and their validation.
 
-Everything is in the normalised units of MODEL.md §5: length R_i, stress
+Everything is in the normalised units of docs/model.md §5: length R_i, stress
 E_i^a (the blastocyst's small-strain Young's modulus), time
 t_i = 3 mu_i^a / (2 E_i^a).  So the default blastocyst has E_a = 1 and
 mu_a = 2/3.  :class:`Units` holds the physical scale used to report hours
@@ -33,7 +33,7 @@ class ParameterError(ValueError):
 
 @dataclass(frozen=True)
 class Geometry:
-    """Reference geometry of the two shells (MODEL.md §1); lengths in units of R_i."""
+    """Reference geometry of the two shells (docs/model.md §1); lengths in units of R_i."""
 
     R_i: float = 1.0  #: inner radius of the blastocyst (pressure surface)
     R_s: float = 1.2  #: interface radius (blastocyst outer = zona inner)
@@ -44,7 +44,7 @@ class Geometry:
 
 @dataclass(frozen=True)
 class Shell:
-    """Hypoelastic-viscous material of one shell (MODEL.md §4, Eqs. 9-11).
+    """Hypoelastic-viscous material of one shell (docs/model.md §4, Eqs. 9-11).
 
     Stresses in units of E_i^a, viscosities in units of E_i^a t_i.  The
     properties switch from ``*_a`` to ``*_b`` once the maximum principal
@@ -124,7 +124,7 @@ class Numerics:
 
 @dataclass(frozen=True)
 class Mesh:
-    """Structured mesh of 9-node quadrilaterals (MODEL.md §1)."""
+    """Structured mesh of 9-node quadrilaterals (docs/model.md §1)."""
 
     n_thickness: int = 5  #: elements through each shell's thickness
     n_meridian: int = 92  #: elements from pole to pole
@@ -148,7 +148,7 @@ class Run:
 
 @dataclass(frozen=True)
 class Units:
-    """Physical scale for reporting and conversion (MODEL.md §5)."""
+    """Physical scale for reporting and conversion (docs/model.md §5)."""
 
     t_i_minutes: float = 20.0  #: the time unit t_i in minutes
     E_kPa: float = 7.0  #: the stress unit E_i^a in kPa

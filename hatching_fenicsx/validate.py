@@ -84,7 +84,11 @@ def _is_done(out: Path, params: P.Parameters) -> bool:
         return False
 
 
-#: modelling and numerical choices varied by ``hatching validate --sensitivity`` (name, overrides)
+#: the runs of the sensitivity study (those whose statements the choices below move)
+SENSITIVITY_RUNS = ("case1", "case4")
+#: the stiffening measure acts on the stiffening cases only
+STIFFENING_RUNS = ("case3", "case4")
+#: modelling and numerical choices varied by ``hatching validate --sensitivity``: (name, overrides[, runs])
 SENSITIVITY = (
     ("nu = 0.495", ("blastocyst.nu=0.495", "zona.nu=0.495")),
     ("nu = 0.499", ("blastocyst.nu=0.499", "zona.nu=0.499")),
@@ -97,12 +101,20 @@ SENSITIVITY = (
     ("end rounding 0.5 facet", ("contact.end_rounding=0.5",)),
     ("Newmark gamma = 1/2 (no damping)", ("numerics.newmark_gamma=0.5", "numerics.newmark_beta=0.25")),
     ("error tolerance / 3", ("numerics.error_tolerance=3.33e-4",)),
-    ("stiffening in log strain", ("blastocyst.strain_measure=log",)),
-    ("stiffening in Green strain", ("blastocyst.strain_measure=green",)),
+    ("stiffening in log strain", ("blastocyst.strain_measure=log",), STIFFENING_RUNS),
+    ("stiffening in Green strain", ("blastocyst.strain_measure=green",), STIFFENING_RUNS),
     ("mesh refine 2", ("mesh.refine=2",)),
 )
-#: the runs of the sensitivity study
-SENSITIVITY_RUNS = ("case1", "case4")
+
+
+def sensitivity_variants() -> list[tuple[str, tuple[str, ...], tuple[str, ...]]]:
+    """(name, overrides, runs) of every SENSITIVITY entry."""
+    return [(e[0], e[1], e[2] if len(e) > 2 else SENSITIVITY_RUNS) for e in SENSITIVITY]
+
+
+def sensitivity_runs() -> tuple[str, ...]:
+    """Every run the sensitivity study needs at the defaults too."""
+    return tuple(sorted({label for _, _, labels in sensitivity_variants() for label in labels}))
 
 
 def _slug(name: str) -> str:
@@ -141,29 +153,30 @@ def sensitivity(out: Path, baseline: dict[str, Path], jobs: int = 1, rerun: bool
     """Run SENSITIVITY_RUNS under each choice of SENSITIVITY into out/SLUG/ (all in one pool of ``jobs``
     processes); returns variant name -> its statements, "defaults" first (from ``baseline``)."""
     variants, cases = {}, []
-    for name, overrides in SENSITIVITY:
-        folders, todo = pending(out / _slug(name), overrides, rerun, SENSITIVITY_RUNS)
+    for name, overrides, labels in sensitivity_variants():
+        folders, todo = pending(out / _slug(name), overrides, rerun, labels)
         variants[name] = folders
         cases += todo
     if cases:
         run_cases(sorted(cases, key=lambda c: "refine" not in c.label), jobs=jobs)
-    tables = {"defaults": statements({k: baseline[k] for k in SENSITIVITY_RUNS})}
+    tables = {"defaults": statements({k: baseline[k] for k in sensitivity_runs()})}
     for name, folders in variants.items():
         done = {k: f for k, f in folders.items() if (f / "summary.json").is_file()}
-        tables[name] = statements(done) if len(done) == len(folders) else []
+        tables[name] = statements(done) if len(done) == len(folders) else None
     return tables
 
 
 def sensitivity_markdown(tables: dict[str, list[dict]]) -> str:
-    """One row per statement, one column per choice: the solver's value (and its change from the defaults)."""
+    """One row per statement, one column per choice: the solver's value (and its change from the defaults);
+    '-' where the choice's runs do not include the statement's or did not finish."""
     base = tables["defaults"]
     names = list(tables)
     lines = ["| # | quantity | publication | " + " | ".join(names) + " |", "|---|---|---|" + "---|" * len(names)]
-    for k, row in enumerate(base):
+    for row in base:
         cells = []
         for name in names:
-            rows = tables[name]
-            value = rows[k]["solver"] if len(rows) == len(base) else math.nan
+            match = [r for r in tables[name] or [] if r["quantity"] == row["quantity"]]
+            value = match[0]["solver"] if match else math.nan
             change = value / row["solver"] - 1 if name != "defaults" and row["solver"] else math.nan
             cells.append(_cell(value) + (f" ({100 * change:+.1f} %)" if math.isfinite(change) else ""))
         lines.append(f"| {row['statement']} | {row['quantity']} | {_cell(row['publication'])} | "
@@ -348,15 +361,15 @@ def collect_pictures(runs: dict[str, Path], target: Path) -> list[Path]:
 
 def _largest_changes(tables: dict[str, list[dict]]) -> str:
     """Per choice: the largest relative change of a statement's value from the defaults, and which one."""
-    base = tables["defaults"]
+    base = {row["quantity"]: row for row in tables["defaults"]}
     lines = ["| choice | largest change | statement | matters (> 5 %) |", "|---|---|---|---|"]
     for name, rows in tables.items():
         if name == "defaults":
             continue
-        if len(rows) != len(base):
-            lines.append(f"| {name} | run failed or missing | - | - |")
+        if rows is None:
+            lines.append(f"| {name} | a run failed or is missing | - | - |")
             continue
-        changes = [(abs(r["solver"] / b["solver"] - 1), b) for r, b in zip(rows, base)
+        changes = [(abs(r["solver"] / b["solver"] - 1), b) for r in rows for b in [base[r["quantity"]]]
                    if b["solver"] and math.isfinite(r["solver"]) and math.isfinite(b["solver"])]
         big, row = max(changes, key=lambda c: c[0])
         lines.append(f"| {name} | {100 * big:.1f} % | [{row['statement']}] {row['quantity']} | "
@@ -389,8 +402,8 @@ def write_report(runs: dict[str, Path], out: Path, tables: dict[str, list[dict]]
     text += [f"![{p.stem}](validation/{p.name})" for p in pictures]
     if tables:
         text += ["", "## Sensitivity", "",
-                 f"`hatching validate --sensitivity`: cases {', '.join(SENSITIVITY_RUNS)} again under each choice "
-                 "below (everything else at its default); each cell is the solver's value and its change from the "
-                 "defaults.", "", _largest_changes(tables), "", sensitivity_markdown(tables)]
+                 "`hatching validate --sensitivity`: cases 1 and 4 (3 and 4 for the strain measure) again under each "
+                 "choice below, everything else at its default; each cell is the solver's value and its change "
+                 "from the defaults.", "", _largest_changes(tables), "", sensitivity_markdown(tables)]
     (out / "validation.md").write_text("\n".join(text) + "\n")
     return rows

@@ -1,4 +1,4 @@
-"""Penalty contact between the shells against closed forms, Newton convergence and MPI (MODEL.md sections 3, 7)."""
+"""Penalty contact between the shells against closed forms, Newton convergence and MPI (docs/model.md sections 3, 7)."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""The explicit reference scheme against the implicit one on the same model (MODEL.md section 6)."""
+"""The explicit reference scheme against the implicit one on the same model (docs/model.md section 6)."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""The implicit solver without contact against closed forms and its own invariants (MODEL.md section 7)."""
+"""The implicit solver without contact against closed forms and its own invariants (docs/model.md section 7)."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""The stress update at a material point against closed forms (MODEL.md sections 4 and 7)."""
+"""The stress update at a material point against closed forms (docs/model.md sections 4 and 7)."""
 
 import math
 

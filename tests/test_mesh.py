@@ -1,4 +1,4 @@
-"""The two-shell mesh against the closed-form reference geometry (MODEL.md section 1)."""
+"""The two-shell mesh against the closed-form reference geometry (docs/model.md section 1)."""
 
 import json
 import math

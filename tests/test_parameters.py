@@ -1,4 +1,4 @@
-"""Parameters: presets as MODEL.md section 5, TOML round trip, and every bad input's clear error."""
+"""Parameters: presets as docs/model.md section 5, TOML round trip, and every bad input's clear error."""
 
 import math
 
