@@ -228,8 +228,8 @@ def cmd_validate(args) -> int:
     check_jobs(args.jobs, 1)
     for r in RUNS:  # every run's input is checked before anything runs
         parameters_of(r, tuple(args.set))
-        for _, overrides, labels in sensitivity_variants() if args.sensitivity else []:
-            if r.label in labels:
+        for _, overrides, variant_runs in sensitivity_variants() if args.sensitivity else []:
+            if r.label in variant_runs:
                 parameters_of(r, (*args.set, *overrides))
     runs = run_all(args.out, args.jobs, tuple(args.set), args.rerun, labels)
     missing = [label for label, folder in runs.items() if not (folder / "summary.json").is_file()]
@@ -237,13 +237,13 @@ def cmd_validate(args) -> int:
         print(f"hatching: {label} wrote no summary (see {runs[label] / 'run.log'}): left out of the report",
               file=sys.stderr)
     done = {label: folder for label, folder in runs.items() if label not in missing}
-    tables = sensitivity(args.out / "sensitivity", done, args.jobs, args.rerun) if args.sensitivity else None
+    tables = sensitivity(args.out / "sensitivity", done, args.jobs, args.rerun, tuple(args.set)) \
+        if args.sensitivity else None
     report = args.report if args.report is not None else args.out
     rows = write_report(done, report, tables)
     for row in rows:
-        diff = f"{100 * row['difference']:+6.1f} %" if row["difference"] is not None else "       -"
-        print(f"[{row['statement']}] {diff}  {row['quantity']}: publication {row['publication']}, "
-              f"this solver {row['solver']:.4g}")
+        print(f"[{row['statement']}] {row['quantity']}: publication {row['publication']}, "
+              f"this solver {row['solver']:.4g} {row['unit']} ({row['verdict']})")
     print(f"wrote {report}/validation.md, validation.json and validation/ (p-V overlays, snapshots)")
     return 0 if not missing else EXIT_NUMERICAL_FAILURE
 

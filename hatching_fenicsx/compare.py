@@ -17,16 +17,19 @@ VOLUME_LEVELS = (1.02, 1.05, 1.1, 1.25, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
 PRESSURE_LEVELS = (0.010, 0.0125, 0.0135, 0.015, 0.02, 0.03, 0.04)
 
 
+def first_crossing(x: np.ndarray, y: np.ndarray, level: float) -> float:
+    """y where x first reaches ``level`` (linear interpolation between rows); NaN if it never does."""
+    above = np.flatnonzero(x >= level)
+    if len(above) == 0 or above[0] == 0:
+        return float("nan")
+    k = above[0]
+    return float(y[k - 1] + (level - x[k - 1]) * (y[k] - y[k - 1]) / (x[k] - x[k - 1]))
+
+
 def _first_crossing(x: np.ndarray, y: np.ndarray, levels) -> dict[str, float]:
-    """y where x first reaches each level (linear interpolation between rows), for the levels reached."""
-    out = {}
-    for level in levels:
-        above = np.flatnonzero(x >= level)
-        if len(above) == 0 or above[0] == 0:
-            continue
-        k = above[0]
-        out[f"{level:g}"] = float(y[k - 1] + (level - x[k - 1]) * (y[k] - y[k - 1]) / (x[k] - x[k - 1]))
-    return out
+    """``first_crossing`` at each level, for the levels reached."""
+    values = {f"{level:g}": first_crossing(x, y, level) for level in levels}
+    return {k: v for k, v in values.items() if not np.isnan(v)}
 
 
 def _columns(history: list[dict]):

@@ -423,13 +423,13 @@ class PenaltyInterface:
             c = (N n, -M n),  a = (N tau, -M tau),  b = (0, M' n):
             grad g = c,   Hess g = -kappa/(l^2 m) a a^T - (a b^T + b a^T)/m - g/m b b^T.
         Per point the residual is k w G, G = grad(1/2 phi g^2), k = K/delta_n x w_pass, w the
-        area weight; the Jacobian k w Hess(1/2 phi g^2) + k G (dw/dq)^T.
+        area weight; the Jacobian k w Hess(1/2 phi g^2) + k G (dw/dq)^T.  Below ``kw`` = k w.
         """
         act = np.flatnonzero(ev["active"])
         g, n, tau, l2, kappa = (ev[k][act] for k in ("g", "n", "tau", "l2", "kappa"))
         pts, seg = ev["points"][act], ev["seg"][act]
         area, darea = self._slave_weights(s, ev["x_s"][act], u_nodes, pts)
-        k = self.penalty * weight * area
+        kw = self.penalty * weight * area
         nodes = np.concatenate([s.point_nodes[pts], m.seg_nodes[seg]], axis=1)  # (A, 6)
         L, dL, d2L = (B[act] for B in ev["basis"])
         M = np.einsum("aj,ajb->ab", L, m.seg_basis[seg])
@@ -445,24 +445,24 @@ class PenaltyInterface:
         b = dof_vector(np.zeros_like(N), dM, n)
         mm = l2 - g * kappa
         dxi = (a + g[:, None] * b) / mm[:, None]  # d xi / d dofs
-        # energy 1/2 k phi(xi) g^2: gradient k phi g c + 1/2 k g^2 phi' dxi
-        residual = (k * phi * g)[:, None] * c + (0.5 * k * g**2 * dphi)[:, None] * dxi
+        grad = (phi * g)[:, None] * c + (0.5 * g**2 * dphi)[:, None] * dxi  # G = grad(1/2 phi(xi) g^2)
+        residual = kw[:, None] * grad
         if not want_matrix:
             return nodes, residual, None
         outer = lambda x, z: np.einsum("ai,aj->aij", x, z)  # noqa: E731
         hess = (-(kappa / (l2 * mm))[:, None, None] * outer(a, a) - (outer(a, b) + outer(b, a)) / mm[:, None, None]
                 - (g / mm)[:, None, None] * outer(b, b))
-        K = (k * phi)[:, None, None] * (outer(c, c) + g[:, None, None] * hess) \
-            + (k * g * dphi)[:, None, None] * (outer(c, dxi) + outer(dxi, c)) \
-            + (0.5 * k * g**2 * d2phi)[:, None, None] * outer(dxi, dxi)
+        K = (kw * phi)[:, None, None] * (outer(c, c) + g[:, None, None] * hess) \
+            + (kw * g * dphi)[:, None, None] * (outer(c, dxi) + outer(dxi, c)) \
+            + (0.5 * kw * g**2 * d2phi)[:, None, None] * outer(dxi, dxi)
         fading = np.flatnonzero(dphi != 0)
         if len(fading):  # beyond the rim corner phi depends on xi: add 1/2 k g^2 phi' d2xi
             f = fading
-            K[f] += (0.5 * k[f] * g[f] ** 2 * dphi[f])[:, None, None] * self._xi_hessian(
+            K[f] += (0.5 * kw[f] * g[f] ** 2 * dphi[f])[:, None, None] * self._xi_hessian(
                 N[f], M[f], dM[f], np.einsum("aj,ajb->ab", d2L[f], m.seg_basis[seg[f]]),
                 n[f], tau[f], ev["curvature"][act][f], g[f], mm[f], dxi[f])
         if darea is not None:  # the current area moves with the slave's nodes
-            K[:, :, :6] += residual[:, :, None] / area[:, None, None] * darea[:, None, :]
+            K[:, :, :6] += (self.penalty * weight) * grad[:, :, None] * darea[:, None, :]
         if not self.coupling:  # drop the blocks that couple the two bodies (for comparison only)
             K[:, :6, 6:] = 0.0
             K[:, 6:, :6] = 0.0
@@ -621,6 +621,10 @@ class PenaltyInterface:
             out[slave] = (theta, self.penalty * np.maximum(-ev["g"], 0.0) * ev["phi"])
         return out
 
+    def _touching(self, ev: dict) -> np.ndarray:
+        """Points within ``TOUCHING_GAP`` of the master surface (and not beyond its free end)."""
+        return (ev["g"] < TOUCHING_GAP * self.R_i) & (ev["phi"] > 0)
+
     def observables(self) -> dict:
         """contact_fraction (of the blastocyst's reference interface area with active springs),
         zona_contact_fraction (of the zona's interface area touching the blastocyst, gap below
@@ -633,8 +637,8 @@ class PenaltyInterface:
             s = self.surfaces[slave]
             ev = self._evaluate(s, self.surfaces[master], u_nodes)
             act = ev["active"]
-            touching = act if slave == "blastocyst" else (ev["g"] < TOUCHING_GAP * self.R_i) & (ev["phi"] > 0)
-            fraction[slave] = float(s.weights[touching].sum() / s.weights.sum())
+            fraction[slave] = float(s.weights[act if slave == "blastocyst" else self._touching(ev)].sum()
+                                    / s.weights.sum())
             if act.any():
                 penetration = max(penetration, float(-ev["g"][act].min()) / self.R_i)
             area, _ = self._slave_weights(s, ev["x_s"][act], u_nodes, np.flatnonzero(act))
@@ -642,7 +646,6 @@ class PenaltyInterface:
         if "zona" not in fraction:  # one pass: the zona's points are not springs, but their contact is seen
             s = self.surfaces["zona"]
             ev = self._evaluate(s, self.surfaces["blastocyst"], u_nodes)
-            touching = (ev["g"] < TOUCHING_GAP * self.R_i) & (ev["phi"] > 0)
-            fraction["zona"] = float(s.weights[touching].sum() / s.weights.sum())
+            fraction["zona"] = float(s.weights[self._touching(ev)].sum() / s.weights.sum())
         return {"contact_fraction": fraction["blastocyst"], "zona_contact_fraction": fraction["zona"],
                 "max_penetration": penetration, "contact_force": force}

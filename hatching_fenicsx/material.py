@@ -81,12 +81,11 @@ def shell_moduli(shell: Shell, dt: float, stiff: bool) -> StepModuli:
 
 def log_strain_threshold(shell: Shell) -> float:
     """The stiffening strain eps_s of ``shell`` as a threshold on ln lambda_max [Eqs. 10, 11]."""
-    eps_s = shell.eps_s
-    if shell.strain_measure == "nominal":
-        return math.log1p(eps_s)
-    if shell.strain_measure == "green":
-        return 0.5 * math.log1p(2.0 * eps_s)
-    return eps_s
+    return _LOG_THRESHOLD[shell.strain_measure](shell.eps_s)
+
+
+#: eps_s of each strain measure as a threshold on ln lambda_max (see the module docstring)
+_LOG_THRESHOLD = {"nominal": math.log1p, "log": lambda eps_s: eps_s, "green": lambda eps_s: 0.5 * math.log1p(2 * eps_s)}
 
 
 def _sym(A, ops):

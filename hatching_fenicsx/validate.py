@@ -18,8 +18,11 @@ separation begins when the zona's contact fraction falls below 95 % of its
 maximum (``events.separation_onset``), hatching is essentially complete when
 90 % of the blastocyst's volume is outside the zona (``nearly_escaped``), and
 the average membrane stress [Eq. 14] is read as the thin incompressible
-membrane's sigma = p (V/V0) R_i / (2 h_0), h_0 = R_s - R_i (Eq. 13's relation
-p = 2 (h_0/R_0) sigma / lambda^3 with lambda^3 = V/V0).
+membrane's sigma = p (V/V0) R_0 / (2 h_0), R_0 = (R_i + R_s)/2 the mid-surface
+radius and h_0 = R_s - R_i (Eq. 13's relation p = 2 (h_0/R_0) sigma / lambda^3
+with lambda^3 = V/V0; the same R_0 enters the membrane estimate of Eq. 17).
+A statement that is a bound ("no separation before p ~ 0.0125", "below
+0.02", "up to 6 %") is reported as holding or not, with the margin.
 
 Statement 9's run without inertia is not reproduced: case 1 has no medium
 (c = 0), so without inertia nothing but ``numerics.drag_regularisation``
@@ -41,7 +44,8 @@ import numpy as np
 from . import parameters as P
 from .closed_forms import membrane_pressure
 from .events import detect
-from .report import history_rows, run_curve
+from .compare import first_crossing
+from .report import run_curve
 from .runner import read_history
 from .sweep import Case, run_cases
 
@@ -53,26 +57,27 @@ COMMON_OVERRIDES = ("run.output_interval=1.0",)
 
 @dataclass(frozen=True)
 class ValidationRun:
+    """A preset run by ``hatching validate``, into the folder named ``label``."""
+
     label: str
-    preset: str
-    overrides: tuple[str, ...] = ()
     figure_times: tuple[float, ...] = ()  #: times [t_i] of the publication's snapshot figures
     minutes: float = 5.0  #: rough wall time on the published mesh, one core (the longest are started first)
 
 
 RUNS = (
-    ValidationRun("case1", "case1", (), (33.3, 36.1), 2),
-    ValidationRun("case2", "case2", (), (35.5, 38.0), 1),
-    ValidationRun("case3", "case3", (), (27.7, 36.2), 3),
-    ValidationRun("case4", "case4", (), (28.9, 35.5, 37.8, 44.4), 3),
-    ValidationRun("case5", "case5", (), (43.7, 59.0), 5),
-    ValidationRun("case6", "case6", (), (62.7, 99.0, 103.9, 107.6), 45),
-    ValidationRun("free-blastocyst", "free-blastocyst", (), (), 1),
+    ValidationRun("case1", (33.3, 36.1), 2),
+    ValidationRun("case2", (35.5, 38.0), 1),
+    ValidationRun("case3", (27.7, 36.2), 3),
+    ValidationRun("case4", (28.9, 35.5, 37.8, 44.4), 3),
+    ValidationRun("case5", (43.7, 59.0), 5),
+    ValidationRun("case6", (62.7, 99.0, 103.9, 107.6), 45),
+    ValidationRun("free-blastocyst", (), 1),
 )
 
 
 def parameters_of(run: ValidationRun, extra: tuple[str, ...] = ()) -> P.Parameters:
-    return P.load(run.preset, [*COMMON_OVERRIDES, *run.overrides, *extra])
+    """The run's preset with the common and the given overrides, validated."""
+    return P.load(run.label, [*COMMON_OVERRIDES, *extra])
 
 
 def _is_done(out: Path, params: P.Parameters) -> bool:
@@ -95,8 +100,8 @@ SENSITIVITY = (
     ("K/delta_n x 1/2", ("contact.penalty=1.5",)),
     ("K/delta_n x 2", ("contact.penalty=6.0",)),
     ("springs on the reference area", ("contact.area=reference",)),
-    ("quadratic master facets", ("contact.facet=quadratic",)),
-    ("straight master facets", ("contact.facet=segment",)),
+    # case 4 already uses straight facets (with quadratic ones it crawled at dt ~ 3e-5 t_i, see the preset)
+    ("straight master facets", ("contact.facet=segment",), ("case1",)),
     ("rim face in the contact surface", ("contact.rim=true",)),
     ("end rounding 0.5 facet", ("contact.end_rounding=0.5",)),
     ("Newmark gamma = 1/2 (no damping)", ("numerics.newmark_gamma=0.5", "numerics.newmark_beta=0.25")),
@@ -134,8 +139,8 @@ def pending(out: Path, extra: tuple[str, ...] = (), rerun: bool = False,
             continue
         if folder.exists():
             shutil.rmtree(folder)
-        pressures = tuple(params.loading.pdot * t for t in r.figure_times)
-        cases.append(Case(f"{out.name}/{r.label}", r.preset, folder, (*COMMON_OVERRIDES, *r.overrides, *extra),
+        pressures = tuple(params.loading.pdot * t for t in r.figure_times)  # the run lands on each exactly
+        cases.append(Case(f"{out.name}/{r.label}", r.label, folder, (*COMMON_OVERRIDES, *extra),
                           snapshot_pressures=pressures))
     return {r.label: out / r.label for r in chosen}, cases
 
@@ -149,17 +154,20 @@ def run_all(out: Path, jobs: int = 1, extra: tuple[str, ...] = (), rerun: bool =
     return folders
 
 
-def sensitivity(out: Path, baseline: dict[str, Path], jobs: int = 1, rerun: bool = False) -> dict[str, list[dict]]:
-    """Run SENSITIVITY_RUNS under each choice of SENSITIVITY into out/SLUG/ (all in one pool of ``jobs``
-    processes); returns variant name -> its statements, "defaults" first (from ``baseline``)."""
+def sensitivity(out: Path, baseline: dict[str, Path], jobs: int = 1, rerun: bool = False,
+                extra: tuple[str, ...] = ()) -> dict[str, list[dict] | None]:
+    """Run each choice of SENSITIVITY (on top of ``extra``) into out/SLUG/, all in one pool of ``jobs``
+    processes, the finer meshes first; returns choice -> its statements (None if a run did not finish),
+    "defaults" first (from the runs of ``baseline``)."""
     variants, cases = {}, []
     for name, overrides, labels in sensitivity_variants():
-        folders, todo = pending(out / _slug(name), overrides, rerun, labels)
+        folders, todo = pending(out / _slug(name), (*extra, *overrides), rerun, labels)
         variants[name] = folders
         cases += todo
     if cases:
-        run_cases(sorted(cases, key=lambda c: "refine" not in c.label), jobs=jobs)
-    tables = {"defaults": statements({k: baseline[k] for k in sensitivity_runs()})}
+        run_cases(sorted(cases, key=lambda c: not any(o.startswith("mesh.refine=") for o in c.overrides)),
+                  jobs=jobs)
+    tables = {"defaults": statements({k: f for k, f in baseline.items() if k in sensitivity_runs()})}
     for name, folders in variants.items():
         done = {k: f for k, f in folders.items() if (f / "summary.json").is_file()}
         tables[name] = statements(done) if len(done) == len(folders) else None
@@ -193,35 +201,38 @@ class _Run:
         self.folder = folder
         self.h = read_history(folder / "history.csv")
         self.summary = json.loads((folder / "summary.json").read_text())
-        self.events = {e["name"]: e for e in detect(history_rows(folder))}
+        self.events = {e["name"]: e for e in detect([dict(zip(self.h, row)) for row in zip(*self.h.values())])}
         self.params = P.load(str(folder / "config.toml"))
 
     def volume_at(self, p: float) -> float:
         """V/V0 when the pressure first reaches p (NaN if it never does)."""
-        return _first(self.h["pressure"], self.h["volume_ratio"], p)
+        return first_crossing(self.h["pressure"], self.h["volume_ratio"], p)
 
     def pressure_at_volume(self, v: float) -> float:
-        return _first(self.h["volume_ratio"], self.h["pressure"], v)
+        """Pressure [E_i^a] when V/V0 first reaches v (NaN if it never does)."""
+        return first_crossing(self.h["volume_ratio"], self.h["pressure"], v)
 
     def event(self, name: str, key: str = "time") -> float:
         return self.events[name][key] if name in self.events else math.nan
 
     def membrane_stress(self, p: float) -> float:
-        """sigma / E_i^a = p (V/V0) R_i / (2 h_0) at the pressure p [Eq. 14, see the module docstring]."""
-        g = self.params.geometry
-        return p * self.volume_at(p) * g.R_i / (2 * (g.R_s - g.R_i))
+        """sigma / E_i^a = p (V/V0) R_0 / (2 h_0) at the pressure p [Eq. 14, see the module docstring]."""
+        R_0, h_0 = _membrane(self.params)
+        return p * self.volume_at(p) * R_0 / (2 * h_0)
+
+    def tau1_end_pressure(self) -> float:
+        """The final pressure [E_i^a] if the run ended with tau_1 reaching E in the blastocyst, else NaN."""
+        return self.final["pressure"] if self.summary["termination"] == "tau1 limit in blastocyst" else math.nan
 
     @property
     def final(self) -> dict:
         return self.summary["final"]
 
 
-def _first(x: np.ndarray, y: np.ndarray, level: float) -> float:
-    above = np.flatnonzero(x >= level)
-    if len(above) == 0 or above[0] == 0:
-        return math.nan
-    k = above[0]
-    return float(y[k - 1] + (level - x[k - 1]) * (y[k] - y[k - 1]) / (x[k] - x[k - 1]))
+def _membrane(params: P.Parameters) -> tuple[float, float]:
+    """Mid-surface radius R_0 and thickness h_0 of the blastocyst [R_i]."""
+    g = params.geometry
+    return 0.5 * (g.R_i + g.R_s), g.R_s - g.R_i
 
 
 def _agreement_limit(runs: list[_Run], tolerance: float = 0.02) -> float:
@@ -233,10 +244,18 @@ def _agreement_limit(runs: list[_Run], tolerance: float = 0.02) -> float:
     return float(grid[apart[0]]) if len(apart) else float(top)
 
 
-def _difference(publication, solver) -> float | None:
-    if isinstance(publication, (int, float)) and publication != 0 and math.isfinite(solver):
-        return solver / publication - 1
-    return None
+def _compare(kind: str, publication, solver: float) -> tuple[float | None, str]:
+    """(relative difference, verdict) of a statement: a value ("value"), a bound the solver's value must
+    stay above ("lower") or below ("upper"), or words ("words": no number to compare)."""
+    if kind == "words" or not math.isfinite(solver):
+        return None, "-"
+    if publication == 0:
+        return None, f"{solver - publication:+.3g} (absolute)"
+    difference = solver / publication - 1
+    if kind == "value":
+        return difference, f"{100 * difference:+.1f} %"
+    holds = solver >= publication if kind == "lower" else solver <= publication
+    return difference, f"{'holds' if holds else 'violated'} ({100 * difference:+.1f} %)"
 
 
 def _share(run: _Run) -> float:
@@ -252,60 +271,64 @@ def _kinetic_share(run: _Run) -> float:
 
 def _elastic_membrane_maximum(run: _Run) -> float:
     """p_m = 4/(3e) (h_0/R_0) E [Eq. 17] of the run's blastocyst, R_0 the mid-surface radius."""
-    g = run.params.geometry
-    return membrane_pressure(1.0 / 3.0, run.params.blastocyst.E_a, (g.R_s - g.R_i) / (0.5 * (g.R_i + g.R_s)))
+    R_0, h_0 = _membrane(run.params)
+    return membrane_pressure(1.0 / 3.0, run.params.blastocyst.E_a, h_0 / R_0)
 
 
-#: (statement, quantity, publication's value, runs needed, solver's value from those runs, unit)
+#: (statement, quantity, publication's value, kind (see _compare), runs needed, solver's value from them, unit)
 STATEMENTS = (
-    (1, "cases 1-4: p up to which V/V0 agree within 2 %", 0.0125, ("case1", "case2", "case3", "case4"),
+    (1, "cases 1-4: p up to which V/V0 agree within 2 %", 0.0125, "value", ("case1", "case2", "case3", "case4"),
      lambda *c: _agreement_limit(list(c)), "E_i^a"),
-    *((1, f"case {k}: p at the start of separation (none before p ~ 0.0125)", 0.0125, (f"case{k}",),
+    *((1, f"case {k}: p at the start of separation (none before p ~ 0.0125)", 0.0125, "lower", (f"case{k}",),
        lambda c: c.event("separation_onset", "pressure"), "E_i^a") for k in (1, 2, 3, 4)),
-    (2, "medium, no stiffening: V/V0 of case 2 over case 1 at p = 0.0135 (small effect)", "small",
+    (2, "medium, no stiffening: V/V0 of case 2 over case 1 at p = 0.0135 (small effect)", "small", "words",
      ("case1", "case2"), lambda c1, c2: c2.volume_at(0.0135) / c1.volume_at(0.0135), ""),
-    (2, "medium, stiffening: V/V0 of case 4 over case 3 at p = 0.01382 (large effect)", "large",
+    (2, "medium, stiffening: V/V0 of case 4 over case 3 at p = 0.01382 (large effect)", "large", "words",
      ("case3", "case4"), lambda c3, c4: c4.volume_at(0.01382) / c3.volume_at(0.01382), ""),
-    (2, "medium, stiffening: hatching time of case 4 over case 3 (slow expansion)", "large",
+    (2, "medium, stiffening: hatching time of case 4 over case 3 (slow expansion)", "large", "words",
      ("case3", "case4"), lambda c3, c4: c4.event("nearly_escaped") / c3.event("nearly_escaped"), ""),
-    (3, "case 1: p of the rapid volume growth (mean of p at V/V0 = 4 and 12)", 0.014, ("case1",),
+    (3, "case 1: p of the rapid volume growth (mean of p at V/V0 = 4 and 12)", 0.014, "value", ("case1",),
      lambda c: 0.5 * (c.pressure_at_volume(4.0) + c.pressure_at_volume(12.0)), "E_i^a"),
-    (3, "case 1: p where hatching is essentially complete", 0.0135, ("case1",),
+    (3, "case 1: p where hatching is essentially complete", 0.0135, "value", ("case1",),
      lambda c: c.event("nearly_escaped", "pressure"), "E_i^a"),
-    (3, "case 1: average membrane stress sigma/E at p = 0.0135 [Eq. 14]", 0.24, ("case1",),
+    (3, "case 1: average membrane stress sigma/E at p = 0.0135 [Eq. 14]", 0.24, "value", ("case1",),
      lambda c: c.membrane_stress(0.0135), ""),
-    (3, "case 2: average membrane stress sigma/E at p = 0.0143 [Eq. 14]", 0.37, ("case2",),
+    (3, "case 2: average membrane stress sigma/E at p = 0.0143 [Eq. 14]", 0.37, "value", ("case2",),
      lambda c: c.membrane_stress(0.0143), ""),
-    (3, "case 2: p where tau_1 reaches E and the run ends ('shortly after' 0.0143)", 0.0143, ("case2",),
-     lambda c: c.final["pressure"], "E_i^a"),
-    (3, "case 2: polar angle of the blastocyst's tau_1 maximum at the end (0: on the z-axis)", 0.0, ("case2",),
-     lambda c: c.final.get("tau1_at_deg", {}).get("blastocyst", math.nan), "deg"),
-    (4, "V/V0 of case 1 at p = 0.01382", 12.2, ("case1",), lambda c: c.volume_at(0.01382), ""),
-    (4, "V/V0 of case 3 at p = 0.01382", 7.1, ("case3",), lambda c: c.volume_at(0.01382), ""),
-    (5, "case 4: time where hatching is essentially complete", 44.4, ("case4",),
+    (3, "case 2: p where tau_1 reaches E and the run ends ('shortly after' 0.0143)", 0.0143, "lower", ("case2",),
+     _Run.tau1_end_pressure, "E_i^a"),
+    (3, "case 2: polar angle of the blastocyst's tau_1 maximum at the end (0: on the z-axis)", 0.0, "value",
+     ("case2",), lambda c: c.final.get("tau1_at_deg", {}).get("blastocyst", math.nan), "deg"),
+    (4, "V/V0 of case 1 at p = 0.01382", 12.2, "value", ("case1",), lambda c: c.volume_at(0.01382), ""),
+    (4, "V/V0 of case 3 at p = 0.01382", 7.1, "value", ("case3",), lambda c: c.volume_at(0.01382), ""),
+    (5, "case 4: time where hatching is essentially complete", 44.4, "value", ("case4",),
      lambda c: c.event("nearly_escaped"), "t_i"),
-    (5, "case 4: start of separation to complete, share of the total time", 0.18, ("case4",), _share, ""),
-    (6, "cases 1-4: highest pressure reached (below 0.02)", 0.02, ("case1", "case2", "case3", "case4"),
+    (5, "case 4: start of separation to complete, share of the total time", 0.18, "value", ("case4",), _share, ""),
+    (6, "cases 1-4: highest pressure reached (below 0.02)", 0.02, "upper", ("case1", "case2", "case3", "case4"),
      lambda *c: max(x.h["pressure"].max() for x in c), "E_i^a"),
-    (6, "case 5: time of the numerical end (early in the bulging)", "before separation", ("case5",),
-     lambda c: c.final["time"], "t_i"),
-    (6, "case 5: time of the start of separation (none before the end)", "none", ("case5",),
+    (6, "case 5: time of the end of the run (numerical, early in the bulging)", "before separation", "words",
+     ("case5",), lambda c: c.final["time"], "t_i"),
+    (6, "case 5: time of the start of separation (none before the end)", "none", "words", ("case5",),
      lambda c: c.event("separation_onset"), "t_i"),
-    (6, "case 6: time of the start of separation", 103.9, ("case6",), lambda c: c.event("separation_onset"), "t_i"),
-    (6, "case 6: time where the escape is nearly complete", 107.6, ("case6",),
+    (6, "case 6: time of the start of separation", 103.9, "value", ("case6",),
+     lambda c: c.event("separation_onset"), "t_i"),
+    (6, "case 6: time where the escape is nearly complete", 107.6, "value", ("case6",),
      lambda c: c.event("nearly_escaped"), "t_i"),
-    (6, "case 6: start of separation to complete, share of the total time", 0.04, ("case6",), _share, ""),
-    (7, "hatching time, 47 deg (case 4)", 14.8, ("case4",), lambda c: c.event("nearly_escaped", "hours"), "h"),
-    (7, "hatching time, 21.5 deg (case 6)", 35.8, ("case6",), lambda c: c.event("nearly_escaped", "hours"), "h"),
-    (8, "free blastocyst: pressure maximum p_m (limit point)", 0.012, ("free-blastocyst",),
-     lambda c: c.event("limit_point", "pressure"), "E_i^a"),
-    (8, "free blastocyst: highest pressure reached (where tau_1 reaches E)", 0.012, ("free-blastocyst",),
-     lambda c: c.final["pressure"], "E_i^a"),
-    (8, "elastic membrane estimate of p_m [Eq. 17], R_0 = (R_i + R_s)/2 (closed form)", 0.09, ("free-blastocyst",),
-     _elastic_membrane_maximum, "E_i^a"),
-    (9, "case 1 with inertia: p at V/V0 = 16", 0.0136, ("case1",), lambda c: c.pressure_at_volume(16.0), "E_i^a"),
-    (9, "case 1: largest kinetic energy over stress work late in the run (p > 0.013; up to 6 %)", 0.06, ("case1",),
-     _kinetic_share, ""),
+    (6, "case 6: start of separation to complete, share of the total time", 0.04, "value", ("case6",), _share, ""),
+    (7, "hatching time, 47 deg (case 4)", 14.8, "value", ("case4",), lambda c: c.event("nearly_escaped", "hours"),
+     "h"),
+    (7, "hatching time, 21.5 deg (case 6)", 35.8, "value", ("case6",), lambda c: c.event("nearly_escaped", "hours"),
+     "h"),
+    (8, "free blastocyst: p at the limit point (slope of p-V below 1 % of its initial value)", 0.012, "value",
+     ("free-blastocyst",), lambda c: c.event("limit_point", "pressure"), "E_i^a"),
+    (8, "free blastocyst: highest pressure, where tau_1 reaches E", 0.012, "value", ("free-blastocyst",),
+     _Run.tau1_end_pressure, "E_i^a"),
+    (8, "elastic membrane estimate of p_m [Eq. 17], R_0 = (R_i + R_s)/2 (closed form)", 0.09, "value",
+     ("free-blastocyst",), _elastic_membrane_maximum, "E_i^a"),
+    (9, "case 1 with inertia: p at V/V0 = 16", 0.0136, "value", ("case1",), lambda c: c.pressure_at_volume(16.0),
+     "E_i^a"),
+    (9, "case 1: largest kinetic energy over stress work late in the run (p > 0.013; up to 6 %)", 0.06, "upper",
+     ("case1",), _kinetic_share, ""),
 )
 
 
@@ -314,17 +337,18 @@ def statements(folders: dict[str, Path]) -> list[dict]:
     this solver's and their relative difference (absolute where the publication's value is 0)."""
     runs = {label: _Run(folder) for label, folder in folders.items()}
     rows = []
-    for number, quantity, publication, needed, value, unit in STATEMENTS:
+    for number, quantity, publication, kind, needed, value, unit in STATEMENTS:
         if all(label in runs for label in needed):
             solver = float(value(*(runs[label] for label in needed)))
-            rows.append({"statement": number, "quantity": quantity, "publication": publication, "solver": solver,
-                         "unit": unit, "difference": _difference(publication, solver)})
+            difference, verdict = _compare(kind, publication, solver)
+            rows.append({"statement": number, "quantity": quantity, "publication": publication, "kind": kind,
+                         "solver": solver, "unit": unit, "difference": difference, "verdict": verdict})
     return rows
 
 
 # ------------------------------------------------------------------ report
 
-def _cell(value, unit: str = "") -> str:
+def _cell(value) -> str:
     if isinstance(value, float):
         return "-" if not math.isfinite(value) else f"{value:.4g}"
     return str(value)
@@ -333,9 +357,8 @@ def _cell(value, unit: str = "") -> str:
 def markdown(rows: list[dict], runs: dict[str, Path]) -> str:
     lines = ["| # | quantity | publication | this solver | unit | difference |", "|---|---|---|---|---|---|"]
     for row in rows:
-        diff = f"{100 * row['difference']:+.1f} %" if row["difference"] is not None else "-"
         lines.append(f"| {row['statement']} | {row['quantity']} | {_cell(row['publication'])} | "
-                     f"{_cell(row['solver'])} | {row['unit']} | {diff} |")
+                     f"{_cell(row['solver'])} | {row['unit']} | {row['verdict']} |")
     lines += ["", "| run | termination | steps | rejected | wall s | final t [t_i] | final p | final V/V0 |",
               "|---|---|---|---|---|---|---|---|"]
     for label, folder in runs.items():
@@ -371,6 +394,9 @@ def _largest_changes(tables: dict[str, list[dict]]) -> str:
             continue
         changes = [(abs(r["solver"] / b["solver"] - 1), b) for r in rows for b in [base[r["quantity"]]]
                    if b["solver"] and math.isfinite(r["solver"]) and math.isfinite(b["solver"])]
+        if not changes:
+            lines.append(f"| {name} | no statement reached | - | - |")
+            continue
         big, row = max(changes, key=lambda c: c[0])
         lines.append(f"| {name} | {100 * big:.1f} % | [{row['statement']}] {row['quantity']} | "
                      f"{'yes' if big > 0.05 else 'no'} |")

@@ -35,7 +35,7 @@ def test_closed_zona_matches_sphere_with_penalty_springs(tmp_path, area):
         p_ref = compressible_hencky_sphere_pressure(V, RADII, MODULI, nu, penalty=3.0, spring_area=area)
         assert row["pressure"] == pytest.approx(p_ref, rel=0.01)
         assert row["max_penetration"] == pytest.approx(interface_overlap(V, RADII, MODULI, nu, 3.0, area), rel=0.05)
-        assert row["contact_fraction"] == 1.0
+        assert row["contact_fraction"] == 1.0 and row["zona_contact_fraction"] == 1.0
 
 
 @pytest.mark.parametrize("area, facet", [("current", "quadratic"), ("reference", "quadratic"), ("current", "segment")])

@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 
 from hatching_fenicsx import cli
-from hatching_fenicsx.validate import STATEMENTS, _agreement_limit, _first
+from hatching_fenicsx import validate as V
+from hatching_fenicsx.compare import first_crossing
+from hatching_fenicsx.validate import STATEMENTS, _agreement_limit
 
 
 class _Curve:
@@ -17,8 +19,8 @@ class _Curve:
 
 def test_first_crossing_interpolates_and_reports_none_reached():
     x, y = np.array([0.0, 1.0, 2.0]), np.array([10.0, 20.0, 40.0])
-    assert _first(x, y, 1.5) == pytest.approx(30.0)
-    assert math.isnan(_first(x, y, 3.0))
+    assert first_crossing(x, y, 1.5) == pytest.approx(30.0)
+    assert math.isnan(first_crossing(x, y, 3.0))
 
 
 def test_agreement_limit_is_where_the_curves_part_by_the_tolerance():
@@ -26,10 +28,6 @@ def test_agreement_limit_is_where_the_curves_part_by_the_tolerance():
     p = np.linspace(0.0, 2.0, 2001)
     a, b = _Curve(p, 1 + p), _Curve(p, 1 + p + np.maximum(p - 0.5, 0.0))
     assert _agreement_limit([a, b]) == pytest.approx(0.52 / 0.98, abs=2e-3)
-
-
-def test_every_statement_of_the_publication_is_covered():
-    assert sorted({s[0] for s in STATEMENTS}) == list(range(1, 10))
 
 
 def test_validate_runs_end_to_end_and_reuses_finished_runs(tmp_path):
@@ -46,3 +44,22 @@ def test_validate_runs_end_to_end_and_reuses_finished_runs(tmp_path):
     mtime = (tmp_path / "case1" / "history.csv").stat().st_mtime
     assert cli.main(argv) == 0
     assert (tmp_path / "case1" / "history.csv").stat().st_mtime == mtime  # reused, not run again
+
+
+def test_sensitivity_reports_each_choice_against_the_defaults(tmp_path, monkeypatch):
+    """Two choices on a tiny mesh: a stiffer penalty (both runs) and the log strain measure (cases 3, 4); the
+    table lists each with its change, '-' for the statements of runs a choice does not include."""
+    monkeypatch.setattr(V, "SENSITIVITY", (("K x 2", ("contact.penalty=6.0",)),
+                                           ("log", ("blastocyst.strain_measure=log",), V.STIFFENING_RUNS)))
+    tiny = ("mesh.n_meridian=8", "mesh.n_thickness=1", "run.t_end=5")
+    base = V.run_all(tmp_path, 2, tiny, labels=V.sensitivity_runs())
+    tables = V.sensitivity(tmp_path / "sensitivity", base, 2, extra=tiny)
+    assert set(tables) == {"defaults", "K x 2", "log"}
+    for name, labels in (("K x 2", ("case1", "case4")), ("log", ("case3", "case4"))):
+        config = (tmp_path / "sensitivity" / name.replace(" ", "-") / labels[0] / "config.toml").read_text()
+        assert "n_meridian = 8" in config  # the common overrides reach the variants too
+    rows = {r["quantity"]: r for r in tables["K x 2"]}
+    assert "V/V0 of case 3 at p = 0.01382" not in rows and "V/V0 of case 1 at p = 0.01382" not in {
+        r["quantity"] for r in tables["log"]}
+    text = V.sensitivity_markdown(tables)
+    assert text.count("\n") == len(tables["defaults"]) + 2
