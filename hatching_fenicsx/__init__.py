@@ -5,4 +5,9 @@ try:  # the PyPI wheel's DOLFINx must load MPI first; conda-forge/Docker DOLFINx
 except ImportError:
     pass
 
-__version__ = "0.1.0"
+from importlib.metadata import PackageNotFoundError, version
+
+try:  # one version source: pyproject.toml, through the installed metadata
+    __version__ = version("hatching-fenicsx")
+except PackageNotFoundError:
+    __version__ = "unknown (not installed)"

@@ -13,6 +13,7 @@ import logging
 import sys
 from pathlib import Path
 
+from . import __version__
 from . import parameters as P
 
 EXIT_BAD_INPUT = 2
@@ -250,6 +251,7 @@ def cmd_validate(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hatching", description="Mechanics of blastocyst hatching (FEniCSx)")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log at debug level")
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("presets", help="list the presets").set_defaults(func=cmd_presets)
