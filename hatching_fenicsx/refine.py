@@ -38,6 +38,20 @@ def refine_levels(levels: list[int]) -> list[int]:
     return levels
 
 
+def check_same_opening(model: str, overrides: list[str], levels: list[int]) -> None:
+    """Refuse levels that mesh the zona's opening at different angles (a whole number of meridian elements
+    each): their differences would mix the mesh error with a change of theta0."""
+    from . import parameters as P
+
+    params = [P.load(model, [*overrides, f"mesh.refine={r}"]) for r in levels]
+    openings = [P.meshed_theta0(p) for p in params]
+    if params[0].geometry.with_zona and max(openings) - min(openings) > 1e-9:
+        raise ParameterError(
+            f"refine: the levels {levels} mesh the opening at {', '.join(f'{t:.4g}' for t in openings)} deg "
+            f"(geometry.theta0 = {params[0].geometry.theta0:g} in whole meridian elements): choose mesh.n_meridian "
+            f"so that theta0 is the same whole number of elements on every level, i.e. theta0 = k x 180/n_meridian")
+
+
 def observed_order(values: list[float], ratio: float) -> dict:
     """Order and Richardson value from three values on meshes refined by ``ratio`` each time."""
     d1, d2 = values[0] - values[1], values[1] - values[2]
@@ -50,6 +64,7 @@ def observed_order(values: list[float], ratio: float) -> dict:
 def refinement_study(model: str, overrides: list[str], levels: list[int], out: Path, jobs: int = 1,
                      ranks: int = 1) -> dict:
     """Run the levels (``jobs`` at a time), write ``out/refine.json`` and ``out/refine.png``; return the report."""
+    check_same_opening(model, overrides, levels)
     out = Path(out)
     cases = [Case(f"refine {r}", model, out / f"refine_{r}", (*overrides, f"mesh.refine={r}")) for r in levels]
     results = run_cases(cases, jobs=jobs, ranks=ranks)

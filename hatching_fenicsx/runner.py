@@ -42,6 +42,8 @@ from .timing import Timings
 log = logging.getLogger(__name__)
 
 SCHEMES = {"implicit": ImplicitScheme, "explicit": ExplicitScheme}
+#: a meshed opening angle further than this from the requested one is warned about [degrees]
+THETA0_TOLERANCE = 0.1
 
 
 @dataclass
@@ -170,6 +172,12 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, sc
     """
     wall_start = time.perf_counter()
     sim = sim if sim is not None else Simulation(params, comm, scheme)
+    theta0 = sim.shell_mesh.theta0_deg
+    if params.geometry.with_zona and abs(theta0 - params.geometry.theta0) > THETA0_TOLERANCE:
+        log.warning("%s: the mesh opens the zona at theta0 = %.3f deg (a whole number of meridian elements), "
+                    "not the requested geometry.theta0 = %g deg", params.name, theta0, params.geometry.theta0)
+    log.info("%s [%s]: %d cells, %d dofs, meshed theta0 = %.3f deg", params.name, scheme,
+             sim.shell_mesh.mesh.topology.index_map(2).size_global, sim.state.num_dofs(), theta0)
     controller = StepController(params.numerics)
     r = params.run
     pdot = params.loading.pdot
@@ -306,6 +314,7 @@ def _summary(sim: Simulation, params, scheme, status, termination, rows, control
         "termination": termination,
         "cells": info["cells"],
         "theta0_deg": info["theta0_deg"],
+        "theta0_requested_deg": params.geometry.theta0,
         "dofs": sim.state.num_dofs(),
         "mpi_ranks": sim.shell_mesh.comm.size,
         "steps": last["step"],

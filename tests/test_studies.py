@@ -6,7 +6,7 @@ import pytest
 
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.closed_forms import compressible_hencky_sphere_pressure
-from hatching_fenicsx.refine import observed_order, refine_levels, refinement_study
+from hatching_fenicsx.refine import check_same_opening, observed_order, refine_levels, refinement_study
 from hatching_fenicsx.sweep import Case, check_jobs, run_cases
 
 TINY = ["mesh.n_meridian=8", "mesh.n_thickness=1"]
@@ -62,3 +62,12 @@ def test_refine_command_refuses_bad_input_before_running(tmp_path, capsys, argv,
     assert cli.main([*argv, "--out", str(tmp_path / "study")]) == cli.EXIT_BAD_INPUT
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1 and not (tmp_path / "study").exists()
+
+
+def test_refinement_refuses_levels_with_different_meshed_openings(tmp_path):
+    """case 1's 47 deg on 6 meridian elements is 2 elements (60 deg), on 12 and 24 it is 45 deg: refused before
+    any run; on 23 x 2^k elements it is 46.96 deg on every level."""
+    with pytest.raises(P.ParameterError, match="60, 45, 45 deg"):
+        refinement_study("case1", ["mesh.n_meridian=6", "mesh.n_thickness=1"], [1, 2, 4], tmp_path)
+    assert not any(tmp_path.iterdir())
+    check_same_opening("case1", ["mesh.n_meridian=23"], [1, 2, 4])
