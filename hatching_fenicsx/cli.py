@@ -250,15 +250,22 @@ def cmd_validate(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="hatching", description="Mechanics of blastocyst hatching (FEniCSx)")
+    # -v/-q before or after the subcommand; they set this package's loggers only (not matplotlib's, ...)
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("-v", "--verbose", action="store_true", default=argparse.SUPPRESS,
+                        help="this package's debug messages (a run: every step accepted or rejected; "
+                             "--set petsc.snes_monitor='\"\"' prints the Newton residuals)")
+    common.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
+                        help="warnings and errors only")
+    parser = argparse.ArgumentParser(prog="hatching", description="Mechanics of blastocyst hatching (FEniCSx)",
+                                     parents=[common])
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    parser.add_argument("-v", "--verbose", action="store_true", help="log at debug level")
     sub = parser.add_subparsers(dest="command", required=True)
-    sub.add_parser("presets", help="list the presets").set_defaults(func=cmd_presets)
-    mesh = sub.add_parser("mesh", help="build the two-shell mesh, write mesh.msh/json/png")
+    sub.add_parser("presets", parents=[common], help="list the presets").set_defaults(func=cmd_presets)
+    mesh = sub.add_parser("mesh", parents=[common], help="build the two-shell mesh, write mesh.msh/json/png")
     _add_model_arguments(mesh)
     mesh.set_defaults(func=cmd_mesh)
-    run = sub.add_parser("run", help="run a case, write history.csv, summary.json, config.toml, fields.bp")
+    run = sub.add_parser("run", parents=[common], help="run a case, write history.csv, summary.json, config.toml, fields.bp")
     _add_model_arguments(run)
     run.add_argument("--resume", type=Path, default=None, metavar="DIR",
                      help="continue the run in DIR from its last checkpoint (only run.* end criteria may change)")
@@ -276,16 +283,16 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--movie", action="store_true",
                      help="write movie.gif from the snapshots (default frames at V/V0 = 1.05 ... 50 if none given)")
     run.set_defaults(func=cmd_run)
-    plot = sub.add_parser("plot", help="overlay the p-V curves of run folders into pv.png")
+    plot = sub.add_parser("plot", parents=[common], help="overlay the p-V curves of run folders into pv.png")
     plot.add_argument("runs", nargs="+", type=Path, help="run folders (with history.csv and summary.json)")
     plot.add_argument("--out", type=Path, default=Path("pv.png"), help="picture to write (default pv.png)")
     plot.set_defaults(func=cmd_plot)
-    cmp = sub.add_parser("compare", help="run the implicit and the explicit scheme, write compare.json/png")
+    cmp = sub.add_parser("compare", parents=[common], help="run the implicit and the explicit scheme, write compare.json/png")
     _add_model_arguments(cmp)
     cmp.add_argument("--until-volume", type=float, default=None, metavar="X", help="stop both at V/V0 = X")
     cmp.add_argument("--until-time", type=float, default=None, metavar="T", help="stop both at time T [t_i]")
     cmp.set_defaults(func=cmd_compare)
-    ref = sub.add_parser("refine", help="mesh-refinement study: run refine = 1, 2, 4 ..., write refine.json/png")
+    ref = sub.add_parser("refine", parents=[common], help="mesh-refinement study: run refine = 1, 2, 4 ..., write refine.json/png")
     _add_model_arguments(ref)
     ref.add_argument("--levels", type=int, nargs="+", default=[3], metavar="N",
                      help="one number N: refine 1, 2, 4 ... (N levels, default 3); several: those refine factors")
@@ -294,7 +301,7 @@ def build_parser() -> argparse.ArgumentParser:
     ref.add_argument("--jobs", type=int, default=1, metavar="N", help="levels run at the same time (processes)")
     ref.add_argument("--ranks", type=int, default=1, metavar="N", help="MPI ranks of each level's run")
     ref.set_defaults(func=cmd_refine)
-    val = sub.add_parser("validate", help="run the published cases, compare with the publication's statements")
+    val = sub.add_parser("validate", parents=[common], help="run the published cases, compare with the publication's statements")
     val.add_argument("--out", type=Path, default=Path("results/validation"), help="run folders (one per case)")
     val.add_argument("--report", type=Path, default=None,
                      help="folder of validation.md/json and pictures (default: --out; docs/ for the checked-in one)")
@@ -313,9 +320,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
-                        format="%(levelname)s %(name)s: %(message)s")
-    logging.getLogger("hatching_fenicsx").setLevel(logging.DEBUG if args.verbose else logging.INFO)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    level = logging.DEBUG if getattr(args, "verbose", False) else \
+        logging.WARNING if getattr(args, "quiet", False) else logging.INFO
+    logging.getLogger("hatching_fenicsx").setLevel(level)
     try:
         return args.func(args)
     except P.ParameterError as exc:

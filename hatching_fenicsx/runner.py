@@ -246,6 +246,8 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, sc
                 sim.stress_work += sim.scheme.stress_work_increment()
                 sim.scheme.commit(dt)
             loop.t, loop.step = t + dt, loop.step + 1
+            log.debug("step %d accepted: t = %g, dt = %g, %d Newton iterations, error %.3g", loop.step, loop.t, dt,
+                      outcome.newton_iterations, outcome.error)
             controller.accept(outcome.error, outcome.newton_iterations)
             snapshot_time = bool(loop.pending_snapshot_times) and loop.t >= loop.pending_snapshot_times[0] * (1 - 1e-12)
             if (loop.t - loop.last_row_time >= history_interval * (1 - 1e-9) or snapshot_time
@@ -282,6 +284,7 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, sc
     wall = loop.wall_before + time.perf_counter() - wall_start
     summary = _summary(sim, params, scheme, status, termination, recorder.rows, controller, wall)
     summary["events"] = detect(recorder.rows)
+    summary["snapshots"] = renderer.drawn if renderer is not None else []
     recorder.finish(summary)
     if comm.rank == 0:
         pv_picture([history_curve(recorder.rows, f"{params.name} [{scheme}]", summary["events"])],
@@ -304,12 +307,30 @@ def _snapshot_due(loop: LoopState, row: dict) -> bool:
     return due
 
 
+def provenance(comm: MPI.Comm) -> dict:
+    """What produced a run: package, DOLFINx and PETSc versions, command line, date (UTC), host, MPI ranks."""
+    import datetime
+    import platform
+    import sys
+
+    import dolfinx
+    from petsc4py import PETSc
+
+    from . import __version__
+
+    return {"hatching_fenicsx": __version__, "dolfinx": dolfinx.__version__,
+            "petsc": ".".join(map(str, PETSc.Sys.getVersion())), "python": platform.python_version(),
+            "command": " ".join(sys.argv), "date_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+            "host": platform.node(), "mpi_ranks": comm.size}
+
+
 def _summary(sim: Simulation, params, scheme, status, termination, rows, controller, wall) -> dict:
     info = M.summary(sim.shell_mesh)
     last = rows[-1]
     return {
         "case": params.name,
         "scheme": scheme,
+        "provenance": provenance(sim.shell_mesh.comm),
         "status": status,
         "termination": termination,
         "cells": info["cells"],

@@ -34,6 +34,7 @@ class SnapshotRenderer:
         # a resumed run goes on numbering; rank 0 writes the files, so it counts them
         existing = len(list(self.out_dir.glob("snapshot_*.png"))) if sim.shell_mesh.comm.rank == 0 else 0
         self.count = sim.shell_mesh.comm.bcast(existing, root=0)
+        self.drawn: list[dict] = []  #: file, step, time [t_i], pressure [E_i^a], V/V0 of each picture drawn
 
     def render(self, row: dict) -> Path | None:
         """Write snapshot_XXX.png of the committed state (rank 0) and return its path."""
@@ -50,8 +51,9 @@ class SnapshotRenderer:
             values[body] = np.concatenate(gathered) / sim.params.blastocyst.E_a if gathered is not None else None
         for body in current:
             values.setdefault(body, np.zeros(0))
-        path = self.out_dir / f"snapshot_{self.count:03d}.png"
+        path = self.out_dir / f"snapshot_{self.count:03d}_p{row['pressure']:.5f}_V{row['volume_ratio']:.3g}.png"
         self.count += 1
+        self.drawn.append({"file": path.name, **{k: row[k] for k in ("step", "time", "pressure", "volume_ratio")}})
         if sim.shell_mesh.comm.rank == 0:
             p = sim.params
             title = (f"{p.name} [{sim.scheme.name}]\nt = {row['time']:.2f} t_i ({row['hours']:.1f} h), "

@@ -33,3 +33,18 @@ def test_a_run_says_when_the_mesh_rounds_the_opening(tmp_path, caplog):
     assert "theta0 = 45.000 deg" in caplog.text and "geometry.theta0 = 47 deg" in caplog.text
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["theta0_deg"] == 45.0 and summary["theta0_requested_deg"] == 47.0
+
+
+def test_verbosity_flags_after_the_subcommand_scope_to_the_package(tmp_path, capsys):
+    """-v after the subcommand: this package's debug lines (one per step), none of matplotlib's; -q: no info."""
+    import logging
+
+    args = ["run", "case1", "--set", "mesh.n_meridian=23", "--set", "mesh.n_thickness=1", "--until-time", "2"]
+    try:
+        assert cli.main([*args, "--out", str(tmp_path / "v"), "-v"]) == 0
+        assert logging.getLogger("hatching_fenicsx").level == logging.DEBUG
+        assert logging.getLogger().level == logging.WARNING
+        assert cli.main([*args, "--out", str(tmp_path / "q"), "-q"]) == 0
+        assert logging.getLogger("hatching_fenicsx").level == logging.WARNING
+    finally:
+        logging.getLogger("hatching_fenicsx").setLevel(logging.NOTSET)

@@ -44,7 +44,11 @@ def test_run_writes_pictures_and_events(tmp_path):
     summary = json.loads((tmp_path / "summary.json").read_text())
     names = [e["name"] for e in summary["events"]]
     assert names[-1] == "termination" and summary["events"][-1]["volume_ratio"] >= 1.3
-    for name in ("pv.png", "snapshot_000.png", "snapshot_001.png"):
+    drawn = summary["snapshots"]
+    assert [s["volume_ratio"] >= v for s, v in zip(drawn, (1.1, 1.2))] == [True, True]
+    assert [s["file"][:13] for s in drawn] == ["snapshot_000_", "snapshot_001_"]
+    assert f"V{drawn[0]['volume_ratio']:.3g}" in drawn[0]["file"]
+    for name in ("pv.png", *(s["file"] for s in drawn)):
         assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
     picture = tmp_path / "overlay.png"
     assert cli.main(["plot", str(tmp_path), str(tmp_path), "--out", str(picture)]) == 0
