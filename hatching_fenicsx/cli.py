@@ -19,6 +19,8 @@ from . import parameters as P
 EXIT_BAD_INPUT = 2
 EXIT_NUMERICAL_FAILURE = 3
 EXIT_INTERRUPTED = 4
+#: modules of the solver stack: without them only presets and plot work
+SOLVER_MODULES = ("dolfinx", "dolfinx_solver", "petsc4py", "mpi4py", "ufl", "basix", "ffcx")
 
 log = logging.getLogger("hatching_fenicsx")
 
@@ -208,10 +210,18 @@ def cmd_plot(args) -> int:
     from .pictures import pv_picture
     from .report import run_curve
 
+    formats = ("png", "pdf", "svg")
+    if args.out.suffix.lstrip(".").lower() not in formats:
+        raise P.ParameterError(f"plot --out {args.out}: give a picture file ending in " + ", ".join(f".{f}" for f in formats))
     for folder in args.runs:
         if not (folder / "history.csv").is_file():
             raise P.ParameterError(f"{folder} has no history.csv: not a run folder")
-    curves = [run_curve(folder) for folder in args.runs]
+    curves = []
+    for folder in args.runs:
+        try:
+            curves.append(run_curve(folder))
+        except (ValueError, KeyError, OSError) as exc:
+            raise P.ParameterError(f"{folder}/history.csv cannot be read as a run's history ({exc})") from None
     pv_picture(curves, args.out, "p-V of " + ", ".join(c["label"] for c in curves))
     print(f"wrote {args.out}")
     return 0
@@ -329,6 +339,15 @@ def main(argv=None) -> int:
     except P.ParameterError as exc:
         print(f"hatching: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except ModuleNotFoundError as exc:
+        if exc.name not in SOLVER_MODULES:
+            raise
+        print(f"hatching: error: 'hatching {args.command}' needs DOLFINx 0.11 ({exc.name} is missing): "
+              "pip install 'hatching-fenicsx[dolfinx]', or use conda-forge's fenics-dolfinx=0.11", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("hatching: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -10,43 +10,8 @@ from mpi4py import MPI
 
 from . import parameters as P
 from .output import write_atomic
+from .history import pressure_at_volumes
 from .runner import run
-
-VOLUME_LEVELS = (1.02, 1.05, 1.1, 1.25, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
-#: p / E_i^a at which the published cases' volume ratios are tabulated
-PRESSURE_LEVELS = (0.010, 0.0125, 0.0135, 0.015, 0.02, 0.03, 0.04)
-
-
-def first_crossing(x: np.ndarray, y: np.ndarray, level: float) -> float:
-    """y where x first reaches ``level`` (linear interpolation between rows); NaN if it never does."""
-    above = np.flatnonzero(x >= level)
-    if len(above) == 0 or above[0] == 0:
-        return float("nan")
-    k = above[0]
-    return float(y[k - 1] + (level - x[k - 1]) * (y[k] - y[k - 1]) / (x[k] - x[k - 1]))
-
-
-def _first_crossing(x: np.ndarray, y: np.ndarray, levels) -> dict[str, float]:
-    """``first_crossing`` at each level, for the levels reached."""
-    values = {f"{level:g}": first_crossing(x, y, level) for level in levels}
-    return {k: v for k, v in values.items() if not np.isnan(v)}
-
-
-def _columns(history: list[dict]):
-    return np.array([r["pressure"] for r in history]), np.array([r["volume_ratio"] for r in history])
-
-
-def volume_at_pressures(history: list[dict], levels=PRESSURE_LEVELS) -> dict[str, float]:
-    """V/V0 when p [E_i^a] first reaches each level, as far as reached."""
-    p, V = _columns(history)
-    return _first_crossing(p, V, levels)
-
-
-def pressure_at_volumes(history: list[dict], levels=VOLUME_LEVELS) -> dict[str, float]:
-    """Pressure [E_i^a] at which V/V0 first reaches each level, as far as reached."""
-    p, V = _columns(history)
-    return _first_crossing(V, p, levels)
-
 
 def compare(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, progress=None) -> dict:
     """Run both schemes into out_dir/implicit and out_dir/explicit; write compare.json and compare.png."""

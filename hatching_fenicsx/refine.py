@@ -16,10 +16,9 @@ import json
 import math
 from pathlib import Path
 
-from .compare import pressure_at_volumes
+from .history import pressure_at_volumes, read_history
 from .output import write_atomic
 from .parameters import ParameterError
-from .runner import read_history
 from .sweep import Case, is_writer, run_cases
 
 #: V/V0 levels at which the pressure is compared between meshes

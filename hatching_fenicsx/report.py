@@ -5,18 +5,12 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .compare import PRESSURE_LEVELS, volume_at_pressures
 from .events import detect
-from .runner import history_curve, read_history
+from .history import PRESSURE_LEVELS, history_curve, history_rows, volume_at_pressures
 
 #: events shown in the tables, in their order in a hatching run
 TABLE_EVENTS = ("bulging_onset", "separation_onset", "limit_point", "half_escaped", "nearly_escaped", "escape_complete",
                 "termination")
-
-
-def history_rows(folder: Path) -> list[dict]:
-    h = read_history(Path(folder) / "history.csv")
-    return [dict(zip(h, values)) for values in zip(*h.values())]
 
 
 def run_curve(folder: Path) -> dict:

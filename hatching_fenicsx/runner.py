@@ -28,6 +28,7 @@ from . import checkpoint
 from . import mesh as M
 from . import parameters as P
 from .forms import VirtualWork
+from .history import history_curve
 from .events import detect
 from .explicit import ExplicitScheme
 from .implicit import ImplicitScheme
@@ -350,18 +351,3 @@ def _summary(sim: Simulation, params, scheme, status, termination, rows, control
                   # reference polar angle from +z [deg] of each body's tau_1 maximum (0: the north pole)
                   "tau1_at_deg": {b: math.degrees(math.atan2(R, Z)) for b, (R, Z) in last.get("tau1_at", {}).items()}},
     }
-
-
-def history_curve(rows: list[dict], label: str, events: list[dict]) -> dict:
-    """A run's p-V curve and events in the form ``pictures.pv_picture`` takes."""
-    return {"label": label, "pressure": [r["pressure"] for r in rows],
-            "volume_ratio": [r["volume_ratio"] for r in rows], "events": events}
-
-
-def read_history(path: Path) -> dict[str, np.ndarray]:
-    """history.csv as columns of floats (empty cells: NaN)."""
-    import csv
-
-    with open(path) as f:
-        rows = list(csv.DictReader(f))
-    return {k: np.array([float(r[k]) if r[k] != "" else np.nan for r in rows]) for k in rows[0]}

@@ -44,9 +44,8 @@ import numpy as np
 from . import parameters as P
 from .closed_forms import membrane_pressure
 from .events import detect
-from .compare import first_crossing
+from .history import first_crossing, read_history
 from .report import run_curve
-from .runner import read_history
 from .sweep import Case, run_cases
 
 log = logging.getLogger(__name__)
@@ -84,7 +83,7 @@ def _is_done(out: Path, params: P.Parameters) -> bool:
     """A finished run of exactly these parameters is in ``out``."""
     try:
         summary = json.loads((out / "summary.json").read_text())
-        return summary["status"] == "finished" and (out / "config.toml").read_text() == P.to_toml(params)
+        return summary["status"] == "finished" and P.load(str(out / "config.toml")) == params
     except (OSError, ValueError, KeyError):
         return False
 

@@ -48,3 +48,31 @@ def test_verbosity_flags_after_the_subcommand_scope_to_the_package(tmp_path, cap
         assert logging.getLogger("hatching_fenicsx").level == logging.WARNING
     finally:
         logging.getLogger("hatching_fenicsx").setLevel(logging.NOTSET)
+
+
+def test_without_dolfinx_plot_works_and_a_solve_says_what_to_install(tmp_path):
+    """The solver stack hidden (as on a machine without it): plot draws, run ends in one line, exit 2."""
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "history.csv").write_text("step,time,pressure,volume_ratio\n0,0,0,1\n1,1,0.001,1.1\n")
+    script = ("import sys\n"
+              "for m in ('dolfinx', 'dolfinx_solver', 'petsc4py', 'mpi4py'): sys.modules[m] = None\n"
+              "from hatching_fenicsx import cli\n"
+              f"assert cli.main(['plot', {str(run_dir)!r}, '--out', {str(tmp_path / 'pv.png')!r}]) == 0\n"
+              "sys.exit(cli.main(['run', 'case1']))\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert done.returncode == cli.EXIT_BAD_INPUT, done.stderr
+    assert done.stderr.count("\n") == 1 and "needs DOLFINx 0.11" in done.stderr
+    assert (tmp_path / "pv.png").read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize("content", ["", "step,time,pressure,volume_ratio\n", "step,time\n1,x\n"])
+def test_plot_refuses_an_unreadable_history_in_one_line(tmp_path, capsys, content):
+    (tmp_path / "history.csv").write_text(content)
+    assert cli.main(["plot", str(tmp_path), "--out", str(tmp_path / "pv.png")]) == cli.EXIT_BAD_INPUT
+    assert "cannot be read" in capsys.readouterr().err
+
+
+def test_plot_refuses_an_unknown_picture_format(tmp_path, capsys):
+    assert cli.main(["plot", str(tmp_path), "--out", "x.xyz"]) == cli.EXIT_BAD_INPUT
+    assert "x.xyz" in capsys.readouterr().err

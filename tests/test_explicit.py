@@ -8,7 +8,7 @@ from conftest import shared_dir
 from mpi4py import MPI
 
 from hatching_fenicsx import parameters as P
-from hatching_fenicsx.compare import pressure_at_volumes
+from hatching_fenicsx.history import pressure_at_volumes
 from hatching_fenicsx.runner import Simulation, run
 
 # case 2 (viscous medium) on a coarse mesh, loaded 8x faster than published to keep the explicit run short

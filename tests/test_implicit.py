@@ -10,7 +10,8 @@ from mpi4py import MPI
 
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.closed_forms import compressible_hencky_sphere_pressure, hencky_sphere_pressure
-from hatching_fenicsx.runner import Simulation, read_history, run
+from hatching_fenicsx.history import read_history
+from hatching_fenicsx.runner import Simulation, run
 
 COARSE = ["mesh.n_meridian=16", "mesh.n_thickness=2"]
 

@@ -63,7 +63,7 @@ def test_plot_refuses_a_folder_without_history(tmp_path, capsys):
 def test_pressure_snapshots_are_hit_exactly_and_make_a_movie(tmp_path):
     from PIL import Image
 
-    from hatching_fenicsx.runner import read_history
+    from hatching_fenicsx.history import read_history
 
     argv = ["run", "case2", "--set", "mesh.n_meridian=16", "--set", "mesh.n_thickness=1", "--until-pressure", "0.004",
             "--snapshot-pressures", "0.0015", "0.003", "--snapshots", "1.07", "--movie", "--out", str(tmp_path)]

@@ -1,0 +1,69 @@
+"""A run's history.csv read back, and the p-V curve's crossings of given levels.
+
+Needs neither DOLFINx nor MPI, so the commands that only read results
+(``hatching plot``) work without a solver installed.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+#: V/V0 levels at which pressures are compared (implicit against explicit)
+VOLUME_LEVELS = (1.02, 1.05, 1.1, 1.25, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
+#: p / E_i^a at which the published cases' volume ratios are tabulated
+PRESSURE_LEVELS = (0.010, 0.0125, 0.0135, 0.015, 0.02, 0.03, 0.04)
+
+
+def read_history(path: Path) -> dict[str, np.ndarray]:
+    """history.csv as columns of floats (empty cells: NaN)."""
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        raise ValueError(f"{path} holds no rows")
+    return {k: np.array([float(r[k]) if r[k] != "" else np.nan for r in rows]) for k in rows[0]}
+
+
+def history_rows(folder: Path) -> list[dict]:
+    """A run folder's history.csv as one dict per row."""
+    h = read_history(Path(folder) / "history.csv")
+    return [dict(zip(h, values)) for values in zip(*h.values())]
+
+
+def history_curve(rows: list[dict], label: str, events: list[dict]) -> dict:
+    """A run's p-V curve and events in the form ``pictures.pv_picture`` takes."""
+    return {"label": label, "pressure": [r["pressure"] for r in rows],
+            "volume_ratio": [r["volume_ratio"] for r in rows], "events": events}
+
+
+def first_crossing(x: np.ndarray, y: np.ndarray, level: float) -> float:
+    """y where x first reaches ``level`` (linear interpolation between rows); NaN if it never does."""
+    above = np.flatnonzero(x >= level)
+    if len(above) == 0 or above[0] == 0:
+        return float("nan")
+    k = above[0]
+    return float(y[k - 1] + (level - x[k - 1]) * (y[k] - y[k - 1]) / (x[k] - x[k - 1]))
+
+
+def _crossings(x: np.ndarray, y: np.ndarray, levels) -> dict[str, float]:
+    """``first_crossing`` at each level, for the levels reached."""
+    values = {f"{level:g}": first_crossing(x, y, level) for level in levels}
+    return {k: v for k, v in values.items() if not np.isnan(v)}
+
+
+def _columns(history: list[dict]):
+    return np.array([r["pressure"] for r in history]), np.array([r["volume_ratio"] for r in history])
+
+
+def volume_at_pressures(history: list[dict], levels=PRESSURE_LEVELS) -> dict[str, float]:
+    """V/V0 when p [E_i^a] first reaches each level, as far as reached."""
+    p, V = _columns(history)
+    return _crossings(p, V, levels)
+
+
+def pressure_at_volumes(history: list[dict], levels=VOLUME_LEVELS) -> dict[str, float]:
+    """Pressure [E_i^a] at which V/V0 first reaches each level, as far as reached."""
+    p, V = _columns(history)
+    return _crossings(V, p, levels)
