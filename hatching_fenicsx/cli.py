@@ -1,4 +1,5 @@
-"""The ``hatching`` command line: ``presets``, ``mesh``, ``run``, ``compare``, ``plot``, ``refine``, ``validate``.
+"""The ``hatching`` command line: ``presets``, ``show``, ``mesh``, ``run``, ``compare``, ``plot``, ``refine``,
+``validate``.
 
 Exit status: 0 success or a physical stop, 2 bad input (one-line message, no
 traceback, nothing computed), 3 a numerical failure of the solve, 4 interrupted
@@ -51,6 +52,12 @@ def _out_dir(args, params: P.Parameters) -> Path:
 def cmd_presets(args) -> int:
     for name, description in P.preset_descriptions().items():
         print(f"{name:16s} {description}")
+    return 0
+
+
+def cmd_show(args) -> int:
+    """Every parameter of a preset or TOML file (with --set overrides) as commented TOML."""
+    print(P.to_toml(_parameters(args)), end="")
     return 0
 
 
@@ -272,6 +279,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("presets", parents=[common], help="list the presets").set_defaults(func=cmd_presets)
+    show = sub.add_parser("show", parents=[common],
+                          help="print every parameter of a preset with its meaning and unit (a TOML to copy)")
+    show.add_argument("model", nargs="?", default=None, help="preset name or TOML file")
+    show.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override a parameter")
+    show.set_defaults(func=cmd_show, refine=None)
     mesh = sub.add_parser("mesh", parents=[common], help="build the two-shell mesh, write mesh.msh/json/png")
     _add_model_arguments(mesh)
     mesh.set_defaults(func=cmd_mesh)

@@ -35,9 +35,9 @@ class ParameterError(ValueError):
 class Geometry:
     """Reference geometry of the two shells (docs/model.md §1); lengths in units of R_i."""
 
-    R_i: float = 1.0  #: inner radius of the blastocyst (pressure surface)
-    R_s: float = 1.2  #: interface radius (blastocyst outer = zona inner)
-    R_o: float = 1.4  #: outer radius of the zona
+    R_i: float = 1.0  #: inner radius of the blastocyst (pressure surface) [R_i]
+    R_s: float = 1.2  #: interface radius (blastocyst outer = zona inner) [R_i]
+    R_o: float = 1.4  #: outer radius of the zona [R_i]
     theta0: float = 47.0  #: half-angle of the zona opening around +z [degrees]
     with_zona: bool = True  #: False: the blastocyst alone (no zona, no contact)
 
@@ -51,11 +51,11 @@ class Shell:
     strain, in the measure ``strain_measure``, exceeds ``eps_s`` [Eqs. 10, 11].
     """
 
-    E_a: float = 1.0  #: Young's modulus before stiffening
-    E_b: float = 1.0  #: Young's modulus after stiffening
-    mu_a: float = 2.0 / 3.0  #: viscosity before stiffening (inf: elastic)
-    mu_b: float = 2.0 / 3.0  #: viscosity after stiffening (inf: elastic)
-    eps_s: float = math.inf  #: stiffening strain (inf: never)
+    E_a: float = 1.0  #: Young's modulus before stiffening [E_i^a]
+    E_b: float = 1.0  #: Young's modulus after stiffening [E_i^a]
+    mu_a: float = 2.0 / 3.0  #: viscosity before stiffening [E_i^a t_i] (inf: elastic)
+    mu_b: float = 2.0 / 3.0  #: viscosity after stiffening [E_i^a t_i] (inf: elastic)
+    eps_s: float = math.inf  #: stiffening strain, in the measure strain_measure (inf: never)
     #: measure of the maximum principal strain compared with eps_s: "nominal" (lambda_max - 1),
     #: "log" (ln lambda_max) or "green" ((lambda_max^2 - 1)/2); see docs/validation.md for the default
     strain_measure: str = "nominal"
@@ -433,8 +433,43 @@ def meshed_theta0(p: Parameters) -> float:
 # ----------------------------------------------------------------- output
 
 def to_toml(p: Parameters) -> str:
-    """The fully resolved parameters as TOML (``inf`` kept), readable by :func:`load`."""
-    return tomli_w.dumps(p.to_dict())
+    """The fully resolved parameters as TOML (``inf`` kept), readable by :func:`load`, each key with its
+    meaning and unit as a comment above it (from the ``#:`` comments of the dataclasses here)."""
+    data = p.to_dict()
+    lines = [tomli_w.dumps({key: data[key]}).strip() for key in TOP_LEVEL_KEYS]
+    for section in SECTIONS:
+        group = getattr(p, section)
+        lines += ["", f"[{section}]"]
+        if section == FREE_SECTION:
+            lines.insert(len(lines) - 1, "# free PETSc options of the implicit solver (prefix hatching_)")
+            lines += [tomli_w.dumps({k: v}).strip() for k, v in data[section].items()]
+            continue
+        meanings = field_meanings(type(group))
+        for key, value in data[section].items():
+            if key in meanings:
+                lines.append(f"# {meanings[key]}")
+            lines.append(tomli_w.dumps({key: value}).strip())
+    return "\n".join(lines) + "\n"
+
+
+def field_meanings(cls: type) -> dict[str, str]:
+    """Field name -> its ``#:`` comment (the comment after the field or on the lines just above it)."""
+    import inspect
+    import re
+
+    meanings, pending = {}, []
+    for line in inspect.getsource(cls).splitlines():
+        text = line.strip()
+        if text.startswith("#:"):
+            pending.append(text[2:].strip())
+            continue
+        match = re.match(r"(\w+)\s*:\s*[^=]+=.*?(?:#:\s*(.*))?$", text)
+        if match and not text.startswith(("def ", "return ")):
+            comment = match.group(2) or " ".join(pending)
+            if comment:
+                meanings[match.group(1)] = comment
+        pending = []
+    return meanings
 
 
 def from_physical(E_kPa: float, mu_kPa_min: float, units: Units = Units()) -> tuple[float, float]:

@@ -1,6 +1,8 @@
 """Parameters: presets as docs/model.md section 5, TOML round trip, and every bad input's clear error."""
 
+import dataclasses
 import math
+import tomllib
 
 import pytest
 
@@ -125,3 +127,14 @@ def test_cli_bad_input_exits_2_with_one_line(argv, capsys, tmp_path):
     err = capsys.readouterr().err.strip()
     assert err.startswith("hatching: error:") and len(err.splitlines()) == 1
     assert not (tmp_path / "mesh.msh").exists()
+
+
+def test_every_parameter_has_a_meaning_and_show_prints_a_toml_that_loads_back(capsys):
+    for section in P.SECTIONS:
+        if section != P.FREE_SECTION:
+            group = type(getattr(P.Parameters(), section))
+            assert set(P.field_meanings(group)) == {f.name for f in dataclasses.fields(group)}, section
+    assert cli.main(["show", "case4", "--set", "contact.penalty=6"]) == 0
+    text = capsys.readouterr().out
+    assert "# K / delta_n in units of E_i^a / R_i" in text
+    assert P.from_dict(tomllib.loads(text)) == P.load("case4", ["contact.penalty=6"])
