@@ -11,3 +11,16 @@ try:  # one version source: pyproject.toml, through the installed metadata
     __version__ = version("hatching-fenicsx")
 except PackageNotFoundError:
     __version__ = "unknown (not installed)"
+
+from .parameters import load  # noqa: E402  (parameters need no solver)
+
+__all__ = ["load", "run", "Simulation", "__version__"]
+
+
+def __getattr__(name: str):
+    """``run`` and ``Simulation`` on first use, so that importing the package needs no DOLFINx."""
+    if name in ("run", "Simulation"):
+        from . import runner
+
+        return getattr(runner, name)
+    raise AttributeError(f"module 'hatching_fenicsx' has no attribute {name!r}")

@@ -76,3 +76,15 @@ def test_plot_refuses_an_unreadable_history_in_one_line(tmp_path, capsys, conten
 def test_plot_refuses_an_unknown_picture_format(tmp_path, capsys):
     assert cli.main(["plot", str(tmp_path), "--out", "x.xyz"]) == cli.EXIT_BAD_INPUT
     assert "x.xyz" in capsys.readouterr().err
+
+
+def test_python_api_load_and_run(tmp_path):
+    """The README's Python example: parameters from a preset with overrides, a run, its result."""
+    import hatching_fenicsx as hf
+
+    params = hf.load("case1", ["mesh.n_meridian=23", "mesh.n_thickness=1", "run.t_end=1"])
+    result = hf.run(params, tmp_path, progress=False)
+    assert result.status == "finished" and result.termination == "end time reached"
+    assert result.history[-1]["time"] == pytest.approx(1.0)
+    with pytest.raises(AttributeError):
+        hf.nothing_here  # noqa: B018
