@@ -193,12 +193,12 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, sc
         sim.stress_work = loop.stress_work
         previous_rows = meta["history_rows"]
     recorder = Recorder(out_dir, params, sim.state, resume_rows=previous_rows, first_step=loop.step)
-    display = Progress(comm, f"{params.name} [{scheme}]", progress)
     targets = []
     if params.loading.pdot > 0 and math.isfinite(r.p_end):
         targets.append(r.p_end / params.loading.pdot)
     if math.isfinite(r.t_end):
         targets.append(r.t_end)
+    display = Progress(comm, f"{params.name} [{scheme}]", progress, min(targets, default=math.inf))
     history_interval = r.history_interval or getattr(sim.scheme, "history_interval", 0.0)
     if resume:
         row = recorder.rows[-1]

@@ -88,3 +88,14 @@ def test_python_api_load_and_run(tmp_path):
     assert result.history[-1]["time"] == pytest.approx(1.0)
     with pytest.raises(AttributeError):
         hf.nothing_here  # noqa: B018
+
+
+def test_progress_lines_when_the_output_is_not_a_terminal(tmp_path, capsys, monkeypatch):
+    """Under nohup or a batch system a run prints a progress line every LOG_SECONDS, with the time left."""
+    from hatching_fenicsx import progress
+
+    monkeypatch.setattr(progress, "LOG_SECONDS", 0.0)
+    assert cli.main(["run", "case1", "--set", "mesh.n_meridian=23", "--set", "mesh.n_thickness=1",
+                     "--until-time", "3", "--out", str(tmp_path)]) == 0
+    lines = [line for line in capsys.readouterr().err.splitlines() if "elapsed" in line]
+    assert len(lines) >= 3 and all("left ~" in line and "\r" not in line for line in lines)
