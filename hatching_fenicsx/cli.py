@@ -9,8 +9,10 @@ by SIGINT/SIGTERM (a checkpoint is written: ``hatching run --resume DIR``).
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import logging
+import shutil
 import sys
 from pathlib import Path
 
@@ -44,9 +46,58 @@ def _parameters(args) -> P.Parameters:
 
 
 def _out_dir(args, params: P.Parameters) -> Path:
-    out = args.out if args.out is not None else Path("results") / params.name
-    out.mkdir(parents=True, exist_ok=True)
+    """--out, or results/NAME, or results/NAME-<hash of the overrides> when there are any (so that a
+    variant never replaces the preset's own run)."""
+    if args.out is not None:
+        out = args.out
+    elif args.set or args.refine is not None:
+        key = "\n".join(sorted([*args.set, f"refine={args.refine}"]))
+        out = Path("results") / f"{params.name}-{hashlib.sha1(key.encode()).hexdigest()[:8]}"
+    else:
+        out = Path("results") / params.name
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise P.ParameterError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
     return out
+
+
+#: what a run writes into its folder (cleared by --overwrite)
+RUN_FILES = ("history.csv", "summary.json", "config.toml", "pv.png", "movie.gif", "checkpoint", "fields*.bp",
+             "snapshot_*.png")
+_held_locks = []  # open lock files of the folders this process writes into (released by cmd_run)
+
+
+def _claim_run_folder(out: Path, overwrite: bool, resume: bool) -> None:
+    """Refuse a folder that holds a run (unless --overwrite, which clears it, or --resume) or that another
+    run is writing into (a lock held while this process lives)."""
+    import fcntl
+
+    lock = open(out / ".lock", "w")
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        raise P.ParameterError(f"{out}: another run is writing into this folder") from None
+    found = [path for pattern in RUN_FILES for path in out.glob(pattern)]
+    if found and not resume and not overwrite:
+        lock.close()
+        raise P.ParameterError(f"--out {out} holds a run ({found[0].name}, ...): give another --out, "
+                               "--overwrite to replace it, or --resume to continue it")
+    _held_locks.append(lock)
+    for path in found if not resume else ():
+        shutil.rmtree(path) if path.is_dir() else path.unlink()
+
+
+def _run_folder(args, params: P.Parameters) -> tuple[Path | None, str | None]:
+    """(folder, None) ready for the run, or (None, the reason it is refused)."""
+    try:
+        out = args.resume if args.resume is not None else _out_dir(args, params)
+        _claim_run_folder(out, args.overwrite, args.resume is not None)
+        return out, None
+    except P.ParameterError as exc:
+        return None, str(exc)
+    except OSError as exc:
+        return None, f"--out {args.out}: {exc.strerror or exc}"
 
 
 def cmd_presets(args) -> int:
@@ -119,20 +170,22 @@ def cmd_run(args) -> int:
     from .runner import run
 
     comm = MPI.COMM_WORLD
-    if args.resume is not None:
-        out = args.resume
-    else:
-        out = _out_dir(args, params) if comm.rank == 0 else None
-        out = comm.bcast(out, root=0)
+    out, refused = comm.bcast(_run_folder(args, params) if comm.rank == 0 else None, root=0)
+    if refused:  # decided on rank 0, raised on every rank
+        raise P.ParameterError(refused)
     args.scheme = scheme
     snapshots = tuple(args.snapshots)
     if args.movie and not snapshots and not args.snapshot_pressures:
         from .snapshots import DEFAULT_MOVIE_VOLUMES
 
         snapshots = DEFAULT_MOVIE_VOLUMES
-    result = run(params, out, comm, scheme=scheme, snapshots=snapshots,
-                 snapshot_pressures=tuple(args.snapshot_pressures), snapshot_last=args.snapshot_last,
-                 resume=args.resume is not None)
+    try:
+        result = run(params, out, comm, scheme=scheme, snapshots=snapshots,
+                     snapshot_pressures=tuple(args.snapshot_pressures), snapshot_last=args.snapshot_last,
+                     resume=args.resume is not None)
+    finally:
+        while _held_locks:
+            _held_locks.pop().close()
     if args.movie and comm.rank == 0:
         from .snapshots import write_movie
 
@@ -289,6 +342,8 @@ def build_parser() -> argparse.ArgumentParser:
     mesh.set_defaults(func=cmd_mesh)
     run = sub.add_parser("run", parents=[common], help="run a case, write history.csv, summary.json, config.toml, fields.bp")
     _add_model_arguments(run)
+    run.add_argument("--overwrite", action="store_true",
+                     help="replace the run in --out (its history, summary, checkpoint, fields, pictures)")
     run.add_argument("--resume", type=Path, default=None, metavar="DIR",
                      help="continue the run in DIR from its last checkpoint (only run.* end criteria may change)")
     run.add_argument("--scheme", default="implicit", choices=["implicit", "explicit"],

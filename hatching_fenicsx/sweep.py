@@ -107,7 +107,7 @@ def check_jobs(jobs: int, ranks: int) -> None:
 
 
 def _run_arguments(case: Case) -> list[str]:
-    args = ["run", case.model, "--out", str(case.out), "--scheme", case.scheme]
+    args = ["run", case.model, "--out", str(case.out), "--scheme", case.scheme, "--overwrite"]  # the sweep's own folder
     for override in case.overrides:
         args += ["--set", override]
     if case.snapshots:

@@ -99,3 +99,20 @@ def test_progress_lines_when_the_output_is_not_a_terminal(tmp_path, capsys, monk
                      "--until-time", "3", "--out", str(tmp_path)]) == 0
     lines = [line for line in capsys.readouterr().err.splitlines() if "elapsed" in line]
     assert len(lines) >= 3 and all("left ~" in line and "\r" not in line for line in lines)
+
+
+def test_a_used_folder_is_refused_unless_overwrite_and_variants_get_their_own(tmp_path, monkeypatch, capsys):
+    """A second run into a folder holding one is refused (exit 2, nothing touched); --overwrite clears the old
+    run's files (its snapshots too); without --out a run with overrides does not write into results/case1."""
+    monkeypatch.chdir(tmp_path)
+    args = ["run", "case1", "--set", "mesh.n_meridian=23", "--set", "mesh.n_thickness=1", "--until-time", "1"]
+    assert cli.main([*args, "--out", "a", "--snapshot-last"]) == 0
+    old = sorted(p.name for p in (tmp_path / "a").iterdir())
+    assert cli.main([*args, "--out", "a"]) == cli.EXIT_BAD_INPUT
+    assert "holds a run" in capsys.readouterr().err
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == old
+    assert cli.main([*args, "--out", "a", "--overwrite"]) == 0
+    assert not list((tmp_path / "a").glob("snapshot_*.png"))
+    assert cli.main(args) == 0
+    (folder,) = (tmp_path / "results").iterdir()
+    assert folder.name.startswith("case1-")
