@@ -41,6 +41,7 @@ class Observables:
         msh = state.shell_mesh.mesh
         self.V0 = forms.reference_cavity_volume()
         self._volume = fem.form(forms.cavity_volume(state.u_n))
+        self._trial_volume = fem.form(forms.cavity_volume(state.u))
         p = state.params
         self._kinetic = fem.form(forms.kinetic_energy(max(p.numerics.rho, 0.0), state.v_n))
         F = forms.F(state.u)
@@ -64,6 +65,10 @@ class Observables:
     def volume_ratio(self) -> float:
         """V/V0 of the cavity, committed state."""
         return self._sum(self._volume) / self.V0
+
+    def trial_volume_ratio(self) -> float:
+        """V/V0 of the cavity in the trial state ``u`` (before a step is committed)."""
+        return self._sum(self._trial_volume) / self.V0
 
     def kinetic_energy(self) -> float:
         return self._sum(self._kinetic)

@@ -387,9 +387,11 @@ def validate(p: Parameters) -> None:
         _check("geometry.theta0", g.theta0, n_open < zona_meridian_elements(p),
                "an opening that leaves at least one zona element")
     r = p.run
-    for key in ("t_end", "p_end", "volume_end"):
+    for key in ("t_end", "p_end"):
         v = getattr(r, key)
         _check(f"run.{key}", v, not math.isnan(v) and v > 0, "> 0 (inf: no limit)")
+    _check("run.volume_end", r.volume_end, not math.isnan(r.volume_end) and r.volume_end > 1,
+           "> 1, a V/V0 above the initial one (inf: no limit)")
     _check("run.max_steps", r.max_steps, r.max_steps >= 1, "a whole number >= 1")
     _check("run.checkpoint_steps", r.checkpoint_steps, r.checkpoint_steps >= 1, "a whole number >= 1")
     _check("run.checkpoint_minutes", r.checkpoint_minutes, r.checkpoint_minutes > 0, "> 0")

@@ -43,6 +43,8 @@ from .timing import Timings
 log = logging.getLogger(__name__)
 
 SCHEMES = {"implicit": ImplicitScheme, "explicit": ExplicitScheme}
+#: a step may pass run.volume_end by this fraction of it; beyond, it is redone shorter (secant in time)
+VOLUME_TOLERANCE = 1e-4
 #: a meshed opening angle further than this from the requested one is warned about [degrees]
 THETA0_TOLERANCE = 0.1
 
@@ -110,7 +112,7 @@ def _stop_reason(params: P.Parameters, t: float, row: dict | None, step: int) ->
     if step >= r.max_steps:
         return "step limit reached"
     if row is not None:
-        if row["volume_ratio"] >= r.volume_end:
+        if row["volume_ratio"] >= r.volume_end * (1 - VOLUME_TOLERANCE):
             return "end volume reached"
         for body, ratio in row["tau1_ratio"].items():
             if ratio >= params.numerics.tau1_limit:
@@ -131,6 +133,7 @@ class LoopState:
     pending_snapshot_times: list = dataclass_field(default_factory=list)  #: times [t_i] still to draw (must-hit)
     stress_work: float = 0.0
     wall_before: float = 0.0  #: wall seconds of the run's earlier sessions (before a resume)
+    volume_landing: float | None = None  #: end time [t_i] of a step shortened to land on run.volume_end
 
 
 class _Interruption:
@@ -230,7 +233,9 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, sc
                 break
             t = loop.t
             output_times = [loop.next_output] if r.output_interval > 0 else []
-            dt = sim.scheme.limit_dt(controller.step_to(t, targets + output_times + loop.pending_snapshot_times))
+            landing = [loop.volume_landing] if loop.volume_landing is not None else []
+            dt = sim.scheme.limit_dt(controller.step_to(t, targets + output_times + loop.pending_snapshot_times
+                                                        + landing))
             with sim.timings("solve"):
                 outcome = sim.scheme.solve_step(t + dt, dt)
             if not outcome.converged or outcome.error > 1.0:
@@ -243,6 +248,11 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, sc
                     status, termination = "failed", f"time step below dt_min ({reason})"
                     break
                 continue
+            if math.isfinite(r.volume_end):
+                loop.volume_landing = _volume_landing(sim, r.volume_end, t, dt)
+                if loop.volume_landing is not None:  # redo the step shorter, to end on the volume
+                    sim.scheme.reject()
+                    continue
             with sim.timings("commit"):
                 sim.stress_work += sim.scheme.stress_work_increment()
                 sim.scheme.commit(dt)
@@ -294,6 +304,15 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, sc
              params.name, scheme, termination, loop.step, controller.rejected, loop.t,
              params.loading.pdot * loop.t, recorder.rows[-1]["volume_ratio"], summary["wall_seconds"])
     return RunResult(status, termination, recorder.rows, summary)
+
+
+def _volume_landing(sim: Simulation, volume_end: float, t: float, dt: float) -> float | None:
+    """The end time of a shorter step if the trial step passes ``volume_end`` by more than
+    ``VOLUME_TOLERANCE`` (secant in time from the committed volume), else None."""
+    before, after = sim.observables.volume_ratio(), sim.observables.trial_volume_ratio()
+    if before >= volume_end or after <= volume_end * (1 + VOLUME_TOLERANCE):
+        return None
+    return t + dt * (volume_end - before) / (after - before)
 
 
 def _snapshot_due(loop: LoopState, row: dict) -> bool:
