@@ -282,6 +282,12 @@ def cmd_plot(args) -> int:
             curves.append(run_curve(folder))
         except (ValueError, KeyError, OSError) as exc:
             raise P.ParameterError(f"{folder}/history.csv cannot be read as a run's history ({exc})") from None
+    if args.label:
+        if len(args.label) != len(curves):
+            raise P.ParameterError(f"plot --label: give one label per run folder ({len(curves)}), "
+                                   f"got {len(args.label)}")
+        for curve, label in zip(curves, args.label):
+            curve["label"] = label
     pv_picture(curves, args.out, "p-V of " + ", ".join(c["label"] for c in curves))
     print(f"wrote {args.out}")
     return 0
@@ -363,6 +369,7 @@ def build_parser() -> argparse.ArgumentParser:
     plot = sub.add_parser("plot", parents=[common], help="overlay the p-V curves of run folders into pv.png")
     plot.add_argument("runs", nargs="+", type=Path, help="run folders (with history.csv and summary.json)")
     plot.add_argument("--out", type=Path, default=Path("pv.png"), help="picture to write (default pv.png)")
+    plot.add_argument("--label", nargs="+", default=None, metavar="TEXT", help="legend labels, one per run folder")
     plot.set_defaults(func=cmd_plot)
     cmp = sub.add_parser("compare", parents=[common], help="run the implicit and the explicit scheme, write compare.json/png")
     _add_model_arguments(cmp)

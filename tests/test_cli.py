@@ -116,3 +116,13 @@ def test_a_used_folder_is_refused_unless_overwrite_and_variants_get_their_own(tm
     assert cli.main(args) == 0
     (folder,) = (tmp_path / "results").iterdir()
     assert folder.name.startswith("case1-")
+
+
+def test_plot_labels_one_per_run(tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "history.csv").write_text("step,time,pressure,volume_ratio\n0,0,0,1\n1,1,0.001,1.1\n")
+    out = str(tmp_path / "pv.png")
+    assert cli.main(["plot", str(run_dir), str(run_dir), "--label", "a", "b", "--out", out]) == 0
+    assert cli.main(["plot", str(run_dir), "--label", "a", "b", "--out", out]) == cli.EXIT_BAD_INPUT
+    assert "one label per run folder (1), got 2" in capsys.readouterr().err
