@@ -276,8 +276,9 @@ def _elastic_membrane_maximum(run: _Run) -> float:
 
 #: (statement, quantity, publication's value, kind (see _compare), runs needed, solver's value from them, unit)
 STATEMENTS = (
-    (1, "cases 1-4: p up to which V/V0 agree within 2 %", 0.0125, "value", ("case1", "case2", "case3", "case4"),
-     lambda *c: _agreement_limit(list(c)), "E_i^a"),
+    *((1, f"cases 1-4: p up to which V/V0 agree within {round(100 * tol)} % ('essentially the same')", 0.0125,
+       "value", ("case1", "case2", "case3", "case4"), lambda *c, tol=tol: _agreement_limit(list(c), tol), "E_i^a")
+      for tol in (0.02, 0.05)),
     *((1, f"case {k}: p at the start of separation (none before p ~ 0.0125)", 0.0125, "lower", (f"case{k}",),
        lambda c: c.event("separation_onset", "pressure"), "E_i^a") for k in (1, 2, 3, 4)),
     (2, "medium, no stiffening: V/V0 of case 2 over case 1 at p = 0.0135 (small effect)", "small", "words",
