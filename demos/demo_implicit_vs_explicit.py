@@ -1,6 +1,15 @@
 # ---
-# jupytext: {text_representation: {format_name: percent}}
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
 # ---
+
 # %% [markdown]
 # # Implicit against explicit on the same model
 #
@@ -15,12 +24,19 @@
 # ~3e-5 t_i steps on the published mesh (~1 h to V/V0 = 1.1), so the default
 # stops early.
 #
+# Run it as a script (the flags override the parameters below), or open it as a
+# notebook (Jupyter with jupytext: each `# %%` is a cell) and edit the
+# parameters' cell; `HATCHING_DEMO_QUICK=1` in the environment turns QUICK on
+# (how the tests run the cells one by one).  The reports are left in `REPORT`.
+#
 #     .venv/bin/python demos/demo_implicit_vs_explicit.py                        # cases 1 and 4, published mesh
 #     .venv/bin/python demos/demo_implicit_vs_explicit.py --cases case4 --until-volume 1.05
 #     .venv/bin/python demos/demo_implicit_vs_explicit.py --quick                # coarse, fast loading (the tests)
+#     .venv/bin/mpiexec -n 2 .venv/bin/python demos/demo_implicit_vs_explicit.py --quick
 
 # %%
 import argparse
+import os
 from pathlib import Path
 
 from mpi4py import MPI
@@ -28,31 +44,57 @@ from mpi4py import MPI
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.compare import compare
 
-#: the tests' reduced model: coarse mesh, loading 8x faster (fewer explicit steps), viscous medium
-QUICK = ("mesh.n_meridian=16", "mesh.n_thickness=1", "loading.pdot=3e-3")
+# %% [markdown]
+# ## Parameters
+#
+# QUICK is the tests' reduced model: case 2 on a coarse mesh, the loading 8x
+# faster (fewer explicit steps), in place of CASES.
 
+# %%
+QUICK = os.environ.get("HATCHING_DEMO_QUICK", "") not in ("", "0")
+CASES = ["case1", "case4"]  # presets or TOML files
+UNTIL_VOLUME = 1.1  # V/V0 at which both schemes stop
+OUT = Path("results/demo_implicit_vs_explicit")  # a folder per case: implicit/, explicit/, compare.json, compare.png
 
-def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description="implicit vs explicit: timings, steps, p-V agreement")
-    parser.add_argument("--cases", nargs="+", default=["case1", "case4"], help="presets or TOML files")
-    parser.add_argument("--until-volume", type=float, default=1.1, help="V/V0 at which both stop (default 1.1)")
-    parser.add_argument("--quick", action="store_true", help="case 2, coarse mesh, fast loading (the tests)")
-    parser.add_argument("--out", type=Path, default=Path("results/demo_implicit_vs_explicit"))
-    args = parser.parse_args(argv)
-    cases, overrides = (["case2"], list(QUICK)) if args.quick else (args.cases, [])
-    # every case's input is checked before the first (long) run starts
-    models = [P.load(case, [*overrides, f"run.volume_end={args.until_volume}"]) for case in cases]
-    return {params.name: compare_one(params, args.out / params.name, args.quick) for params in models}
+QUICK_CASES = ["case2"]
+QUICK_OVERRIDES = ("mesh.n_meridian=16", "mesh.n_thickness=1", "loading.pdot=3e-3")
 
+# %% [markdown]
+# Run as a script, the command line overrides them (`--cases`, `--until-volume`,
+# `--quick`, `--out DIR`); a notebook's kernel runs this cell too, and its own
+# arguments (`-f kernel.json`) are ignored.
 
-def compare_one(params: P.Parameters, out: Path, quick: bool) -> dict:
-    comm = MPI.COMM_WORLD
-    report = compare(params, out, comm, progress=False if quick else None)
+# %%
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description="implicit vs explicit: timings, steps, p-V agreement",
+                                     allow_abbrev=False)
+    parser.add_argument("--cases", nargs="+", default=CASES, help="presets or TOML files")
+    parser.add_argument("--until-volume", type=float, default=UNTIL_VOLUME,
+                        help=f"V/V0 at which both stop (default {UNTIL_VOLUME})")
+    parser.add_argument("--quick", action="store_true", default=QUICK,
+                        help="case 2, coarse mesh, fast loading (the tests)")
+    parser.add_argument("--out", type=Path, default=OUT)
+    args, _ = parser.parse_known_args()
+    QUICK, CASES, UNTIL_VOLUME, OUT = args.quick, args.cases, args.until_volume, args.out
 
-    # %% [markdown]
-    # ## The table of one case
+# %% [markdown]
+# ## The models
+#
+# Every case's input is checked before the first (long) run starts.
 
-    # %%
+# %%
+cases, overrides = (QUICK_CASES, list(QUICK_OVERRIDES)) if QUICK else (CASES, [])
+models = [P.load(case, [*overrides, f"run.volume_end={UNTIL_VOLUME}"]) for case in cases]
+
+# %% [markdown]
+# ## Both schemes on each case, and the table of each case
+
+# %%
+comm = MPI.COMM_WORLD
+REPORT = {}
+for params in models:
+    out = OUT / params.name
+    report = REPORT[params.name] = compare(params, out, comm, progress=False if QUICK else None)
     if comm.rank == 0:
         print(f"{params.name} to V/V0 = {params.run.volume_end}:")
         print(f"{'scheme':9s} {'wall s':>9s} {'steps':>9s} {'residuals':>10s}  termination")
@@ -65,9 +107,4 @@ def compare_one(params: P.Parameters, out: Path, quick: bool) -> dict:
         print("relative pressure difference at equal V/V0: "
               + ", ".join(f"{v}: {d:.2e}" for v, d in report["relative_pressure_difference"].items()))
         print(f"wrote {out}/compare.json, compare.png", flush=True)
-    MPI.COMM_WORLD.Barrier()  # the other ranks return once rank 0 has written the pictures
-    return report
-
-
-if __name__ == "__main__":
-    main()
+    comm.Barrier()  # the other ranks go on once rank 0 has written the pictures

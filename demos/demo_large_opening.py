@@ -1,6 +1,15 @@
 # ---
-# jupytext: {text_representation: {format_name: percent}}
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
 # ---
+
 # %% [markdown]
 # # The large opening: published cases 1-4 (theta0 = 47 deg)
 #
@@ -22,46 +31,83 @@
 # separates and escapes, and prints V/V0 at the tabulated pressures and the
 # event times in hours (t_i = 20 min).
 #
+# Run it as a script (the flags override the parameters below), or open it as a
+# notebook (Jupyter with jupytext: each `# %%` is a cell) and edit the
+# parameters' cell; `HATCHING_DEMO_QUICK=1` in the environment turns QUICK on
+# (how the tests run the cells one by one).  The table's rows are left in `ROWS`.
+#
 #     .venv/bin/python demos/demo_large_opening.py            # published mesh, ~15 min
+#     .venv/bin/python demos/demo_large_opening.py --jobs 2   # two cases at a time
 #     .venv/bin/python demos/demo_large_opening.py --quick    # coarse mesh, early stop (the tests)
-#     mpiexec -n 2 .venv/bin/python demos/demo_large_opening.py --quick
+#     .venv/bin/mpiexec -n 2 .venv/bin/python demos/demo_large_opening.py --quick
 
 # %%
+import argparse
+import os
 from pathlib import Path
 
 from mpi4py import MPI
 
+from hatching_fenicsx import parameters as P
 from hatching_fenicsx.report import overlay_and_table
-from hatching_fenicsx.sweep import Case, published_cases_arguments, run_cases
+from hatching_fenicsx.sweep import Case, run_cases
+
+# %% [markdown]
+# ## Parameters
+#
+# QUICK is what the tests run: a coarse 24 x 2 mesh, each case stopped at
+# V/V0 = 1.5.  Each case is a process of its own, JOBS of them at a time
+# (under mpiexec they run one after the other, each on all the ranks).
+
+# %%
+QUICK = os.environ.get("HATCHING_DEMO_QUICK", "") not in ("", "0")
+JOBS = 1  # cases run at the same time (processes)
+OUT = Path("results/demo_large_opening")  # a folder per case, pv_cases_1-4.png
 
 CASES = ("case1", "case2", "case3", "case4")
+QUICK_OVERRIDES = ("mesh.n_meridian=24", "mesh.n_thickness=2", "run.volume_end=1.5")
 
+# %% [markdown]
+# Run as a script, the command line overrides them (`--quick`, `--jobs N`,
+# `--out DIR`); a notebook's kernel runs this cell too, and its own arguments
+# (`-f kernel.json`) are ignored.
 
-def main(argv=None) -> list[dict]:
-    args, overrides = published_cases_arguments(
-        "published cases 1-4: p-V overlay, snapshots of case 4, table",
-        quick_volume=1.5, default_out=Path("results/demo_large_opening"), cases=CASES, argv=argv)
-    # snapshots of case 4: bulging through the opening, separation, the blastocyst outside
-    snapshots = (1.2, 1.4) if args.quick else (1.5, 3.0, 10.0)
-
-    # %% [markdown]
-    # ## Run the four cases (each its own process; under mpiexec one after the other on all ranks)
-
-    # %%
-    run_cases([Case(case, case, args.out / case, overrides, snapshots=snapshots if case == "case4" else ())
-               for case in CASES], jobs=args.jobs)
-
-    # %% [markdown]
-    # ## p-V overlay and the table
-
-    # %%
-    rows, table = overlay_and_table([args.out / case for case in CASES], args.out / "pv_cases_1-4.png",
-                                    "large opening (theta0 = 47 deg): cases 1-4")
-    if MPI.COMM_WORLD.rank == 0:
-        print(table)
-        print(f"wrote {args.out}/pv_cases_1-4.png; snapshots of case 4 in {args.out}/case4/snapshot_*.png")
-    return rows
-
-
+# %%
 if __name__ == "__main__":
-    main()
+    parser = argparse.ArgumentParser(description="published cases 1-4: p-V overlay, snapshots of case 4, table",
+                                     allow_abbrev=False)
+    parser.add_argument("--quick", action="store_true", default=QUICK,
+                        help="coarse mesh, stop at V/V0 = 1.5 (what the tests run)")
+    parser.add_argument("--jobs", type=int, default=JOBS, help="cases run at the same time (processes)")
+    parser.add_argument("--out", type=Path, default=OUT)
+    args, _ = parser.parse_known_args()
+    QUICK, JOBS, OUT = args.quick, args.jobs, args.out
+
+# %% [markdown]
+# ## The cases
+#
+# Every case's parameters are checked (bad input refused) before anything runs.
+# Case 4 is drawn while it bulges through the opening, separates and is outside.
+
+# %%
+overrides = QUICK_OVERRIDES if QUICK else ()
+for case in CASES:
+    P.load(case, list(overrides))
+snapshots = (1.2, 1.4) if QUICK else (1.5, 3.0, 10.0)
+
+# %% [markdown]
+# ## Run the four cases (each its own process; under mpiexec one after the other on all ranks)
+
+# %%
+results = run_cases([Case(case, case, OUT / case, overrides, snapshots=snapshots if case == "case4" else ())
+                     for case in CASES], jobs=JOBS)
+
+# %% [markdown]
+# ## p-V overlay and the table
+
+# %%
+ROWS, table = overlay_and_table([OUT / case for case in CASES], OUT / "pv_cases_1-4.png",
+                                "large opening (theta0 = 47 deg): cases 1-4")
+if MPI.COMM_WORLD.rank == 0:
+    print(table)
+    print(f"wrote {OUT}/pv_cases_1-4.png; snapshots of case 4 in {OUT}/case4/snapshot_*.png")

@@ -1,12 +1,21 @@
 # ---
-# jupytext: {text_representation: {format_name: percent}}
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
 # ---
+
 # %% [markdown]
 # # How much do the results depend on the mesh?
 #
 # One case on meshes refined by 2 each time (refine = 1, 2, 4 multiplies both
-# element counts), each level a separate process (`--jobs` of them at a time;
-# `--ranks N` makes each an MPI run).  For the pressure at which V/V0 reaches
+# element counts), each level a separate process (JOBS of them at a time;
+# RANKS > 1 makes each an MPI run).  For the pressure at which V/V0 reaches
 # 1.5, 2 and 3 the study reports the observed order of convergence from the
 # three levels and the Richardson-extrapolated value (see
 # `hatching_fenicsx/refine.py`), in `refine.json` and `refine.png`.  The same
@@ -15,12 +24,19 @@
 # The default base mesh is the published one halved (23 x 2 elements: the
 # opening stays 6/23 of the meridian = 46.96 deg on every level), to V/V0 = 3.
 #
+# Run it as a script (the flags override the parameters below), or open it as a
+# notebook (Jupyter with jupytext: each `# %%` is a cell) and edit the
+# parameters' cell; `HATCHING_DEMO_QUICK=1` in the environment turns QUICK on
+# (how the tests run the cells one by one).  The study's report is left in `REPORT`.
+#
 #     .venv/bin/python demos/demo_mesh_refinement.py                 # case 1, 23x2 / 46x4 / 92x8
 #     .venv/bin/python demos/demo_mesh_refinement.py --case case4 --jobs 2
 #     .venv/bin/python demos/demo_mesh_refinement.py --quick         # closed zona, tiny meshes (the tests)
+#     .venv/bin/mpiexec -n 2 .venv/bin/python demos/demo_mesh_refinement.py --quick
 
 # %%
 import argparse
+import os
 from pathlib import Path
 
 from mpi4py import MPI
@@ -28,45 +44,69 @@ from mpi4py import MPI
 from hatching_fenicsx.refine import refinement_study
 from hatching_fenicsx.sweep import is_writer
 
+# %% [markdown]
+# ## Parameters
+#
+# QUICK is what the tests run: the closed zona on tiny meshes (8 x 1 elements at
+# refine 1) to V/V0 = 1.5, in place of CASE and UNTIL_VOLUME.
+
+# %%
+QUICK = os.environ.get("HATCHING_DEMO_QUICK", "") not in ("", "0")
+CASE = "case1"  # preset or TOML file
+UNTIL_VOLUME = 3.0  # V/V0 at which every level stops
+JOBS = 1  # levels run at the same time
+RANKS = 1  # MPI ranks of each level
+OUT = Path("results/demo_mesh_refinement")  # a folder per level, refine.json, refine.png
+
+LEVELS = [1, 2, 4]
 BASE_MESH = ("mesh.n_meridian=23", "mesh.n_thickness=2")
-QUICK = ("mesh.n_meridian=8", "mesh.n_thickness=1", "run.volume_end=1.5")
+QUICK_MODEL = "closed"
+QUICK_OVERRIDES = ("mesh.n_meridian=8", "mesh.n_thickness=1", "run.volume_end=1.5")
 
+# %% [markdown]
+# Run as a script, the command line overrides them (`--case`, `--until-volume`,
+# `--jobs N`, `--ranks N`, `--quick`, `--out DIR`); a notebook's kernel runs this
+# cell too, and its own arguments (`-f kernel.json`) are ignored.
 
-def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description="mesh-refinement study: observed order and Richardson values")
-    parser.add_argument("--case", default="case1", help="preset or TOML file (default case1)")
-    parser.add_argument("--until-volume", type=float, default=3.0, help="V/V0 at which every level stops")
-    parser.add_argument("--jobs", type=int, default=1, help="levels run at the same time")
-    parser.add_argument("--ranks", type=int, default=1, help="MPI ranks of each level")
-    parser.add_argument("--quick", action="store_true", help="closed zona on tiny meshes (the tests)")
-    parser.add_argument("--out", type=Path, default=Path("results/demo_mesh_refinement"))
-    args = parser.parse_args(argv)
-    model, overrides = ("closed", list(QUICK)) if args.quick else \
-        (args.case, [*BASE_MESH, f"run.volume_end={args.until_volume}"])
-    report = refinement_study(model, overrides, [1, 2, 4], args.out, jobs=args.jobs, ranks=args.ranks)
-
-    # %% [markdown]
-    # ## The table
-
-    # %%
-    if is_writer():
-        levels = report["volume_levels_common"]
-        print(f"{model}: " + " ".join(overrides))
-        print(f"{'refine':>6s} {'cells':>7s} {'dofs':>7s} {'steps':>6s} {'wall s':>8s} "
-              + " ".join(f"{'p@V/V0=' + v:>12s}" for v in levels))
-        for row in report["levels"]:
-            print(f"{row['refine']:6d} {row['cells'] or 0:7d} {row['dofs'] or 0:7d} {row['steps'] or 0:6d} "
-                  f"{row['wall_seconds'] or 0:8.1f} " + " ".join(f"{row['pressure_at_volume'][v]:12.6g}" for v in levels))
-        for v in levels:
-            conv = report["convergence"].get(v, {})
-            if conv.get("order") is not None:
-                print(f"V/V0 = {v}: observed order {conv['order']:.2f}, Richardson p = {conv['richardson']:.6g} E_i^a")
-            else:
-                print(f"V/V0 = {v}: {conv.get('note', 'no order')}")
-        print(f"wrote {args.out}/refine.json, refine.png")
-    MPI.COMM_WORLD.Barrier()  # the other ranks return once rank 0 has written the pictures
-    return report
-
-
+# %%
 if __name__ == "__main__":
-    main()
+    parser = argparse.ArgumentParser(description="mesh-refinement study: observed order and Richardson values",
+                                     allow_abbrev=False)
+    parser.add_argument("--case", default=CASE, help=f"preset or TOML file (default {CASE})")
+    parser.add_argument("--until-volume", type=float, default=UNTIL_VOLUME, help="V/V0 at which every level stops")
+    parser.add_argument("--jobs", type=int, default=JOBS, help="levels run at the same time")
+    parser.add_argument("--ranks", type=int, default=RANKS, help="MPI ranks of each level")
+    parser.add_argument("--quick", action="store_true", default=QUICK, help="closed zona on tiny meshes (the tests)")
+    parser.add_argument("--out", type=Path, default=OUT)
+    args, _ = parser.parse_known_args()
+    QUICK, CASE, UNTIL_VOLUME, JOBS, RANKS, OUT = (args.quick, args.case, args.until_volume, args.jobs,
+                                                   args.ranks, args.out)
+
+# %% [markdown]
+# ## The study: the levels, each a process of its own
+
+# %%
+model, overrides = (QUICK_MODEL, list(QUICK_OVERRIDES)) if QUICK else \
+    (CASE, [*BASE_MESH, f"run.volume_end={UNTIL_VOLUME}"])
+REPORT = refinement_study(model, overrides, LEVELS, OUT, jobs=JOBS, ranks=RANKS)
+
+# %% [markdown]
+# ## The table
+
+# %%
+if is_writer():
+    levels = REPORT["volume_levels_common"]
+    print(f"{model}: " + " ".join(overrides))
+    print(f"{'refine':>6s} {'cells':>7s} {'dofs':>7s} {'steps':>6s} {'wall s':>8s} "
+          + " ".join(f"{'p@V/V0=' + v:>12s}" for v in levels))
+    for row in REPORT["levels"]:
+        print(f"{row['refine']:6d} {row['cells'] or 0:7d} {row['dofs'] or 0:7d} {row['steps'] or 0:6d} "
+              f"{row['wall_seconds'] or 0:8.1f} " + " ".join(f"{row['pressure_at_volume'][v]:12.6g}" for v in levels))
+    for v in levels:
+        conv = REPORT["convergence"].get(v, {})
+        if conv.get("order") is not None:
+            print(f"V/V0 = {v}: observed order {conv['order']:.2f}, Richardson p = {conv['richardson']:.6g} E_i^a")
+        else:
+            print(f"V/V0 = {v}: {conv.get('note', 'no order')}")
+    print(f"wrote {OUT}/refine.json, refine.png")
+MPI.COMM_WORLD.Barrier()  # the other ranks go on once rank 0 has written the pictures

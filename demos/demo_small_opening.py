@@ -1,6 +1,15 @@
 # ---
-# jupytext: {text_representation: {format_name: percent}}
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
 # ---
+
 # %% [markdown]
 # # The small opening: published cases 5 and 6 (theta0 = 21.5 deg)
 #
@@ -15,49 +24,87 @@
 # (coloured by tau_1/E_i^a: where the inner shell is about to fail), overlays
 # the p-V curves and prints the table.
 #
+# Run it as a script (the flags override the parameters below), or open it as a
+# notebook (Jupyter with jupytext: each `# %%` is a cell) and edit the
+# parameters' cell; `HATCHING_DEMO_QUICK=1` in the environment turns QUICK on
+# (how the tests run the cells one by one).  The table's rows are left in `ROWS`.
+#
 #     .venv/bin/python demos/demo_small_opening.py            # published mesh
+#     .venv/bin/python demos/demo_small_opening.py --jobs 2   # both cases at a time
 #     .venv/bin/python demos/demo_small_opening.py --quick    # coarse mesh, early stop (the tests)
+#     .venv/bin/mpiexec -n 2 .venv/bin/python demos/demo_small_opening.py --quick
 
 # %%
+import argparse
+import os
 from pathlib import Path
 
 from mpi4py import MPI
 
+from hatching_fenicsx import parameters as P
 from hatching_fenicsx.report import overlay_and_table
-from hatching_fenicsx.sweep import Case, published_cases_arguments, run_cases
+from hatching_fenicsx.sweep import Case, run_cases
+
+# %% [markdown]
+# ## Parameters
+#
+# QUICK is what the tests run: a coarse 24 x 2 mesh, each case stopped at
+# V/V0 = 1.3.  Each case is a process of its own, JOBS of them at a time
+# (under mpiexec they run one after the other, each on all the ranks).
+
+# %%
+QUICK = os.environ.get("HATCHING_DEMO_QUICK", "") not in ("", "0")
+JOBS = 1  # cases run at the same time (processes)
+OUT = Path("results/demo_small_opening")  # a folder per case, pv_cases_5-6.png
 
 CASES = ("case5", "case6")
+QUICK_OVERRIDES = ("mesh.n_meridian=24", "mesh.n_thickness=2", "run.volume_end=1.3")
 
+# %% [markdown]
+# Run as a script, the command line overrides them (`--quick`, `--jobs N`,
+# `--out DIR`); a notebook's kernel runs this cell too, and its own arguments
+# (`-f kernel.json`) are ignored.
 
-def main(argv=None) -> list[dict]:
-    args, overrides = published_cases_arguments(
-        "published cases 5-6: p-V, snapshots, tau_1 at the last state",
-        quick_volume=1.3, default_out=Path("results/demo_small_opening"), cases=CASES, argv=argv)
-    snapshots = (1.1, 1.2) if args.quick else (1.5, 3.0, 10.0)
-
-    # %% [markdown]
-    # ## Run both cases; draw the last state as well (where tau_1 is about to end the calculation)
-
-    # %%
-    results = run_cases([Case(case, case, args.out / case, overrides, snapshots=snapshots, snapshot_last=True)
-                         for case in CASES], jobs=args.jobs)
-
-    # %% [markdown]
-    # ## p-V of both cases and the table
-
-    # %%
-    rows, table = overlay_and_table([args.out / case for case in CASES], args.out / "pv_cases_5-6.png",
-                                    "small opening (theta0 = 21.5 deg): cases 5-6")
-    if MPI.COMM_WORLD.rank == 0:
-        for result in results:
-            final = (result.summary or {}).get("final", {})
-            print(f"{result.case.label}: exit {result.exit_status}, last state p = {final.get('pressure', float('nan')):.5f}"
-                  f" E_i^a, V/V0 = {final.get('volume_ratio', float('nan')):.3f}, "
-                  f"tau_1 max = {final.get('tau1_max', float('nan')):.3f} E_i^a")
-        print(table)
-        print(f"wrote {args.out}/pv_cases_5-6.png and each case's snapshot_*.png (the last one: the last state)")
-    return rows
-
-
+# %%
 if __name__ == "__main__":
-    main()
+    parser = argparse.ArgumentParser(description="published cases 5-6: p-V, snapshots, tau_1 at the last state",
+                                     allow_abbrev=False)
+    parser.add_argument("--quick", action="store_true", default=QUICK,
+                        help="coarse mesh, stop at V/V0 = 1.3 (what the tests run)")
+    parser.add_argument("--jobs", type=int, default=JOBS, help="cases run at the same time (processes)")
+    parser.add_argument("--out", type=Path, default=OUT)
+    args, _ = parser.parse_known_args()
+    QUICK, JOBS, OUT = args.quick, args.jobs, args.out
+
+# %% [markdown]
+# ## The cases
+#
+# Every case's parameters are checked (bad input refused) before anything runs.
+
+# %%
+overrides = QUICK_OVERRIDES if QUICK else ()
+for case in CASES:
+    P.load(case, list(overrides))
+snapshots = (1.1, 1.2) if QUICK else (1.5, 3.0, 10.0)
+
+# %% [markdown]
+# ## Run both cases; draw the last state as well (where tau_1 is about to end the calculation)
+
+# %%
+results = run_cases([Case(case, case, OUT / case, overrides, snapshots=snapshots, snapshot_last=True)
+                     for case in CASES], jobs=JOBS)
+
+# %% [markdown]
+# ## p-V of both cases and the table
+
+# %%
+ROWS, table = overlay_and_table([OUT / case for case in CASES], OUT / "pv_cases_5-6.png",
+                                "small opening (theta0 = 21.5 deg): cases 5-6")
+if MPI.COMM_WORLD.rank == 0:
+    for result in results:
+        final = (result.summary or {}).get("final", {})
+        print(f"{result.case.label}: exit {result.exit_status}, last state p = {final.get('pressure', float('nan')):.5f}"
+              f" E_i^a, V/V0 = {final.get('volume_ratio', float('nan')):.3f}, "
+              f"tau_1 max = {final.get('tau1_max', float('nan')):.3f} E_i^a")
+    print(table)
+    print(f"wrote {OUT}/pv_cases_5-6.png and each case's snapshot_*.png (the last one: the last state)")
