@@ -3,8 +3,22 @@
 * ``config.toml``: the fully resolved parameters (``hatching run config.toml`` repeats the run)
 * ``history.csv``: one row per accepted step, appended and flushed as the run goes
 * ``summary.json``: counts, timings, termination reason, final state (written atomically)
-* ``fields.bp``: VTX/ADIOS2 for ParaView: displacement and tau_1 (L2 projection of the stress-point
-  values) on Q2 Lagrange, at the output times and at the last good state
+* ``fields.bp``: VTX/ADIOS2 for ParaView (docs/paraview.md), every field at the Q2 Lagrange nodes of the
+  reference mesh, written once (the mesh never moves: the deformation is the ``displacement`` field):
+
+  ============================  =====================================================================
+  ``displacement``              (u_r, u_z) [R_i], interpolated
+  ``tau_rr`` ``tau_zz``         Kirchhoff stress components [E_i^a], L2 projections of the stress points
+  ``tau_thetatheta`` ``tau_rz``
+  ``tau1``                      max principal Kirchhoff stress [E_i^a] (of the in-plane pair and the hoop value)
+  ``eps1``                      max principal logarithmic strain [-]
+  ``stiffened``                 the stiffening flag of the stress points (0/1), projected and clipped to [0, 1]
+  ``body``                      0 blastocyst, 1 zona (exact: the shells share no node)
+  ============================  =====================================================================
+
+  When: with ``run.output_interval`` > 0 at the times the runner asks for; with 0 (the default) at a recorded
+  step only if V/V0 changed by more than ``FIELD_VOLUME_CHANGE`` or the time by ``FIELD_TIME_CHANGE`` t_i since
+  the last written state (``FieldSchedule``); always at t = 0, at every snapshot and at the last state.
 """
 
 from __future__ import annotations
@@ -18,9 +32,11 @@ from pathlib import Path
 import dolfinx.fem as fem
 import dolfinx.fem.petsc
 import dolfinx.io
+import numpy as np
 import ufl
 from petsc4py import PETSc
 
+from . import kinematics as kin
 from . import parameters as P
 from .mesh import ShellMesh
 from .observables import in_plane_principal
@@ -79,8 +95,9 @@ class Recorder:
             for row in self.rows:
                 self._history.writerow([_cell(row.get(k)) for k in HISTORY_COLUMNS])
             self._history_file.flush()
-        name = "fields.bp" if resume_rows is None else f"fields_from_step{first_step}.bp"
-        self._fields = _FieldOutput(state, self.out_dir / name)
+        self.fields_name = "fields.bp" if resume_rows is None else f"fields_from_step{first_step}.bp"
+        self._fields = _FieldOutput(state, self.out_dir / self.fields_name)
+        self.schedule = FieldSchedule(params.run.output_interval)
 
     def append(self, row: dict) -> None:
         self.rows.append(row)
@@ -88,14 +105,74 @@ class Recorder:
             self._history.writerow([_cell(row.get(k)) for k in HISTORY_COLUMNS])
             self._history_file.flush()
 
-    def write_fields(self, time: float) -> None:
+    def write_fields(self, time: float, force: bool = False) -> bool:
+        """Write the committed state at ``time`` to the fields file if the schedule says so (``force``: unless
+        that time is written already); a snapshot drawn of the last row (it carries ``SNAPSHOT_KEY``) forces it.
+        Returns whether it wrote.  All ranks decide alike: the rows are the same on every rank."""
+        row = self.rows[-1] if self.rows and self.rows[-1]["time"] == time else None
+        volume_ratio = row["volume_ratio"] if row is not None else None
+        force = force or row is None or SNAPSHOT_KEY in row
+        if not self.schedule.due(time, volume_ratio, force):
+            return False
         self._fields.write(time)
+        self.schedule.written(time, volume_ratio)
+        return True
 
     def finish(self, summary: dict) -> None:
+        """Write the last recorded state's fields if they are not written yet, close the files, write
+        summary.json (with ``fields``: the file and how many states it holds)."""
+        if self.rows:
+            self.write_fields(self.rows[-1]["time"], force=True)
+        summary["fields"] = {"file": self.fields_name, "steps": len(self.schedule.times),
+                             "policy": self.schedule.policy()}
         self._fields.close()
         if self.root:
             self._history_file.close()
             write_atomic(self.out_dir / "summary.json", json.dumps(summary, indent=2, default=float) + "\n")
+
+
+#: key a snapshot sets in the row it drew (snapshots.py): that row's fields are always written
+SNAPSHOT_KEY = "snapshot"
+#: with run.output_interval = 0: write the fields when V/V0 changed by more than this fraction since the last
+#: written state ...
+FIELD_VOLUME_CHANGE = 0.02
+#: ... or when this much time [t_i] has passed
+FIELD_TIME_CHANGE = 1.0
+
+
+class FieldSchedule:
+    """Which calls of ``Recorder.write_fields`` write.
+
+    ``output_interval`` > 0: the runner calls at its output times, snapshots and the end, and every call
+    writes.  0: the runner calls at every recorded step, and a call writes when V/V0 changed by more than
+    ``volume_change`` (relative) or the time by at least ``time_change`` since the last written state, or
+    when forced (t = 0, snapshots, the end).  Never twice at the same time.
+    """
+
+    def __init__(self, output_interval: float, volume_change: float = FIELD_VOLUME_CHANGE,
+                 time_change: float = FIELD_TIME_CHANGE):
+        self.every_call = output_interval > 0
+        self.volume_change, self.time_change = volume_change, time_change
+        self.times: list[float] = []  #: the times written
+        self._last_volume: float | None = None
+
+    def due(self, time: float, volume_ratio: float | None, force: bool = False) -> bool:
+        if self.times and time == self.times[-1]:
+            return False
+        if force or self.every_call or not self.times or volume_ratio is None or self._last_volume is None:
+            return True
+        changed = abs(volume_ratio / self._last_volume - 1.0) > self.volume_change
+        return changed or time - self.times[-1] >= self.time_change * (1 - 1e-9)
+
+    def written(self, time: float, volume_ratio: float | None) -> None:
+        self.times.append(time)
+        self._last_volume = volume_ratio
+
+    def policy(self) -> str:
+        if self.every_call:
+            return "run.output_interval, snapshots, last state"
+        return (f"V/V0 change > {100 * self.volume_change:g} % or time >= {self.time_change:g} t_i, "
+                "t = 0, snapshots, last state")
 
 
 #: Gauss points per direction of the projection's mass matrix: on 9-node cells phi_i phi_j |J| is of degree
@@ -111,16 +188,23 @@ class StressPointProjection:
     with dA = dR dZ, the meridian plane ParaView shows (with the 2 x 2 stress points it returns fields bilinear
     in R, Z exactly on rectangles; a weight 2 pi R would only return 1 and Z).  ``source``: the Function of q
     (a quadrature space of ``stress_points``^2 Gauss points per cell); the right side is integrated on those
-    points, the mass matrix with ``MASS_POINTS``^2 and factorised once.
+    points, the mass matrix with ``MASS_POINTS``^2 and factorised once.  ``source`` and ``target`` may be
+    equally long lists (several fields onto one space S: one matrix, one factorisation, a solve each).
     """
 
-    def __init__(self, shell_mesh: ShellMesh, source: fem.Function, target: fem.Function, stress_points: int):
-        S = target.function_space
+    def __init__(self, shell_mesh: ShellMesh, source, target, stress_points: int):
+        self.sources = list(source) if isinstance(source, (list, tuple)) else [source]
+        self.targets = list(target) if isinstance(target, (list, tuple)) else [target]
+        if len(self.sources) != len(self.targets):
+            raise ValueError(f"{len(self.sources)} sources for {len(self.targets)} targets")
+        S = self.targets[0].function_space
+        if any(t.function_space != S for t in self.targets):
+            raise ValueError("every target of one projection must be on the same space")
         phi, s = ufl.TrialFunction(S), ufl.TestFunction(S)
-        self.target = target
+        self.target = self.targets[0]
         self._mass = dolfinx.fem.petsc.assemble_matrix(fem.form(phi * s * shell_mesh.dx(None, MASS_POINTS)))
         self._mass.assemble()
-        self._rhs_form = fem.form(source * s * shell_mesh.dx(None, stress_points))
+        self._rhs_forms = [fem.form(q * s * shell_mesh.dx(None, stress_points)) for q in self.sources]
         self._rhs = dolfinx.fem.petsc.create_vector(S)
         self._ksp = PETSc.KSP().create(shell_mesh.comm)
         self._ksp.setOperators(self._mass)
@@ -129,13 +213,14 @@ class StressPointProjection:
         self._ksp.getPC().setFactorSolverType("mumps")
 
     def __call__(self) -> None:
-        """Update ``target`` from the current values of ``source``."""
-        with self._rhs.localForm() as local:
-            local.set(0.0)
-        dolfinx.fem.petsc.assemble_vector(self._rhs, self._rhs_form)
-        self._rhs.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-        self._ksp.solve(self._rhs, self.target.x.petsc_vec)
-        self.target.x.scatter_forward()
+        """Update every target from the current values of its source."""
+        for form, target in zip(self._rhs_forms, self.targets):
+            with self._rhs.localForm() as local:
+                local.set(0.0)
+            dolfinx.fem.petsc.assemble_vector(self._rhs, form)
+            self._rhs.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+            self._ksp.solve(self._rhs, target.x.petsc_vec)
+            target.x.scatter_forward()
 
     def destroy(self) -> None:
         self._ksp.destroy()
@@ -143,26 +228,64 @@ class StressPointProjection:
         self._rhs.destroy()
 
 
+#: the Kirchhoff stress components in the order tau_n stores them, as named in fields.bp
+STRESS_NAMES = ("tau_rr", "tau_zz", "tau_thetatheta", "tau_rz")
+#: every Function of fields.bp, in the order written
+FIELD_NAMES = ("displacement", *STRESS_NAMES, "tau1", "eps1", "stiffened", "body")
+#: the value of ``body`` per shell
+BODY_IDS = {"blastocyst": 0.0, "zona": 1.0}
+
+
 class _FieldOutput:
-    """Displacement interpolated and tau_1 projected onto Q2 Lagrange for VTX."""
+    """The fields of ``FIELD_NAMES`` at the Q2 Lagrange nodes (one space, one VTX writer, the mesh written once).
+
+    The displacement is interpolated; every stress-point field (the four stress components, tau_1, the max
+    principal log strain of u_n, the stiffening flag) is L2-projected by one ``StressPointProjection``."""
 
     def __init__(self, state: MechanicsState, path: Path):
         msh = state.shell_mesh.mesh
         self.state = state
+        S = fem.functionspace(msh, ("Lagrange", 2))
         self.displacement = fem.Function(fem.functionspace(msh, ("Lagrange", 2, (2,))), name="displacement")
-        self.tau1 = fem.Function(fem.functionspace(msh, ("Lagrange", 2)), name="tau1")
-        self._tau1_points = fem.Function(state.Q_scalar)
-        self._project = StressPointProjection(state.shell_mesh, self._tau1_points, self.tau1,
+        self.stress = [fem.Function(S, name=name) for name in STRESS_NAMES]
+        self.tau1 = fem.Function(S, name="tau1")
+        self.eps1 = fem.Function(S, name="eps1")
+        self.stiffened = fem.Function(S, name="stiffened")
+        self.body = fem.Function(S, name="body")
+        for body, value in BODY_IDS.items():
+            cells = state.shell_mesh.cells(body)  # owned and ghost cells: their dofs, ghosts included
+            self.body.x.array[S.dofmap.list[cells].ravel()] = value
+        self.functions = [self.displacement, *self.stress, self.tau1, self.eps1, self.stiffened, self.body]
+        assert tuple(f.name for f in self.functions) == FIELD_NAMES
+        projected = [*self.stress, self.tau1, self.eps1, self.stiffened]
+        self._points = [fem.Function(state.Q_scalar) for _ in projected]
+        self._project = StressPointProjection(state.shell_mesh, self._points, projected,
                                               state.params.numerics.stress_points)
-        self._writer = dolfinx.io.VTXWriter(msh.comm, str(path), [self.displacement, self.tau1], engine="BP4")
+        self._npts = state.Q_scalar.dofmap.dof_layout.num_dofs
+        F = kin.deformation_gradient(state.u_n, msh)
+        self._left_cauchy_green = fem.Expression(kin.stress_components(ufl.dot(F, F.T)),
+                                                 state.Q_scalar.element.interpolation_points)
+        topology = msh.topology.index_map(msh.topology.dim)
+        self._cells = np.arange(topology.size_local + topology.num_ghosts, dtype=np.int32)
+        self._writer = dolfinx.io.VTXWriter(msh.comm, str(path), self.functions, engine="BP4",
+                                            mesh_policy=dolfinx.io.VTXMeshPolicy.reuse)
 
-    def write(self, time: float) -> None:
+    def update(self) -> None:
+        """Every field from the committed state (``write`` calls it)."""
         s = self.state
         self.displacement.interpolate(s.u_n)
-        npts = s.Q_scalar.dofmap.dof_layout.num_dofs
-        tau = s.tau_n.x.array.reshape(-1, npts, 4)
-        self._tau1_points.x.array[:] = in_plane_principal(tau).max(axis=-1).ravel()
+        tau = s.tau_n.x.array.reshape(-1, self._npts, 4)
+        for k in range(4):
+            self._points[k].x.array[:] = tau[..., k].ravel()
+        self._points[4].x.array[:] = in_plane_principal(tau).max(axis=-1).ravel()
+        b = self._left_cauchy_green.eval(s.shell_mesh.mesh, self._cells).reshape(-1, self._npts, 4)
+        self._points[5].x.array[:] = 0.5 * np.log(np.maximum(in_plane_principal(b), 1e-300)).max(axis=-1).ravel()
+        self._points[6].x.array[:] = s.stiff_n.x.array
         self._project()
+        np.clip(self.stiffened.x.array, 0.0, 1.0, out=self.stiffened.x.array)
+
+    def write(self, time: float) -> None:
+        self.update()
         self._writer.write(time)
 
     def close(self) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import matplotlib
@@ -33,68 +34,138 @@ def mesh_picture(outlines: dict, title: str, path: Path) -> None:
     plt.close(fig)
 
 
-def pv_picture(runs: list[dict], path: Path, title: str, linear: bool = False) -> None:
-    """V/V0 against p/E_i^a of one or more runs, with their events marked (``linear``: a linear V/V0 axis,
-    as in the publication's figures, instead of a logarithmic one).
+#: markers of the events of events.py; an event of another name gets one of ``SPARE_MARKERS``
+EVENT_MARKERS = {"bulging_onset": "^", "separation_onset": "v", "limit_point": "D", "stiffening_onset": "s",
+                 "half_escaped": "P", "nearly_escaped": "h", "escape_complete": "*", "termination": "x"}
+SPARE_MARKERS = ("o", "<", ">", "p", "8", "d", "H", "X")
 
-    ``runs``: dicts with ``label``, ``pressure``, ``volume_ratio`` (sequences) and ``events``.
+
+def plain_log_ticks(low: float, high: float) -> list[float]:
+    """Ticks for a logarithmic axis from ``low`` to ``high`` (> 0) that read as plain numbers: 1-2-5 or denser
+    mantissas per decade, at least 5 of them; a range too narrow for that (V/V0 up to ~1.5) gets evenly
+    spaced round numbers instead."""
+    from matplotlib.ticker import MaxNLocator
+
+    if not (high > low > 0):
+        return []
+    decades = range(math.floor(math.log10(low)), math.ceil(math.log10(high)) + 1)
+    for mantissas in ((1,), (1, 2, 5), (1, 1.5, 2, 3, 5, 7), (1, 1.2, 1.5, 2, 2.5, 3, 4, 5, 6, 7, 8, 9)):
+        ticks = [float(f"{m * 10.0 ** k:.12g}") for k in decades for m in mantissas if low <= m * 10.0 ** k <= high]
+        if len(ticks) >= 5:
+            return ticks
+    return [float(f"{v:.12g}") for v in MaxNLocator(nbins=6, steps=[1, 2, 2.5, 5, 10]).tick_values(low, high)
+            if low <= v <= high]
+
+
+def pv_picture(runs: list[dict], path: Path, title: str, linear: bool = False,
+               hours_per_pressure: float | None = None) -> dict:
+    """V/V0 against p/E_i^a of one or more runs, with their events marked (``linear``: a linear V/V0 axis,
+    as in the publication's figures, instead of a logarithmic one, whose ticks are plain numbers).
+
+    ``runs``: dicts with ``label``, ``pressure``, ``volume_ratio`` (sequences) and ``events``; the legend names
+    the runs and every event drawn (and no other).  ``hours_per_pressure``: hours per unit of p (t_i minutes
+    / 60 / pdot), for a second x axis in hours on top (meaningful when the runs share their pressure rate).
+    Returns what it drew: ``legend`` (labels) and ``yticks`` (the V/V0 tick labels).
     """
+    from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter
+
     fig, ax = plt.subplots(figsize=(7, 5))
-    markers = {"bulging_onset": "^", "separation_onset": "v", "limit_point": "D", "stiffening_onset": "s",
-               "half_escaped": "P", "nearly_escaped": "h", "escape_complete": "*", "termination": "x"}
+    markers = dict(EVENT_MARKERS)
+    drawn: list[str] = []
     for run in runs:
         line, = ax.plot(run["pressure"], run["volume_ratio"], lw=1.8, label=run["label"])
         for e in run.get("events", []):
-            ax.plot(e["pressure"], e["volume_ratio"], markers.get(e["name"], "o"), color=line.get_color(), ms=8,
+            name = e["name"]
+            if name not in markers:
+                markers[name] = SPARE_MARKERS[(len(markers) - len(EVENT_MARKERS)) % len(SPARE_MARKERS)]
+            if name not in drawn:
+                drawn.append(name)
+            ax.plot(e["pressure"], e["volume_ratio"], markers[name], color=line.get_color(), ms=8,
                     mfc="none", mew=1.5)
-    for name, marker in markers.items():
-        ax.plot([], [], marker, color="k", mfc="none", label=name.replace("_", " "))
+    for name in sorted(drawn, key=lambda n: list(markers).index(n)):
+        ax.plot([], [], markers[name], color="k", mfc="none", label=name.replace("_", " "))
     ax.set_xlabel("internal pressure p / E_i^a")
     ax.set_ylabel("cavity volume V / V0")
     if not linear:
         ax.set_yscale("log")
+        low, high = ax.get_ylim()
+        ax.set_ylim(low, high)
+        ax.yaxis.set_major_locator(FixedLocator(plain_log_ticks(low, high)))
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.yaxis.set_minor_formatter(NullFormatter())
+    if hours_per_pressure is not None and hours_per_pressure > 0:
+        k = hours_per_pressure
+        top = ax.secondary_xaxis("top", functions=(lambda p: p * k, lambda h: h / k))
+        top.set_xlabel("time [h]")
     ax.set_title(title)
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8, loc="upper left")
+    legend = ax.legend(fontsize=8, loc="upper left")
     fig.tight_layout()
+    fig.canvas.draw()
+    drew = {"legend": [t.get_text() for t in legend.get_texts()],
+            "yticks": [t.get_text() for t in ax.get_yticklabels() if t.get_text()]}
     fig.savefig(path, dpi=130)
     plt.close(fig)
+    return drew
+
+
+#: colour maps of the shells in snapshots (the body colours' hues; their pale first fifth left out)
+SHELL_COLOURMAPS = {"blastocyst": "Oranges", "zona": "Blues"}
+#: snapshots colour by (tau_1 / top of the range) ** SNAPSHOT_GAMMA: small stresses stay visible on a fixed range
+SNAPSHOT_GAMMA = 0.5
 
 
 def snapshot_picture(reference: dict, current: dict, values: dict, title: str, path: Path,
-                     vmax: float | None = None) -> None:
+                     vmax: float | None = None, ranges: dict | None = None,
+                     label: str = "tau_1 / E_i^a") -> dict:
     """Both deformed shells coloured by a cell value, the undeformed outline faint, mirrored about the axis.
 
     ``reference``/``current``: body -> (cells, 8, 2) outlines; ``values``: body -> (cells,) colours.
+    Each shell has its own colour map and colour bar: ``ranges`` body -> (low, high) (fixed across a run's
+    frames by ``SnapshotRenderer``); a shell not in it gets 0 .. ``vmax``, or 0 .. its max in this frame.
+    The scale is a power law (``SNAPSHOT_GAMMA``); values beyond the range take its end colours (the colour
+    bar then has an arrow).  Returns the range used per shell.
     """
     import numpy as np
-    from matplotlib import colors
+    from matplotlib import colormaps, colors
 
-    fig, ax = plt.subplots(figsize=(7, 7))
-    all_values = np.concatenate([v for v in values.values() if v is not None and len(v)])
-    norm = colors.Normalize(vmin=0.0, vmax=vmax if vmax is not None else max(all_values.max(), 1e-12))
+    fig, ax = plt.subplots(figsize=(8.5, 7))
     for body, polys in reference.items():
         if polys is None or not len(polys):
             continue
         for sign in (1, -1):
             mirrored = polys * np.array([sign, 1.0])
             ax.add_collection(PolyCollection(mirrored, facecolors="none", edgecolors="0.8", linewidths=0.3))
-    collection = None
+    used, bars = {}, []
     for body, polys in current.items():
         if polys is None or not len(polys):
             continue
+        v = np.asarray(values[body], dtype=float)
+        if ranges is not None and body in ranges:
+            low, high = ranges[body]
+        else:
+            low, high = 0.0, vmax if vmax is not None else max(float(v.max()) if v.size else 0.0, 1e-12)
+        used[body] = (float(low), float(high))
+        norm = colors.PowerNorm(SNAPSHOT_GAMMA, vmin=low, vmax=high, clip=True)
+        base = colormaps[SHELL_COLOURMAPS.get(body, "viridis")]
+        cmap = colors.LinearSegmentedColormap.from_list(body, base(np.linspace(0.2, 1.0, 256)))
+        collection = None
         for sign in (1, -1):
             mirrored = polys * np.array([sign, 1.0])
-            collection = PolyCollection(mirrored, array=values[body], cmap="viridis", norm=norm,
-                                        edgecolors="face", linewidths=0.2)
+            collection = PolyCollection(mirrored, array=v, cmap=cmap, norm=norm, edgecolors="face", linewidths=0.2)
             ax.add_collection(collection)
+        over, under = bool(v.size and v.max() > high), bool(v.size and v.min() < low)
+        extend = {(True, True): "both", (True, False): "max", (False, True): "min"}.get((over, under), "neither")
+        bars.append((collection, f"{body}: {label}", extend))
+    for collection, text, extend in reversed(bars):  # each bar goes next to the axes: the first drawn nearest
+        fig.colorbar(collection, ax=ax, label=text, shrink=0.7, pad=0.02, extend=extend)
     ax.autoscale()
     ax.set_aspect("equal")
+    ax.set_anchor("E")  # a tall picture (an escaped blastocyst) next to its colour bars, not centred
     ax.set_xlabel("r / R_i")
     ax.set_ylabel("z / R_i")
     ax.set_title(title)
-    if collection is not None:
-        fig.colorbar(collection, ax=ax, label="max principal Kirchhoff stress tau_1 / E_i^a", shrink=0.8)
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)
+    return used

@@ -1,4 +1,10 @@
-"""Pictures of the deformed shells at requested states (``hatching run --snapshots``), and a movie of them."""
+"""Pictures of the deformed shells at requested states (``hatching run --snapshots``), and a movie of them.
+
+Each shell is coloured by its cell mean of tau_1 [E_i^a] on its own colour scale, fixed for the whole run so
+that the frames of a movie compare: 0 .. ``numerics.tau1_limit`` x the shell's larger modulus max(E_a, E_b)
+(the run stops when tau_1 reaches tau1_limit x the current E, so the top of the scale is the most a shell can
+carry), drawn on a square-root scale (``pictures.SNAPSHOT_GAMMA``) so that the early, small stresses show.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +16,7 @@ import numpy as np
 
 from . import mesh as M
 from .observables import in_plane_principal
+from .output import SNAPSHOT_KEY
 from .pictures import snapshot_picture
 
 log = logging.getLogger(__name__)
@@ -35,6 +42,7 @@ class SnapshotRenderer:
         existing = len(list(self.out_dir.glob("snapshot_*.png"))) if sim.shell_mesh.comm.rank == 0 else 0
         self.count = sim.shell_mesh.comm.bcast(existing, root=0)
         self.drawn: list[dict] = []  #: file, step, time [t_i], pressure [E_i^a], V/V0 of each picture drawn
+        self.ranges = colour_ranges(sim.params)  #: body -> (low, high) tau_1 colour range [E_i^a] of every frame
 
     def render(self, row: dict) -> Path | None:
         """Write snapshot_XXX.png of the committed state (rank 0) and return its path."""
@@ -54,12 +62,20 @@ class SnapshotRenderer:
         path = self.out_dir / f"snapshot_{self.count:03d}_p{row['pressure']:.5f}_V{row['volume_ratio']:.3g}.png"
         self.count += 1
         self.drawn.append({"file": path.name, **{k: row[k] for k in ("step", "time", "pressure", "volume_ratio")}})
+        row[SNAPSHOT_KEY] = path.name  # the Recorder writes the fields of a snapshot's row whatever its schedule
         if sim.shell_mesh.comm.rank == 0:
             p = sim.params
             title = (f"{p.name} [{sim.scheme.name}]\nt = {row['time']:.2f} t_i ({row['hours']:.1f} h), "
                      f"p = {row['pressure']:.4f} E_i^a, V/V0 = {row['volume_ratio']:.2f}")
-            snapshot_picture(self.reference, current, values, title, path)
+            snapshot_picture(self.reference, current, values, title, path, ranges=self.ranges)
         return path
+
+
+def colour_ranges(params) -> dict[str, tuple[float, float]]:
+    """The fixed tau_1 colour range [E_i^a] of each shell: 0 .. tau1_limit x max(E_a, E_b) of that shell."""
+    unit = params.blastocyst.E_a
+    return {body: (0.0, params.numerics.tau1_limit * max(getattr(params, body).E_a, getattr(params, body).E_b) / unit)
+            for body in ("blastocyst", "zona")}
 
 
 def write_movie(out_dir: Path, seconds_per_frame: float = 0.6) -> Path | None:
