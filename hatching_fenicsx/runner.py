@@ -43,7 +43,8 @@ from .timing import Timings
 log = logging.getLogger(__name__)
 
 SCHEMES = {"implicit": ImplicitScheme, "explicit": ExplicitScheme}
-#: a step may pass run.volume_end by this fraction of it; beyond, it is redone shorter (secant in time)
+#: a step may pass run.volume_end by this fraction of it; beyond, it is redone shorter, aiming at half of it
+#: past the end volume (secant in time), so that a run ends at or just above run.volume_end
 VOLUME_TOLERANCE = 1e-4
 #: a meshed opening angle further than this from the requested one is warned about [degrees]
 THETA0_TOLERANCE = 0.1
@@ -112,7 +113,7 @@ def _stop_reason(params: P.Parameters, t: float, row: dict | None, step: int) ->
     if step >= r.max_steps:
         return "step limit reached"
     if row is not None:
-        if row["volume_ratio"] >= r.volume_end * (1 - VOLUME_TOLERANCE):
+        if row["volume_ratio"] >= r.volume_end:
             return "end volume reached"
         for body, ratio in row["tau1_ratio"].items():
             if ratio >= params.numerics.tau1_limit:
@@ -312,7 +313,8 @@ def _volume_landing(sim: Simulation, volume_end: float, t: float, dt: float) -> 
     before, after = sim.observables.volume_ratio(), sim.observables.trial_volume_ratio()
     if before >= volume_end or after <= volume_end * (1 + VOLUME_TOLERANCE):
         return None
-    return t + dt * (volume_end - before) / (after - before)
+    aim = volume_end * (1 + 0.5 * VOLUME_TOLERANCE)
+    return t + dt * (aim - before) / (after - before)
 
 
 def _snapshot_due(loop: LoopState, row: dict) -> bool:
