@@ -106,12 +106,11 @@ class Recorder:
             self._history_file.flush()
 
     def write_fields(self, time: float, force: bool = False) -> bool:
-        """Write the committed state at ``time`` to the fields file if the schedule says so (``force``: unless
-        that time is written already); a snapshot drawn of the last row (it carries ``SNAPSHOT_KEY``) forces it.
-        Returns whether it wrote.  All ranks decide alike: the rows are the same on every rank."""
+        """Write the committed state at ``time`` to the fields file if the schedule says so (``force``, e.g. at
+        a snapshot: unless that time is written already).  Returns whether it wrote.  All ranks decide alike: the rows are the same on every rank."""
         row = self.rows[-1] if self.rows and self.rows[-1]["time"] == time else None
         volume_ratio = row["volume_ratio"] if row is not None else None
-        force = force or row is None or SNAPSHOT_KEY in row
+        force = force or row is None
         if not self.schedule.due(time, volume_ratio, force):
             return False
         self._fields.write(time)
@@ -132,7 +131,6 @@ class Recorder:
 
 
 #: key a snapshot sets in the row it drew (snapshots.py): that row's fields are always written
-SNAPSHOT_KEY = "snapshot"
 #: with run.output_interval = 0: write the fields when V/V0 changed by more than this fraction since the last
 #: written state ...
 FIELD_VOLUME_CHANGE = 0.02

@@ -273,8 +273,7 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, sc
                     on_step(sim, row)
                 if _snapshot_due(loop, row):
                     renderer.render(row)
-                    if r.output_interval > 0:
-                        recorder.write_fields(loop.t)
+                    recorder.write_fields(loop.t, force=True)
                 if r.output_interval == 0 or loop.t >= loop.next_output * (1 - 1e-9):
                     recorder.write_fields(loop.t)
                     while r.output_interval > 0 and loop.next_output <= loop.t * (1 + 1e-9):
@@ -300,7 +299,8 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, sc
     recorder.finish(summary)
     if comm.rank == 0:
         pv_picture([history_curve(recorder.rows, f"{params.name} [{scheme}]", summary["events"])],
-                   Path(out_dir) / "pv.png", f"{params.name} [{scheme}]: {termination}")
+                   Path(out_dir) / "pv.png", f"{params.name} [{scheme}]: {termination}",
+                   hours_per_pressure=P.hours(1.0, params.units) / pdot if pdot > 0 else None)
     log.info("%s [%s]: %s after %d steps (%d rejected), t = %.4g, p = %.5g, V/V0 = %.4f, %.1f s",
              params.name, scheme, termination, loop.step, controller.rejected, loop.t,
              params.loading.pdot * loop.t, recorder.rows[-1]["volume_ratio"], summary["wall_seconds"])

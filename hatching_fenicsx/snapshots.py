@@ -16,7 +16,6 @@ import numpy as np
 
 from . import mesh as M
 from .observables import in_plane_principal
-from .output import SNAPSHOT_KEY
 from .pictures import snapshot_picture
 
 log = logging.getLogger(__name__)
@@ -62,7 +61,6 @@ class SnapshotRenderer:
         path = self.out_dir / f"snapshot_{self.count:03d}_p{row['pressure']:.5f}_V{row['volume_ratio']:.3g}.png"
         self.count += 1
         self.drawn.append({"file": path.name, **{k: row[k] for k in ("step", "time", "pressure", "volume_ratio")}})
-        row[SNAPSHOT_KEY] = path.name  # the Recorder writes the fields of a snapshot's row whatever its schedule
         if sim.shell_mesh.comm.rank == 0:
             p = sim.params
             title = (f"{p.name} [{sim.scheme.name}]\nt = {row['time']:.2f} t_i ({row['hours']:.1f} h), "

@@ -70,26 +70,6 @@ def is_writer() -> bool:
     return MPI.COMM_WORLD.rank == 0
 
 
-def published_cases_arguments(description: str, quick_volume: float, default_out: Path, cases, argv=None):
-    """Command line of a demo that runs published cases: ``--quick`` (coarse 24 x 2 mesh, stop at
-    V/V0 = ``quick_volume``: what the tests run), ``--jobs``, ``--out``.  Every case's parameters are
-    checked (bad input refused) before anything runs.  Returns (args, overrides)."""
-    import argparse
-
-    from . import parameters as P
-
-    parser = argparse.ArgumentParser(description=description)
-    parser.add_argument("--quick", action="store_true",
-                        help=f"coarse mesh, stop at V/V0 = {quick_volume} (what the tests run)")
-    parser.add_argument("--jobs", type=int, default=1, help="cases run at the same time (processes)")
-    parser.add_argument("--out", type=Path, default=default_out)
-    args = parser.parse_args(argv)
-    overrides = ("mesh.n_meridian=24", "mesh.n_thickness=2", f"run.volume_end={quick_volume}") if args.quick else ()
-    for case in cases:
-        P.load(case, list(overrides))
-    return args, overrides
-
-
 def check_jobs(jobs: int, ranks: int) -> None:
     """Refuse bad process counts; warn when they oversubscribe the cores."""
     if jobs < 1:

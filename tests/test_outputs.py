@@ -330,10 +330,8 @@ def test_recorder_writes_snapshots_and_the_last_state(tmp_path, monkeypatch):
     recorder = output.Recorder(tmp_path, state.params, state)
     for k in range(5):
         row = {"step": k, "time": 0.1 * k, "volume_ratio": 1.0 + 0.001 * k}
-        if k == 2:
-            row[output.SNAPSHOT_KEY] = "snapshot_000.png"
         recorder.append(row)
-        recorder.write_fields(row["time"])
+        recorder.write_fields(row["time"], force=k == 2)  # the runner forces the state of a snapshot
     recorder.finish({})
     assert written == [0.0, 0.2, 0.4]
     assert json.loads((tmp_path / "summary.json").read_text())["fields"]["steps"] == 3
