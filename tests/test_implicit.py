@@ -152,3 +152,19 @@ def test_free_blastocyst_passes_its_pressure_maximum(tmp_path):
 def test_parallel_history_equals_serial(tmp_path):
     params = P.load("free-blastocyst", [*COARSE, "run.t_end=12"])
     assert_parallel_equals_serial(params, tmp_path, ("time", "pressure", "volume_ratio", "tau1_max", "kinetic_energy"))
+
+
+def test_stiffening_reduces_the_escape_volume_of_case_3_as_published_only_in_nominal_strain(tmp_path):
+    """Published geometry, coarse (23 x 2): at p = 0.01382 the publication's case 3 (stiffening) has V/V0 = 7.1
+    against 12.2 for case 1 (a 42 % reduction). Read as a nominal strain, eps_s = 0.9 makes the blastocyst
+    stiffen during the escape and reduces V/V0 by more than a quarter; read as a log strain it stiffens too late
+    to matter (less than 3 %)."""
+    volume = {}
+    for case, measure in (("case1", "nominal"), ("case3", "nominal"), ("case3", "log")):
+        params = P.load(case, ["mesh.n_meridian=23", "mesh.n_thickness=2", "run.p_end=0.01382",
+                               f"blastocyst.strain_measure={measure}"])
+        result = run(params, shared_dir(tmp_path) / f"{case}{measure}", progress=False)
+        assert result.termination == "end pressure reached"
+        volume[case, measure] = result.history[-1]["volume_ratio"]
+    assert volume["case3", "nominal"] < 0.75 * volume["case1", "nominal"], volume
+    assert volume["case3", "log"] > 0.97 * volume["case1", "nominal"], volume
