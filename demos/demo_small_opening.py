@@ -35,7 +35,6 @@
 #     .venv/bin/mpiexec -n 2 .venv/bin/python demos/demo_small_opening.py --quick
 
 # %%
-import argparse
 import os
 from pathlib import Path
 
@@ -43,7 +42,7 @@ from mpi4py import MPI
 
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.report import overlay_and_table
-from hatching_fenicsx.sweep import Case, run_cases
+from hatching_fenicsx.sweep import Case, published_cases_options, quick_overrides, run_cases
 
 # %% [markdown]
 # ## Parameters
@@ -58,7 +57,7 @@ JOBS = 1  # cases run at the same time (processes)
 OUT = Path("results/demo_small_opening")  # a folder per case, pv_cases_5-6.png
 
 CASES = ("case5", "case6")
-QUICK_OVERRIDES = ("mesh.n_meridian=24", "mesh.n_thickness=2", "run.volume_end=1.3")
+QUICK_OVERRIDES = quick_overrides(1.3)
 
 # %% [markdown]
 # Run as a script, the command line overrides them (`--quick`, `--jobs N`,
@@ -67,14 +66,7 @@ QUICK_OVERRIDES = ("mesh.n_meridian=24", "mesh.n_thickness=2", "run.volume_end=1
 
 # %%
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description="published cases 5-6: p-V, snapshots, tau_1 at the last state",
-                                     allow_abbrev=False)
-    parser.add_argument("--quick", action="store_true", default=QUICK,
-                        help="coarse mesh, stop at V/V0 = 1.3 (what the tests run)")
-    parser.add_argument("--jobs", type=int, default=JOBS, help="cases run at the same time (processes)")
-    parser.add_argument("--out", type=Path, default=OUT)
-    args, _ = parser.parse_known_args()
-    QUICK, JOBS, OUT = args.quick, args.jobs, args.out
+    QUICK, JOBS, OUT = published_cases_options("published cases 5-6: p-V, snapshots, tau_1 at the last state", QUICK, JOBS, OUT, 1.3)
 
 # %% [markdown]
 # ## The cases

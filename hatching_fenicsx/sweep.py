@@ -70,6 +70,26 @@ def is_writer() -> bool:
     return MPI.COMM_WORLD.rank == 0
 
 
+def published_cases_options(description: str, quick: bool, jobs: int, out: Path, quick_volume: float):
+    """(quick, jobs, out) of a demo of published cases from its optional flags ``--quick`` (coarse 24 x 2
+    mesh, stop at V/V0 = ``quick_volume``), ``--jobs``, ``--out``, defaulting to the demo's constants;
+    arguments it does not know (a Jupyter kernel's ``-f kernel.json``) are ignored."""
+    import argparse
+
+    parser = argparse.ArgumentParser(description=description, allow_abbrev=False)
+    parser.add_argument("--quick", action="store_true", default=quick,
+                        help=f"coarse mesh, stop at V/V0 = {quick_volume} (what the tests run)")
+    parser.add_argument("--jobs", type=int, default=jobs, help="cases run at the same time (processes)")
+    parser.add_argument("--out", type=Path, default=out)
+    args, _ = parser.parse_known_args()
+    return args.quick, args.jobs, args.out
+
+
+def quick_overrides(quick_volume: float) -> tuple[str, ...]:
+    """The reduced form of a published-case demo: the coarse 24 x 2 mesh, each case stopped at V/V0."""
+    return ("mesh.n_meridian=24", "mesh.n_thickness=2", f"run.volume_end={quick_volume}")
+
+
 def check_jobs(jobs: int, ranks: int) -> None:
     """Refuse bad process counts; warn when they oversubscribe the cores."""
     if jobs < 1:
