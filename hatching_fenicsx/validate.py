@@ -198,10 +198,11 @@ class _Run:
         return first_crossing(self.h["volume_ratio"], self.h["pressure"], v)
 
     def event(self, name: str, key: str = "time") -> float:
+        """``key`` (time [t_i], hours, pressure [E_i^a], volume_ratio) of an event; NaN if it did not occur."""
         return self.events[name][key] if name in self.events else math.nan
 
     def membrane_stress(self, p: float) -> float:
-        """sigma / E_i^a = p (V/V0) R_0 / (2 h_0) at the pressure p [Eq. 14, see the module docstring]."""
+        """sigma / E_i^a = p (V/V0) R_0 / (2 h_0) at the pressure p [Eq. 14, see NOTES]."""
         R_0, h_0 = _membrane(self.params)
         return p * self.volume_at(p) * R_0 / (2 * h_0)
 
@@ -211,6 +212,7 @@ class _Run:
 
     @property
     def final(self) -> dict:
+        """The last accepted state (summary.json ``final``)."""
         return self.summary["final"]
 
 
@@ -251,7 +253,9 @@ def _share(run: _Run) -> float:
 def _kinetic_share(run: _Run) -> float:
     """Largest kinetic energy over the stress work late in the run (p > 0.013)."""
     late = run.h["pressure"] > 0.013
-    return float(np.max(run.h["kinetic_energy"][late] / np.abs(run.h["stress_work"][late]))) if late.any() else math.nan
+    if not late.any():
+        return math.nan
+    return float(np.max(run.h["kinetic_energy"][late] / np.abs(run.h["stress_work"][late])))
 
 
 def _elastic_membrane_maximum(run: _Run) -> float:
@@ -345,6 +349,7 @@ def _cell(value) -> str:
 
 
 def markdown(rows: list[dict], runs: dict[str, Path]) -> str:
+    """The statements' table and a table of the runs (termination, steps, wall time, final state)."""
     lines = ["| # | quantity | publication | this solver | unit | difference |", "|---|---|---|---|---|---|"]
     for row in rows:
         lines.append(f"| {row['statement']} | {row['quantity']} | {_cell(row['publication'])} | "
