@@ -17,9 +17,10 @@ the publication writes it) or over its *reference* interface (``"reference"``:
 w_pass * int 1/2 (K/delta_n) <-g>^2 dS).  The Jacobian is the exact derivative
 (the normal and the projection xi move with the master's nodes, which couples
 the shells and keeps Newton quadratic while they slide; with the current area
-the weight moves with the slave's nodes too, which makes it unsymmetric).  The symmetric two-pass scheme (default) runs blastocyst -> zona and
-zona -> blastocyst with w_pass = 1/2 each, so the penalty means the same in
-one- and two-pass runs; one-pass uses the blastocyst's points only (w_pass = 1).
+the weight moves with the slave's nodes too, which makes it unsymmetric).
+The symmetric two-pass scheme (default) runs blastocyst -> zona and zona ->
+blastocyst with w_pass = 1/2 each, so the penalty means the same in one- and
+two-pass runs; one-pass uses the blastocyst's points only (w_pass = 1).
 
 The master facet is by default the element's own quadratic facet (so the two
 meshes' surfaces coincide at rest); ``contact.facet = "segment"`` uses the
