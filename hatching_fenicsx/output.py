@@ -14,6 +14,8 @@
   ``eps1``                      max principal logarithmic strain [-]
   ``stiffened``                 the stiffening flag of the stress points (0/1), projected and clipped to [0, 1]
   ``body``                      0 blastocyst, 1 zona (exact: the shells share no node)
+  ``contact_pressure``          the springs' pressure (K/delta_n) <-g> [E_i^a] on each shell's interface nodes
+                                (that of the nearest spring point of the shell's own pass), 0 elsewhere
   ============================  =====================================================================
 
   When: with ``run.output_interval`` > 0 at the times the runner asks for; with 0 (the default) at a recorded
@@ -76,9 +78,10 @@ def _cell(value) -> str:
 
 class Recorder:
     def __init__(self, out_dir: Path, params: P.Parameters, state: MechanicsState,
-                 resume_rows: int | None = None, first_step: int = 0):
+                 resume_rows: int | None = None, first_step: int = 0, interface=None):
         """``resume_rows``: continue a run whose checkpoint had that many history rows (later rows are dropped);
-        its fields then go to fields_from_step<first_step>.bp."""
+        its fields then go to fields_from_step<first_step>.bp.  ``interface``: the contact springs, whose
+        pressure is written with the fields (None: no zona)."""
         self.out_dir = Path(out_dir)
         self.comm = state.shell_mesh.comm
         self.root = self.comm.rank == 0
@@ -96,7 +99,7 @@ class Recorder:
                 self._history.writerow([_cell(row.get(k)) for k in HISTORY_COLUMNS])
             self._history_file.flush()
         self.fields_name = "fields.bp" if resume_rows is None else f"fields_from_step{first_step}.bp"
-        self._fields = _FieldOutput(state, self.out_dir / self.fields_name)
+        self._fields = _FieldOutput(state, self.out_dir / self.fields_name, interface)
         self.schedule = FieldSchedule(params.run.output_interval)
 
     def append(self, row: dict) -> None:
@@ -229,9 +232,23 @@ class StressPointProjection:
 #: the Kirchhoff stress components in the order tau_n stores them, as named in fields.bp
 STRESS_NAMES = ("tau_rr", "tau_zz", "tau_thetatheta", "tau_rz")
 #: every Function of fields.bp, in the order written
-FIELD_NAMES = ("displacement", *STRESS_NAMES, "tau1", "eps1", "stiffened", "body")
+FIELD_NAMES = ("displacement", *STRESS_NAMES, "tau1", "eps1", "stiffened", "body", "contact_pressure")
 #: the value of ``body`` per shell
 BODY_IDS = {"blastocyst": 0.0, "zona": 1.0}
+
+
+def _nearest_spring_points(state: MechanicsState, S, interface) -> dict:
+    """Per shell: the dofs of the Q2 space S on its interface and, for each, the nearest of the shell's spring
+    points (reference positions; the pressures of ``PenaltyInterface.contact_pressures`` are in that order)."""
+    sm = state.shell_mesh
+    X = S.tabulate_dof_coordinates()[:, :2]
+    out = {}
+    for body, tag in (("blastocyst", "interface_blastocyst"), ("zona", "interface_zona")):
+        dofs = fem.locate_dofs_topological(S, 1, sm.facets(tag))
+        points = interface.surfaces[body].points_X
+        distance = np.linalg.norm(X[dofs, None, :] - points[None, :, :], axis=-1)
+        out[body] = (dofs, distance.argmin(axis=1) if len(points) else np.zeros(0, int))
+    return out
 
 
 class _FieldOutput:
@@ -240,9 +257,9 @@ class _FieldOutput:
     The displacement is interpolated; every stress-point field (the four stress components, tau_1, the max
     principal log strain of u_n, the stiffening flag) is L2-projected by one ``StressPointProjection``."""
 
-    def __init__(self, state: MechanicsState, path: Path):
+    def __init__(self, state: MechanicsState, path: Path, interface=None):
         msh = state.shell_mesh.mesh
-        self.state = state
+        self.state, self.interface = state, interface
         S = fem.functionspace(msh, ("Lagrange", 2))
         self.displacement = fem.Function(fem.functionspace(msh, ("Lagrange", 2, (2,))), name="displacement")
         self.stress = [fem.Function(S, name=name) for name in STRESS_NAMES]
@@ -253,7 +270,10 @@ class _FieldOutput:
         for body, value in BODY_IDS.items():
             cells = state.shell_mesh.cells(body)  # owned and ghost cells: their dofs, ghosts included
             self.body.x.array[S.dofmap.list[cells].ravel()] = value
-        self.functions = [self.displacement, *self.stress, self.tau1, self.eps1, self.stiffened, self.body]
+        self.contact_pressure = fem.Function(S, name="contact_pressure")
+        self._pressure_nodes = _nearest_spring_points(state, S, interface) if interface is not None else {}
+        self.functions = [self.displacement, *self.stress, self.tau1, self.eps1, self.stiffened, self.body,
+                          self.contact_pressure]
         assert tuple(f.name for f in self.functions) == FIELD_NAMES
         projected = [*self.stress, self.tau1, self.eps1, self.stiffened]
         self._points = [fem.Function(state.Q_scalar) for _ in projected]
@@ -281,6 +301,11 @@ class _FieldOutput:
         self._points[6].x.array[:] = s.stiff_n.x.array
         self._project()
         np.clip(self.stiffened.x.array, 0.0, 1.0, out=self.stiffened.x.array)
+        if self._pressure_nodes:
+            pressures = self.interface.contact_pressures()
+            for body, (dofs, points) in self._pressure_nodes.items():
+                if body in pressures:
+                    self.contact_pressure.x.array[dofs] = pressures[body][1][points]
 
     def write(self, time: float) -> None:
         self.update()

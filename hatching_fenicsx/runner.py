@@ -196,7 +196,8 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, sc
         sim.scheme.restore_state(meta["scheme"])
         sim.stress_work = loop.stress_work
         previous_rows = meta["history_rows"]
-    recorder = Recorder(out_dir, params, sim.state, resume_rows=previous_rows, first_step=loop.step)
+    recorder = Recorder(out_dir, params, sim.state, resume_rows=previous_rows, first_step=loop.step,
+                        interface=sim.interface)
     targets = []
     if params.loading.pdot > 0 and math.isfinite(r.p_end):
         targets.append(r.p_end / params.loading.pdot)

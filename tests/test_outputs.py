@@ -335,3 +335,27 @@ def test_recorder_writes_snapshots_and_the_last_state(tmp_path, monkeypatch):
     recorder.finish({})
     assert written == [0.0, 0.2, 0.4]
     assert json.loads((tmp_path / "summary.json").read_text())["fields"]["steps"] == 3
+
+
+def test_written_contact_pressure_is_the_spring_pressure_on_the_interface(tmp_path, monkeypatch):
+    """Closed zona pressed uniformly: on both shells' interface nodes the written contact_pressure is the
+    spherical interface pressure (K/delta_n) x overlap of the closed form within 2 %, and 0 off the interface."""
+    from hatching_fenicsx.closed_forms import interface_overlap
+
+    last = {}
+    write = output._FieldOutput.write
+
+    def recording_write(self, time):
+        write(self, time)
+        on = np.concatenate([dofs for dofs, _ in self._pressure_nodes.values()])
+        off = np.setdiff1d(np.arange(len(self.contact_pressure.x.array)), on)
+        last["on"], last["off"] = self.contact_pressure.x.array[on].copy(), self.contact_pressure.x.array[off].copy()
+
+    monkeypatch.setattr(output._FieldOutput, "write", recording_write)
+    params = P.load("closed", ["mesh.n_meridian=16", "mesh.n_thickness=2", "run.volume_end=1.3"])
+    result = run(params, shared_dir(tmp_path), progress=False)
+    V = result.history[-1]["volume_ratio"]
+    exact = 3.0 * interface_overlap(V, [1.0, 1.2, 1.4], [1.0, 4.286], [params.blastocyst.nu, params.zona.nu], 3.0)
+    if len(last["on"]):
+        assert np.abs(last["on"] / exact - 1).max() < 0.02, (last["on"].min(), last["on"].max(), exact)
+    assert np.all(last["off"] == 0.0)
