@@ -294,9 +294,12 @@ def cmd_plot(args) -> int:
 
 
 def cmd_validate(args) -> int:
-    from .sweep import check_jobs
+    from .sweep import check_jobs, under_mpi_launcher
     from .validate import RUNS, parameters_of, run_all, sensitivity, sensitivity_variants, write_report
 
+    if under_mpi_launcher():
+        raise P.ParameterError("validate runs each case as a process of its own: start it without mpiexec "
+                               "(--jobs N runs N cases at a time)")
     labels = tuple(args.only) if args.only else None
     known = [r.label for r in RUNS]
     for label in labels or ():
