@@ -11,7 +11,7 @@ from mpi4py import MPI
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.closed_forms import compressible_hencky_sphere_pressure, hencky_sphere_pressure
 from hatching_fenicsx.history import read_history
-from hatching_fenicsx.runner import VOLUME_TOLERANCE, Simulation, run
+from hatching_fenicsx.runner import Simulation, run
 
 COARSE = ["mesh.n_meridian=16", "mesh.n_thickness=2"]
 
@@ -33,7 +33,7 @@ def test_thick_sphere_matches_hencky_and_converges(tmp_path):
     """Elastic thick sphere B/A = 1.2, nu = 0.499, up to V/V0 = 2."""
     coarse_inc, coarse_comp, v_max = thick_sphere_errors(tmp_path, 1)
     fine_inc, fine_comp, _ = thick_sphere_errors(tmp_path, 2)
-    assert v_max == pytest.approx(2.0, rel=VOLUME_TOLERANCE)
+    assert v_max >= 2.0
     assert coarse_inc < 0.01 and fine_inc < 0.01
     assert coarse_comp < 0.005
     assert fine_comp < coarse_comp / 4

@@ -56,6 +56,7 @@ def test_run_writes_pictures_and_events(tmp_path, monkeypatch):
     summary = json.loads((tmp_path / "summary.json").read_text())
     names = [e["name"] for e in summary["events"]]
     assert names[-1] == "termination"
+    assert summary["events"][-1]["volume_ratio"] >= 1.3
     assert summary["events"][-1]["volume_ratio"] == pytest.approx(1.3, rel=1e-4)  # the run lands on --until-volume
     drawn = summary["snapshots"]
     assert [s["volume_ratio"] >= v for s, v in zip(drawn, (1.1, 1.2))] == [True, True]
