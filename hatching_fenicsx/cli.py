@@ -295,7 +295,7 @@ def cmd_plot(args) -> int:
 
 def cmd_validate(args) -> int:
     from .sweep import check_jobs, under_mpi_launcher
-    from .validate import RUNS, parameters_of, run_all, sensitivity, sensitivity_variants, write_report
+    from .validate import RUNS, is_finished, parameters_of, run_all, sensitivity, sensitivity_variants, write_report
 
     if under_mpi_launcher():
         raise P.ParameterError("validate runs each case as a process of its own: start it without mpiexec "
@@ -312,9 +312,9 @@ def cmd_validate(args) -> int:
             if r.label in variant_runs:
                 parameters_of(r, (*args.set, *overrides))
     runs = run_all(args.out, args.jobs, tuple(args.set), args.rerun, labels)
-    missing = [label for label, folder in runs.items() if not (folder / "summary.json").is_file()]
+    missing = [label for label, folder in runs.items() if not is_finished(folder)]
     for label in missing:
-        print(f"hatching: {label} wrote no summary (see {runs[label] / 'run.log'}): left out of the report",
+        print(f"hatching: {label} did not finish (see {runs[label] / 'run.log'}): left out of the report",
               file=sys.stderr)
     done = {label: folder for label, folder in runs.items() if label not in missing}
     tables = sensitivity(args.out / "sensitivity", done, args.jobs, args.rerun, tuple(args.set)) \
