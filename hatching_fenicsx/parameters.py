@@ -323,6 +323,8 @@ def _finite(x: float) -> bool:
 
 def validate(p: Parameters) -> None:
     """Raise :class:`ParameterError` for the first inconsistent or out-of-range parameter."""
+    _check("name", p.name, 0 < len(p.name) <= 100 and p.name not in (".", "..")
+           and not any(c in p.name for c in "/\\\0"), "1 to 100 characters without / \\ or NUL (a folder name)")
     g = p.geometry
     for key in ("R_i", "R_s", "R_o"):
         v = getattr(g, key)
@@ -393,6 +395,8 @@ def validate(p: Parameters) -> None:
     _check("run.volume_end", r.volume_end, not math.isnan(r.volume_end) and r.volume_end > 1,
            "> 1, a V/V0 above the initial one (inf: no limit)")
     _check("run.max_steps", r.max_steps, r.max_steps >= 1, "a whole number >= 1")
+    _check("loading.pdot", p.loading.pdot, p.loading.pdot > 0 or math.isfinite(r.t_end),
+           "> 0, or 0 with a finite run.t_end (a constant zero pressure never ends by itself)")
     _check("run.checkpoint_steps", r.checkpoint_steps, r.checkpoint_steps >= 1, "a whole number >= 1")
     _check("run.checkpoint_minutes", r.checkpoint_minutes, r.checkpoint_minutes > 0, "> 0")
     _check("run.history_interval", r.history_interval, _finite(r.history_interval) and r.history_interval >= 0,
