@@ -311,14 +311,14 @@ def cmd_validate(args) -> int:
         for _, overrides, variant_runs in sensitivity_variants() if args.sensitivity else []:
             if r.label in variant_runs:
                 parameters_of(r, (*args.set, *overrides))
-    runs = run_all(args.out, args.jobs, tuple(args.set), args.rerun, labels)
+    runs = run_all(args.out, args.jobs, tuple(args.set), args.rerun, labels, not args.report_only)
     missing = [label for label, folder in runs.items() if not is_finished(folder)]
     for label in missing:
         print(f"hatching: {label} did not finish (see {runs[label] / 'run.log'}): left out of the report",
               file=sys.stderr)
     done = {label: folder for label, folder in runs.items() if label not in missing}
-    tables = sensitivity(args.out / "sensitivity", done, args.jobs, args.rerun, tuple(args.set)) \
-        if args.sensitivity else None
+    tables = sensitivity(args.out / "sensitivity", done, args.jobs, args.rerun, tuple(args.set),
+                         not args.report_only) if args.sensitivity else None
     report = args.report if args.report is not None else args.out
     rows = write_report(done, report, tables)
     for row in rows:
@@ -398,6 +398,8 @@ def build_parser() -> argparse.ArgumentParser:
     val.add_argument("--only", nargs="+", default=None, metavar="RUN", help="only these runs (e.g. case1 case4)")
     val.add_argument("--sensitivity", action="store_true",
                      help="also run cases 1 and 4 under each modelling/numerical choice (about 30 runs)")
+    val.add_argument("--report-only", action="store_true",
+                     help="run nothing: the report from the finished runs in --out")
     val.add_argument("--rerun", action="store_true", help="run again even where a finished run of the same "
                                                           "parameters exists")
     val.set_defaults(func=cmd_validate)

@@ -119,14 +119,15 @@ def _slug(name: str) -> str:
 
 
 def pending(out: Path, extra: tuple[str, ...] = (), rerun: bool = False,
-            labels: tuple[str, ...] | None = None) -> tuple[dict[str, Path], list[Case]]:
-    """Folders out/LABEL of the chosen runs and the cases still to run there (longest first)."""
+            labels: tuple[str, ...] | None = None, run: bool = True) -> tuple[dict[str, Path], list[Case]]:
+    """Folders out/LABEL of the chosen runs and the cases still to run there (longest first; their folders
+    are cleared); with ``run`` False, the folders only (nothing is touched)."""
     chosen = [r for r in RUNS if labels is None or r.label in labels]
     cases = []
     for r in sorted(chosen, key=lambda r: -r.minutes):
         params = parameters_of(r, extra)  # every input checked before anything runs
         folder = out / r.label
-        if not rerun and _is_done(folder, params):
+        if not run or not rerun and _is_done(folder, params):
             log.info("%s: reusing the finished run in %s", r.label, folder)
             continue
         if folder.exists():
@@ -138,22 +139,22 @@ def pending(out: Path, extra: tuple[str, ...] = (), rerun: bool = False,
 
 
 def run_all(out: Path, jobs: int = 1, extra: tuple[str, ...] = (), rerun: bool = False,
-            labels: tuple[str, ...] | None = None) -> dict[str, Path]:
-    """Run (or reuse) every validation run into out/LABEL; returns label -> folder."""
-    folders, cases = pending(out, extra, rerun, labels)
+            labels: tuple[str, ...] | None = None, run: bool = True) -> dict[str, Path]:
+    """Run (or reuse) every validation run into out/LABEL (``run`` False: neither); returns label -> folder."""
+    folders, cases = pending(out, extra, rerun, labels, run)
     if cases:
         run_cases(cases, jobs=jobs)
     return folders
 
 
 def sensitivity(out: Path, baseline: dict[str, Path], jobs: int = 1, rerun: bool = False,
-                extra: tuple[str, ...] = ()) -> dict[str, list[dict] | None]:
+                extra: tuple[str, ...] = (), run: bool = True) -> dict[str, list[dict] | None]:
     """Run each choice of SENSITIVITY (on top of ``extra``) into out/SLUG/, all in one pool of ``jobs``
     processes, the finer meshes first; returns choice -> the statements of its finished runs (None if none
     finished; the choice's name says which did not), "defaults" first (from the runs of ``baseline``)."""
     variants, cases = {}, []
     for name, overrides, labels in sensitivity_variants():
-        folders, todo = pending(out / _slug(name), (*extra, *overrides), rerun, labels)
+        folders, todo = pending(out / _slug(name), (*extra, *overrides), rerun, labels, run)
         variants[name] = folders
         cases += todo
     if cases:

@@ -44,6 +44,10 @@ def test_validate_runs_end_to_end_and_reuses_finished_runs(tmp_path):
     mtime = (tmp_path / "case1" / "history.csv").stat().st_mtime
     assert cli.main(argv) == 0
     assert (tmp_path / "case1" / "history.csv").stat().st_mtime == mtime  # reused, not run again
+    (tmp_path / "validation.md").unlink()
+    assert cli.main([*argv, "--report-only", "--set", "contact.penalty=6"]) == 0  # other parameters: not run
+    assert (tmp_path / "case1" / "history.csv").stat().st_mtime == mtime
+    assert (tmp_path / "validation.md").is_file()
 
 
 def test_sensitivity_reports_each_choice_against_the_defaults(tmp_path, monkeypatch):
