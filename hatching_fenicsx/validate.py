@@ -274,6 +274,8 @@ def _elastic_membrane_maximum(run: _Run) -> float:
     return membrane_pressure(1.0 / 3.0, run.params.blastocyst.E_a, h_0 / R_0)
 
 
+#: statement 9's kinetic-energy share: the peak of a fluctuating quantity, left out of the largest changes
+KINETIC_SHARE = "case 1: largest kinetic energy over stress work late in the run (p > 0.013; up to 6 %)"
 #: (statement, quantity, publication's value, kind (see _compare), runs needed, solver's value from them, unit)
 STATEMENTS = (
     *((1, f"cases 1-4: p up to which V/V0 agree within {round(100 * tol)} % ('essentially the same')", 0.0125,
@@ -331,8 +333,7 @@ STATEMENTS = (
      ("free-blastocyst",), _elastic_membrane_maximum, "E_i^a"),
     (9, "case 1 with inertia: p at V/V0 = 16", 0.0136, "value", ("case1",), lambda c: c.pressure_at_volume(16.0),
      "E_i^a"),
-    (9, "case 1: largest kinetic energy over stress work late in the run (p > 0.013; up to 6 %)", 0.06, "upper",
-     ("case1",), _kinetic_share, ""),
+    (9, KINETIC_SHARE, 0.06, "upper", ("case1",), _kinetic_share, ""),
 )
 
 
@@ -388,7 +389,8 @@ def collect_pictures(runs: dict[str, Path], target: Path) -> list[Path]:
 
 
 def _largest_changes(tables: dict[str, list[dict]]) -> str:
-    """Per choice: the largest relative change of a statement's value from the defaults, and which one."""
+    """Per choice: the largest relative change of a statement's value from the defaults (``KINETIC_SHARE``
+    left out), and which one."""
     base = {row["quantity"]: row for row in tables["defaults"]}
     lines = ["| choice | largest change | statement | matters (> 5 %) |", "|---|---|---|---|"]
     for name, rows in tables.items():
@@ -398,7 +400,8 @@ def _largest_changes(tables: dict[str, list[dict]]) -> str:
             lines.append(f"| {name} | no run finished | - | - |")
             continue
         changes = [(abs(r["solver"] / b["solver"] - 1), b) for r in rows for b in [base[r["quantity"]]]
-                   if b["solver"] and math.isfinite(r["solver"]) and math.isfinite(b["solver"])]
+                   if b["solver"] and math.isfinite(r["solver"]) and math.isfinite(b["solver"])
+                   and r["quantity"] != KINETIC_SHARE]
         if not changes:
             lines.append(f"| {name} | no statement reached | - | - |")
             continue
@@ -451,6 +454,7 @@ def write_report(runs: dict[str, Path], out: Path, tables: dict[str, list[dict]]
         text += ["", "## Sensitivity", "",
                  "`hatching validate --sensitivity`: cases 1 and 4 (3 and 4 for the strain measure) again under each "
                  "choice below, everything else at its default; each cell is the solver's value and its change "
-                 "from the defaults.", "", _largest_changes(tables), "", sensitivity_markdown(tables)]
+                 "from the defaults. The first table leaves out statement 9's kinetic-energy share (the peak of a "
+                 "fluctuating quantity: it moves by 9-30 % under most choices).", "", _largest_changes(tables), "", sensitivity_markdown(tables)]
     (out / "validation.md").write_text("\n".join(text) + "\n")
     return rows
