@@ -47,9 +47,8 @@ from pathlib import Path
 
 from mpi4py import MPI
 
-from hatching_fenicsx import parameters as P
 from hatching_fenicsx.report import overlay_and_table
-from hatching_fenicsx.sweep import Case, published_cases_options, quick_overrides, run_cases
+from hatching_fenicsx.sweep import Case, checked_overrides, published_cases_options, run_cases
 
 # %% [markdown]
 # ## Parameters
@@ -64,7 +63,7 @@ JOBS = 1  # cases run at the same time (processes)
 OUT = Path("results/demo_large_opening")  # a folder per case, pv_cases_1-4.png
 
 CASES = ("case1", "case2", "case3", "case4")
-QUICK_OVERRIDES = quick_overrides(1.5)
+QUICK_VOLUME = 1.5  # V/V0 at which QUICK stops each case
 
 # %% [markdown]
 # Run as a script, the command line overrides them (`--quick`, `--jobs N`,
@@ -73,7 +72,8 @@ QUICK_OVERRIDES = quick_overrides(1.5)
 
 # %%
 if __name__ == "__main__":
-    QUICK, JOBS, OUT = published_cases_options("published cases 1-4: p-V overlay, snapshots of case 4, table", QUICK, JOBS, OUT, 1.5)
+    QUICK, JOBS, OUT = published_cases_options("published cases 1-4: p-V overlay, snapshots of case 4, table",
+                                               QUICK, JOBS, OUT, QUICK_VOLUME)
 
 # %% [markdown]
 # ## The cases
@@ -82,9 +82,7 @@ if __name__ == "__main__":
 # Case 4 is drawn while it bulges through the opening, separates and is outside.
 
 # %%
-overrides = QUICK_OVERRIDES if QUICK else ()
-for case in CASES:
-    P.load(case, list(overrides))
+overrides = checked_overrides(CASES, QUICK, QUICK_VOLUME)
 snapshots = (1.2, 1.4) if QUICK else (1.5, 3.0, 10.0)
 
 # %% [markdown]

@@ -40,9 +40,8 @@ from pathlib import Path
 
 from mpi4py import MPI
 
-from hatching_fenicsx import parameters as P
 from hatching_fenicsx.report import overlay_and_table
-from hatching_fenicsx.sweep import Case, published_cases_options, quick_overrides, run_cases
+from hatching_fenicsx.sweep import Case, checked_overrides, published_cases_options, run_cases
 
 # %% [markdown]
 # ## Parameters
@@ -57,7 +56,7 @@ JOBS = 1  # cases run at the same time (processes)
 OUT = Path("results/demo_small_opening")  # a folder per case, pv_cases_5-6.png
 
 CASES = ("case5", "case6")
-QUICK_OVERRIDES = quick_overrides(1.3)
+QUICK_VOLUME = 1.3  # V/V0 at which QUICK stops each case
 
 # %% [markdown]
 # Run as a script, the command line overrides them (`--quick`, `--jobs N`,
@@ -66,7 +65,8 @@ QUICK_OVERRIDES = quick_overrides(1.3)
 
 # %%
 if __name__ == "__main__":
-    QUICK, JOBS, OUT = published_cases_options("published cases 5-6: p-V, snapshots, tau_1 at the last state", QUICK, JOBS, OUT, 1.3)
+    QUICK, JOBS, OUT = published_cases_options("published cases 5-6: p-V, snapshots, tau_1 at the last state",
+                                               QUICK, JOBS, OUT, QUICK_VOLUME)
 
 # %% [markdown]
 # ## The cases
@@ -74,9 +74,7 @@ if __name__ == "__main__":
 # Every case's parameters are checked (bad input refused) before anything runs.
 
 # %%
-overrides = QUICK_OVERRIDES if QUICK else ()
-for case in CASES:
-    P.load(case, list(overrides))
+overrides = checked_overrides(CASES, QUICK, QUICK_VOLUME)
 snapshots = (1.1, 1.2) if QUICK else (1.5, 3.0, 10.0)
 
 # %% [markdown]

@@ -85,9 +85,15 @@ def published_cases_options(description: str, quick: bool, jobs: int, out: Path,
     return args.quick, args.jobs, args.out
 
 
-def quick_overrides(quick_volume: float) -> tuple[str, ...]:
-    """The reduced form of a published-case demo: the coarse 24 x 2 mesh, each case stopped at V/V0."""
-    return ("mesh.n_meridian=24", "mesh.n_thickness=2", f"run.volume_end={quick_volume}")
+def checked_overrides(cases, quick: bool, quick_volume: float) -> tuple[str, ...]:
+    """The overrides of a published-case demo (none, or with ``quick`` the coarse 24 x 2 mesh, each case
+    stopped at V/V0 = ``quick_volume``), every case's parameters checked with them before anything runs."""
+    from . import parameters as P
+
+    overrides = ("mesh.n_meridian=24", "mesh.n_thickness=2", f"run.volume_end={quick_volume}") if quick else ()
+    for case in cases:
+        P.load(case, list(overrides))
+    return overrides
 
 
 def check_jobs(jobs: int, ranks: int) -> None:
