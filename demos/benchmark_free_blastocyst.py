@@ -34,7 +34,7 @@ from pathlib import Path
 from mpi4py import MPI
 
 from hatching_fenicsx import parameters as P
-from hatching_fenicsx.runner import run
+from hatching_fenicsx.simulation.runner import run
 
 # %% [markdown]
 # ## Parameters

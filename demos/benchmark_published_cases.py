@@ -39,7 +39,7 @@ import json
 import os
 from pathlib import Path
 
-from hatching_fenicsx.sweep import Case, checked_overrides, published_cases_options, run_cases
+from hatching_fenicsx.studies.sweep import Case, checked_overrides, published_cases_options, run_cases
 
 # %% [markdown]
 # ## Parameters

@@ -42,7 +42,7 @@ from pathlib import Path
 from mpi4py import MPI
 
 from hatching_fenicsx import parameters as P
-from hatching_fenicsx.compare import compare
+from hatching_fenicsx.studies.compare import compare
 
 # %% [markdown]
 # ## Parameters

@@ -47,8 +47,8 @@ import numpy as np
 from mpi4py import MPI
 
 from hatching_fenicsx import parameters as P
-from hatching_fenicsx.closed_forms import hencky_sphere_pressure, membrane_pressure
-from hatching_fenicsx.runner import run
+from hatching_fenicsx.mechanics.closed_forms import hencky_sphere_pressure, membrane_pressure
+from hatching_fenicsx.simulation.runner import run
 
 # %% [markdown]
 # ## Parameters
@@ -172,7 +172,7 @@ if comm.rank == 0:
 
 # %%
 if comm.rank == 0:
-    from hatching_fenicsx.pictures import plt
+    from hatching_fenicsx.simulation.pictures import plt
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.5))
     left.plot(eps, p_fe, "k-", lw=2, label="finite elements (thick shell)")

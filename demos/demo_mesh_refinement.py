@@ -18,7 +18,7 @@
 # RANKS > 1 makes each an MPI run).  For the pressure at which V/V0 reaches
 # 1.5, 2 and 3 the study reports the observed order of convergence from the
 # three levels and the Richardson-extrapolated value (see
-# `hatching_fenicsx/refine.py`), in `refine.json` and `refine.png`.  The same
+# `hatching_fenicsx/studies/refine.py`), in `refine.json` and `refine.png`.  The same
 # study from the command line: `hatching refine case1 --levels 3 --until-volume 3`.
 #
 # The default base mesh is the published one halved (23 x 2 elements: the
@@ -41,8 +41,8 @@ from pathlib import Path
 
 from mpi4py import MPI
 
-from hatching_fenicsx.refine import refinement_study
-from hatching_fenicsx.sweep import is_writer
+from hatching_fenicsx.studies.refine import refinement_study
+from hatching_fenicsx.studies.sweep import is_writer
 
 # %% [markdown]
 # ## Parameters

@@ -42,8 +42,8 @@ from pathlib import Path
 
 from mpi4py import MPI
 
-from hatching_fenicsx.parameter_sweep import run_sweep, summary_table
-from hatching_fenicsx.sweep import is_writer
+from hatching_fenicsx.studies.parameter_sweep import run_sweep, summary_table
+from hatching_fenicsx.studies.sweep import is_writer
 
 # %% [markdown]
 # ## Parameters

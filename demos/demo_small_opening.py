@@ -40,8 +40,8 @@ from pathlib import Path
 
 from mpi4py import MPI
 
-from hatching_fenicsx.report import overlay_and_table
-from hatching_fenicsx.sweep import Case, checked_overrides, published_cases_options, run_cases
+from hatching_fenicsx.studies.report import overlay_and_table
+from hatching_fenicsx.studies.sweep import Case, checked_overrides, published_cases_options, run_cases
 
 # %% [markdown]
 # ## Parameters

@@ -49,9 +49,9 @@ import numpy as np
 from mpi4py import MPI
 
 from hatching_fenicsx import parameters as P
-from hatching_fenicsx.history import history_curve
-from hatching_fenicsx.pictures import pv_picture
-from hatching_fenicsx.runner import run
+from hatching_fenicsx.simulation.history import history_curve
+from hatching_fenicsx.simulation.pictures import pv_picture
+from hatching_fenicsx.simulation.runner import run
 
 # %% [markdown]
 # ## Parameters
@@ -208,7 +208,7 @@ REPORT["cycle"] = {"work": float(np.sum(0.5 * (p[1:] + p[:-1]) * np.diff(V)) * V
                    "pressure_expanding": float(np.interp(middle, V[expanding], p[expanding])),
                    "pressure_collapsing": float(np.interp(middle, V[collapsing][::-1], p[collapsing][::-1]))}
 if comm.rank == 0:
-    from hatching_fenicsx.pictures import plt
+    from hatching_fenicsx.simulation.pictures import plt
 
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     top.plot(hours, V, "k-", lw=1.8, label="V/V0 of the run")

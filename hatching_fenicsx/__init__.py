@@ -40,7 +40,7 @@ __all__ = ["load", "run", "Simulation", "__version__"]
 def __getattr__(name: str):
     """``run`` and ``Simulation`` on first use, so that importing the package needs no DOLFINx."""
     if name in ("run", "Simulation"):
-        from . import runner
+        from .simulation import runner
 
         return getattr(runner, name)
     raise AttributeError(f"module 'hatching_fenicsx' has no attribute {name!r}")

@@ -131,8 +131,8 @@ def cmd_mesh(args) -> int:
     params = _parameters(args)
     from mpi4py import MPI
 
-    from . import mesh as M
-    from .pictures import mesh_picture
+    from .mechanics import mesh as M
+    from .simulation.pictures import mesh_picture
 
     comm = MPI.COMM_WORLD
     out = _out_dir(args, params) if comm.rank == 0 else None
@@ -158,7 +158,7 @@ def cmd_mesh(args) -> int:
 def _resume_parameters(args) -> P.Parameters:
     """The checkpoint's parameters with the (safe) overrides; refuses options a resume would ignore and a
     config.toml edited since the checkpoint."""
-    from . import checkpoint
+    from .simulation import checkpoint
 
     given = [option for option, value in (("a model", args.model), ("--out", args.out), ("--scheme", args.scheme),
                                           ("--snapshots", args.snapshots),
@@ -195,8 +195,8 @@ def cmd_run(args) -> int:
         params = _parameters(args)
     from mpi4py import MPI
 
-    from . import solver_options
-    from .runner import run
+    from .schemes import solver_options
+    from .simulation.runner import run
 
     solver_options.check(params)
     comm = MPI.COMM_WORLD
@@ -205,7 +205,7 @@ def cmd_run(args) -> int:
         raise P.ParameterError(refused)
     snapshots = tuple(args.snapshots)
     if args.movie and not snapshots and not args.snapshot_pressures:
-        from .snapshots import DEFAULT_MOVIE_VOLUMES
+        from .simulation.snapshots import DEFAULT_MOVIE_VOLUMES
 
         snapshots = DEFAULT_MOVIE_VOLUMES
     try:
@@ -217,7 +217,7 @@ def cmd_run(args) -> int:
         while _held_locks:
             _held_locks.pop().close()
     if args.movie and comm.rank == 0:
-        from .snapshots import write_movie
+        from .simulation.snapshots import write_movie
 
         movie = write_movie(out)
         if movie is not None:
@@ -265,7 +265,7 @@ def cmd_compare(args) -> int:
     params = _parameters(args)
     from mpi4py import MPI
 
-    from .compare import compare
+    from .studies.compare import compare
 
     comm = MPI.COMM_WORLD
     out = _out_dir(args, params) if comm.rank == 0 else None
@@ -285,8 +285,8 @@ def cmd_compare(args) -> int:
 
 def cmd_refine(args) -> int:
     """``hatching refine``: a mesh-refinement study, refine.json/png and the observed order."""
-    from .refine import refine_levels, refinement_study
-    from .sweep import check_jobs
+    from .studies.refine import refine_levels, refinement_study
+    from .studies.sweep import check_jobs
 
     if args.refine is not None:
         raise P.ParameterError(f"refine: --refine {args.refine} is not used here: give the levels with --levels")
@@ -317,8 +317,8 @@ def cmd_refine(args) -> int:
 
 def cmd_sweep(args) -> int:
     """``hatching sweep``: the product of the --vary values, a run each, sweep.csv/json/png (exit 3 if a run failed)."""
-    from .parameter_sweep import parse_vary, run_sweep, summary_table
-    from .sweep import is_writer
+    from .studies.parameter_sweep import parse_vary, run_sweep, summary_table
+    from .studies.sweep import is_writer
 
     params = _parameters(args)
     overrides = _overrides(args)
@@ -333,8 +333,8 @@ def cmd_sweep(args) -> int:
 
 def cmd_plot(args) -> int:
     """``hatching plot``: the p-V curves of run folders in one picture (png, pdf or svg)."""
-    from .pictures import pv_picture
-    from .report import run_curve
+    from .simulation.pictures import pv_picture
+    from .studies.report import run_curve
 
     formats = ("png", "pdf", "svg")
     if args.out.suffix.lstrip(".").lower() not in formats:
@@ -361,8 +361,8 @@ def cmd_plot(args) -> int:
 
 def cmd_validate(args) -> int:
     """``hatching validate``: the published cases against the publication's statements, validation.md/json."""
-    from .sweep import check_jobs, under_mpi_launcher
-    from .validate import RUNS, is_finished, parameters_of, run_all, sensitivity, sensitivity_variants, write_report
+    from .studies.sweep import check_jobs, under_mpi_launcher
+    from .studies.validate import RUNS, is_finished, parameters_of, run_all, sensitivity, sensitivity_variants, write_report
 
     if under_mpi_launcher():
         raise P.ParameterError("validate runs each case as a process of its own: start it without mpiexec "
@@ -498,7 +498,7 @@ def _exit_status(exc: BaseException, command: str = "run") -> tuple[int, str] | 
     if isinstance(exc, ModuleNotFoundError) and exc.name in SOLVER_MODULES:
         return EXIT_BAD_INPUT, (f"'hatching {command}' needs DOLFINx 0.11 ({exc.name} is missing): pip install "
                                 "'hatching-fenicsx[dolfinx]', or use conda-forge's fenics-dolfinx=0.11")
-    output = sys.modules.get("hatching_fenicsx.output")  # only loaded (and its error only raised) by a solve
+    output = sys.modules.get("hatching_fenicsx.simulation.output")  # only loaded (and its error only raised) by a solve
     if output is not None and isinstance(exc, output.OutputError):
         return EXIT_BAD_INPUT, str(exc)
     if isinstance(exc, OSError):

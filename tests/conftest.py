@@ -24,7 +24,7 @@ def assert_parallel_equals_serial(params, tmp_path, keys):
     """The same run on COMM_WORLD and on COMM_SELF (each rank alone) gives the same history to 1e-8."""
     from mpi4py import MPI
 
-    from hatching_fenicsx.runner import run
+    from hatching_fenicsx.simulation.runner import run
 
     world = run(params, shared_dir(tmp_path) / "world", MPI.COMM_WORLD, progress=False).history
     alone = run(params, tmp_path / f"self{MPI.COMM_WORLD.rank}", MPI.COMM_SELF, progress=False).history

@@ -92,7 +92,7 @@ def test_python_api_load_and_run(tmp_path):
 
 def test_progress_lines_when_the_output_is_not_a_terminal(tmp_path, capsys, monkeypatch):
     """Under nohup or a batch system a run prints a progress line every LOG_SECONDS, with the time left."""
-    from hatching_fenicsx import progress
+    from hatching_fenicsx.simulation import progress
 
     monkeypatch.setattr(progress, "LOG_SECONDS", 0.0)
     assert cli.main(["run", "case1", "--set", "mesh.n_meridian=23", "--set", "mesh.n_thickness=1",

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from conftest import shared_dir
 
-from hatching_fenicsx.sweep import under_mpi_launcher
+from hatching_fenicsx.studies.sweep import under_mpi_launcher
 
 DEMOS = Path(__file__).resolve().parent.parent / "demos"
 ALL_DEMOS = sorted(p.stem for p in DEMOS.glob("*.py"))

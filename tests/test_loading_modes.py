@@ -9,9 +9,9 @@ from conftest import assert_parallel_equals_serial, shared_dir
 from test_resume import same_rows
 
 from hatching_fenicsx import parameters as P
-from hatching_fenicsx.bordered import VOLUME_TOLERANCE
-from hatching_fenicsx.closed_forms import compressible_hencky_sphere_pressure
-from hatching_fenicsx.runner import Simulation, run
+from hatching_fenicsx.schemes.bordered import VOLUME_TOLERANCE
+from hatching_fenicsx.mechanics.closed_forms import compressible_hencky_sphere_pressure
+from hatching_fenicsx.simulation.runner import Simulation, run
 
 COARSE = ["mesh.n_meridian=16", "mesh.n_thickness=2"]
 VOLUME = 'loading.mode="volume"'

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from hatching_fenicsx.material import PointDriver, principal_log_strains
+from hatching_fenicsx.mechanics.material import PointDriver, principal_log_strains
 from hatching_fenicsx.parameters import Shell
 
 ELASTIC = Shell(E_a=1.0, E_b=1.0, mu_a=math.inf, mu_b=math.inf, nu=0.3)

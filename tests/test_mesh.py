@@ -11,7 +11,7 @@ import dolfinx.fem as fem
 import ufl
 
 from hatching_fenicsx import cli
-from hatching_fenicsx import mesh as M
+from hatching_fenicsx.mechanics import mesh as M
 from hatching_fenicsx import parameters as P
 
 

@@ -11,14 +11,15 @@ import ufl
 from conftest import shared_dir
 from mpi4py import MPI
 
-from hatching_fenicsx import cli, output, pictures, snapshots
-from hatching_fenicsx import mesh as M
+from hatching_fenicsx import cli
+from hatching_fenicsx.simulation import output, pictures, snapshots
+from hatching_fenicsx.mechanics import mesh as M
 from hatching_fenicsx import parameters as P
-from hatching_fenicsx.events import detect
+from hatching_fenicsx.simulation.events import detect
 from hatching_fenicsx.geometry.two_shells import CELL_TAGS
-from hatching_fenicsx.observables import in_plane_principal
-from hatching_fenicsx.runner import run
-from hatching_fenicsx.state import MechanicsState
+from hatching_fenicsx.mechanics.observables import in_plane_principal
+from hatching_fenicsx.simulation.runner import run
+from hatching_fenicsx.mechanics.state import MechanicsState
 
 
 def row(step, p, V, contact, escaped, stiff=0.0, zona_contact=1.0):
@@ -42,7 +43,7 @@ def test_run_writes_pictures_and_events(tmp_path, monkeypatch):
     """Pictures and events of a run, and when it writes fields.bp: fewer states than history rows (V/V0 by
     > 2 % or time by >= 1 t_i since the last one written, none missed), t = 0, every snapshot and the last
     state among them; the snapshots' colour ranges are fixed per shell (0 .. tau1_limit x E_b)."""
-    from hatching_fenicsx.history import read_history
+    from hatching_fenicsx.simulation.history import read_history
 
     written, ranges = [], []
     write = output._FieldOutput.write
@@ -93,7 +94,7 @@ def test_plot_refuses_a_folder_without_history(tmp_path, capsys):
 def test_pressure_snapshots_are_hit_exactly_and_make_a_movie(tmp_path):
     from PIL import Image
 
-    from hatching_fenicsx.history import read_history
+    from hatching_fenicsx.simulation.history import read_history
 
     argv = ["run", "case2", "--set", "mesh.n_meridian=16", "--set", "mesh.n_thickness=1", "--until-pressure", "0.004",
             "--snapshot-pressures", "0.0015", "0.003", "--snapshots", "1.07", "--movie", "--out", str(tmp_path)]
@@ -341,7 +342,7 @@ def test_recorder_writes_snapshots_and_the_last_state(tmp_path, monkeypatch):
 def test_written_contact_pressure_is_the_spring_pressure_on_the_interface(tmp_path, monkeypatch):
     """Closed zona pressed uniformly: on both shells' interface nodes the written contact_pressure is the
     spherical interface pressure (K/delta_n) x overlap of the closed form within 2 %, and 0 off the interface."""
-    from hatching_fenicsx.closed_forms import interface_overlap
+    from hatching_fenicsx.mechanics.closed_forms import interface_overlap
 
     last = {}
     write = output._FieldOutput.write

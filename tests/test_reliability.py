@@ -103,7 +103,7 @@ def _names_what_is_wrong(message: str, argv: list[str]) -> bool:
 
 def test_fuzzed_command_lines_end_in_exit_0_or_one_named_line(tmp_path, monkeypatch):
     """1,200 generated inputs (seed fixed): zero tracebacks; every refusal is one line naming what is wrong."""
-    import hatching_fenicsx.runner as runner
+    import hatching_fenicsx.simulation.runner as runner
 
     def stub(*args, **kwargs):
         raise _Solved
@@ -267,7 +267,7 @@ def test_a_removed_output_folder_ends_the_run_with_a_reason_and_keeps_the_histor
     and summary into the folder again; the history holds every step computed."""
     import shutil
 
-    from hatching_fenicsx.runner import run
+    from hatching_fenicsx.simulation.runner import run
 
     folder = tmp_path / "gone"
 
@@ -287,9 +287,9 @@ def test_a_removed_output_folder_ends_the_run_with_a_reason_and_keeps_the_histor
 
 def test_a_nearly_full_disk_ends_the_run_before_it_is_full_and_it_resumes(tmp_path, monkeypatch):
     """Free space below the reserve at step 4: exit 3 with the reason, a checkpoint; --resume continues."""
-    import hatching_fenicsx.output as output
+    import hatching_fenicsx.simulation.output as output
 
-    from hatching_fenicsx.runner import run
+    from hatching_fenicsx.simulation.runner import run
 
     def fill_disk(sim, row):
         if row["step"] == 4:

@@ -12,7 +12,7 @@ from mpi4py import MPI
 
 from hatching_fenicsx import cli
 from hatching_fenicsx import parameters as P
-from hatching_fenicsx.runner import run
+from hatching_fenicsx.simulation.runner import run
 
 COARSE = ["mesh.n_meridian=24", "mesh.n_thickness=2"]
 COLUMNS = ("step", "time", "dt", "pressure", "volume_ratio", "tau1_max", "newton_its", "rejected", "kinetic_energy")

@@ -5,9 +5,9 @@ import json
 import pytest
 
 from hatching_fenicsx import parameters as P
-from hatching_fenicsx.closed_forms import compressible_hencky_sphere_pressure
-from hatching_fenicsx.refine import check_same_opening, observed_order, refine_levels, refinement_study
-from hatching_fenicsx.sweep import Case, check_jobs, run_cases
+from hatching_fenicsx.mechanics.closed_forms import compressible_hencky_sphere_pressure
+from hatching_fenicsx.studies.refine import check_same_opening, observed_order, refine_levels, refinement_study
+from hatching_fenicsx.studies.sweep import Case, check_jobs, run_cases
 
 TINY = ["mesh.n_meridian=8", "mesh.n_thickness=1"]
 

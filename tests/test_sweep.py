@@ -9,9 +9,9 @@ import pytest
 
 from hatching_fenicsx import cli
 from hatching_fenicsx import parameters as P
-from hatching_fenicsx.closed_forms import compressible_hencky_sphere_pressure
-from hatching_fenicsx.parameter_sweep import parse_vary, point_overrides, run_sweep, sweep_points
-from hatching_fenicsx.sweep import check_engine
+from hatching_fenicsx.mechanics.closed_forms import compressible_hencky_sphere_pressure
+from hatching_fenicsx.studies.parameter_sweep import parse_vary, point_overrides, run_sweep, sweep_points
+from hatching_fenicsx.studies.sweep import check_engine
 
 TINY = ["mesh.n_meridian=8", "mesh.n_thickness=1"]
 #: the closed zona (elastic, springs) at two zona moduli, stopped at V/V0 = 1.05
@@ -141,7 +141,7 @@ def test_sweep_command_on_an_existing_dask_cluster(closed_local, tmp_path, capsy
 
 def test_an_unreachable_scheduler_is_refused_before_any_run(tmp_path, monkeypatch):
     pytest.importorskip("distributed")
-    from hatching_fenicsx import sweep
+    from hatching_fenicsx.studies import sweep
 
     monkeypatch.setattr(sweep, "SCHEDULER_TIMEOUT", 1)
     with pytest.raises(P.ParameterError, match="--scheduler tcp://127.0.0.1:1: no Dask scheduler answers there"):

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from hatching_fenicsx import cli
-from hatching_fenicsx import validate as V
-from hatching_fenicsx.history import first_crossing
-from hatching_fenicsx.validate import _agreement_limit
+from hatching_fenicsx.studies import validate as V
+from hatching_fenicsx.simulation.history import first_crossing
+from hatching_fenicsx.studies.validate import _agreement_limit
 
 
 class _Curve:

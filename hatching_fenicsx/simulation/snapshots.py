@@ -14,8 +14,8 @@ from pathlib import Path
 import dolfinx.fem as fem
 import numpy as np
 
-from . import mesh as M
-from .observables import in_plane_principal
+from ..mechanics import mesh as M
+from ..mechanics.observables import in_plane_principal
 from .pictures import snapshot_picture
 
 log = logging.getLogger(__name__)

@@ -50,7 +50,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from .parameters import Shell
+from ..parameters import Shell
 
 
 @dataclass(frozen=True)

@@ -16,9 +16,9 @@ import json
 import math
 from pathlib import Path
 
-from .history import pressure_at_volumes, read_history
-from .files import write_atomic
-from .parameters import ParameterError
+from ..simulation.history import pressure_at_volumes, read_history
+from ..files import write_atomic
+from ..parameters import ParameterError
 from .sweep import Case, is_writer, run_cases
 
 #: V/V0 levels at which the pressure is compared between meshes
@@ -40,7 +40,7 @@ def refine_levels(levels: list[int]) -> list[int]:
 def check_same_opening(model: str, overrides: list[str], levels: list[int]) -> None:
     """Refuse levels that mesh the zona's opening at different angles (a whole number of meridian elements
     each): their differences would mix the mesh error with a change of theta0."""
-    from . import parameters as P
+    from .. import parameters as P
 
     params = [P.load(model, [*overrides, f"mesh.refine={r}"]) for r in levels]
     openings = [P.meshed_theta0(p) for p in params]
@@ -97,7 +97,7 @@ def refinement_study(model: str, overrides: list[str], levels: list[int], out: P
 
 
 def _picture(report: dict, curves, path: Path) -> None:
-    from .pictures import plt
+    from ..simulation.pictures import plt
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.5))
     for r, p, V in curves:

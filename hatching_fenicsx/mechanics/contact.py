@@ -83,7 +83,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from .state import MechanicsState
-from .timing import Timings
+from ..timing import Timings
 
 log = logging.getLogger(__name__)
 

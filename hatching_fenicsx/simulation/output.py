@@ -38,13 +38,13 @@ import numpy as np
 import ufl
 from petsc4py import PETSc
 
-from . import kinematics as kin
-from . import parameters as P
-from .files import write_atomic
+from ..mechanics import kinematics as kin
+from .. import parameters as P
+from ..files import write_atomic
 from .history import HISTORY_COLUMNS, format_row, read_rows
-from .mesh import ShellMesh
-from .observables import in_plane_principal
-from .state import MechanicsState
+from ..mechanics.mesh import ShellMesh
+from ..mechanics.observables import in_plane_principal
+from ..mechanics.state import MechanicsState
 
 def _read_rows(path: Path, count: int) -> list[dict]:
     """The first ``count`` rows of a history.csv as dicts of numbers (empty cells: NaN); ParameterError if the

@@ -26,11 +26,11 @@ import logging
 import math
 from pathlib import Path
 
-from . import parameters as P
-from .events import detect
-from .history import history_rows
-from .files import write_atomic
-from .parameters import ParameterError
+from .. import parameters as P
+from ..simulation.events import detect
+from ..simulation.history import history_rows
+from ..files import write_atomic
+from ..parameters import ParameterError
 from .sweep import Case, check_engine, check_jobs, is_writer, run_cases
 
 log = logging.getLogger(__name__)
@@ -166,7 +166,7 @@ def _csv(rows: list[dict], keys: list[str]) -> str:
 def sweep_picture(rows: list[dict], vary: dict[str, tuple], title: str, path: Path) -> None:
     """Hatching time (top) and peak pressure (bottom) against each varied parameter (a column each), a line
     for each combination of the other parameters' values; runs that did not reach half escaped are left out."""
-    from .pictures import plt
+    from ..simulation.pictures import plt
 
     keys = list(vary)
     fig, axes = plt.subplots(2, len(keys), figsize=(4.6 * len(keys), 7), squeeze=False)

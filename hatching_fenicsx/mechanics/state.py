@@ -16,7 +16,7 @@ import dolfinx.fem as fem
 import numpy as np
 
 from .mesh import ShellMesh
-from .parameters import Parameters
+from ..parameters import Parameters
 
 
 class MechanicsState:

@@ -40,13 +40,13 @@ import ufl
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from .forms import VirtualWork, axis_condition
+from ..mechanics.forms import VirtualWork, axis_condition
 from .implicit import StepOutcome
-from .loading import CavityDrive
-from .observables import Observables
-from .state import MechanicsState
-from .stress_update import StressUpdate
-from .timing import Timings
+from ..mechanics.loading import CavityDrive
+from ..mechanics.observables import Observables
+from ..mechanics.state import MechanicsState
+from ..mechanics.stress_update import StressUpdate
+from ..timing import Timings
 
 log = logging.getLogger(__name__)
 

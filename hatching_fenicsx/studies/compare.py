@@ -8,10 +8,10 @@ from pathlib import Path
 
 from mpi4py import MPI
 
-from . import parameters as P
-from .files import write_atomic
-from .history import pressure_at_volumes
-from .runner import run
+from .. import parameters as P
+from ..files import write_atomic
+from ..simulation.history import pressure_at_volumes
+from ..simulation.runner import run
 
 def compare(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, progress=None) -> dict:
     """Run both schemes into out_dir/implicit and out_dir/explicit; write compare.json and compare.png."""
@@ -48,7 +48,7 @@ def compare(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD
 
 
 def _picture(params, curves, results, path: Path) -> None:
-    from .pictures import plt
+    from ..simulation.pictures import plt
 
     fig, ax = plt.subplots(figsize=(7, 5))
     for scheme, style in (("explicit", "-"), ("implicit", "--")):

@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .events import detect
-from .history import PRESSURE_LEVELS, history_curve, history_rows, volume_at_pressures
+from ..simulation.events import detect
+from ..simulation.history import PRESSURE_LEVELS, history_curve, history_rows, volume_at_pressures
 
 #: events shown in the tables, in their order in a hatching run
 TABLE_EVENTS = ("bulging_onset", "separation_onset", "limit_point", "half_escaped", "nearly_escaped", "escape_complete",
@@ -52,7 +52,7 @@ def overlay_and_table(folders: list[Path], picture: Path, title: str, comm=None)
     """Rows and markdown table of several run folders; their p-V curves overlaid into ``picture`` (rank 0)."""
     from mpi4py import MPI
 
-    from .pictures import pv_picture
+    from ..simulation.pictures import pv_picture
 
     comm = comm if comm is not None else MPI.COMM_WORLD
     rows = [run_row(folder) for folder in folders]

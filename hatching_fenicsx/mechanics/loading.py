@@ -7,72 +7,16 @@
   dV/dt = Q - L p (V in units of V0, t in t_i, p in E_i^a); the pressure is the
   unknown that closes the balance of each step (backward Euler).
 
-Pure Python (no DOLFINx), so the parameters can check a volume table before any work.
+Pure Python (no DOLFINx); the volume table is read and checked by parameters.py, before any work.
 """
 
 from __future__ import annotations
 
-import csv
 import math
-from pathlib import Path
 
 import numpy as np
 
-from .parameters import Loading, ParameterError, Units
-
-MODES = ("pressure", "volume", "influx")
-#: accepted time columns of a volume table and their unit in t_i (given the units)
-TIME_COLUMNS = ("t_hours", "t")
-VOLUME_COLUMN = "V/V0"
-#: the first row of a table must be the stress-free reference state V/V0 = 1 to this tolerance (a measured
-#: history is normalised by its first volume; the mesh's own V/V0 at rest differs from 1 by its geometry error)
-TABLE_START_TOLERANCE = 1e-3
-
-
-def read_volume_table(path: str, units: Units) -> tuple[np.ndarray, np.ndarray]:
-    """(times [t_i], V/V0) of a CSV volume history, checked; one-line ParameterError otherwise.
-
-    Columns: ``t_hours`` (hours) or ``t`` (t_i) and ``V/V0``; times strictly increasing from 0,
-    the first V/V0 = 1 (the stress-free reference), all V/V0 finite and > 0.
-    """
-    name = "loading.volume_table"
-    try:
-        readable = Path(path).is_file()
-    except (OSError, ValueError):  # a name too long for the file system, or with a NUL
-        readable = False
-    if not readable:
-        raise ParameterError(f"{name} = {path!r}: no such file")
-    file = Path(path)
-    try:
-        with open(file, newline="") as f:
-            reader = csv.DictReader(f)
-            header = [h.strip() for h in (reader.fieldnames or [])]
-            rows = [{k.strip(): v for k, v in row.items() if k is not None} for row in reader]
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
-        raise ParameterError(f"{name} = {path!r}: unreadable CSV ({exc})") from None
-    time_column = next((c for c in TIME_COLUMNS if c in header), None)
-    if time_column is None or VOLUME_COLUMN not in header:
-        raise ParameterError(f"{name} = {path!r}: columns {header} must include {VOLUME_COLUMN!r} and one of "
-                             f"{' or '.join(repr(c) for c in TIME_COLUMNS)}")
-    try:
-        t = np.array([float(r[time_column]) for r in rows])
-        v = np.array([float(r[VOLUME_COLUMN]) for r in rows])
-    except (TypeError, ValueError):
-        raise ParameterError(f"{name} = {path!r}: every row needs numbers in {time_column!r} and "
-                             f"{VOLUME_COLUMN!r}") from None
-    if time_column == "t_hours":
-        t = t * 60.0 / units.t_i_minutes
-    if len(t) < 2:
-        raise ParameterError(f"{name} = {path!r}: {len(t)} rows, valid is at least 2")
-    if not (np.isfinite(t).all() and np.isfinite(v).all()):
-        raise ParameterError(f"{name} = {path!r}: a time or V/V0 is not finite")
-    if t[0] != 0.0 or np.any(np.diff(t) <= 0):
-        raise ParameterError(f"{name} = {path!r}: times must start at 0 and increase strictly")
-    if abs(v[0] - 1.0) > TABLE_START_TOLERANCE or np.any(v <= 0):
-        raise ParameterError(f"{name} = {path!r}: V/V0 must start at 1 (the stress-free reference, "
-                             f"got {v[0]:g}) and stay > 0")
-    return t, v
-
+from ..parameters import Loading, Units, read_volume_table
 
 class CavityDrive:
     """The prescribed law of ``loading.mode`` at a time t [t_i]."""

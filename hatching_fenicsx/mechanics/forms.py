@@ -23,7 +23,7 @@ import numpy as np
 import ufl
 
 from . import kinematics as kin
-from .geometry.two_shells import CELL_TAGS
+from ..geometry.two_shells import CELL_TAGS
 from .material import kinematic_increment, kirchhoff_update, shell_moduli, ufl_algebra
 from .state import MechanicsState
 

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 
-from .parameters import ParameterError
+from ..parameters import ParameterError
 
 log = logging.getLogger(__name__)
 
@@ -104,7 +104,7 @@ def published_cases_options(description: str, quick: bool, jobs: int, out: Path,
 def checked_overrides(cases, quick: bool, quick_volume: float) -> tuple[str, ...]:
     """The overrides of a published-case demo (none, or with ``quick`` the coarse 24 x 2 mesh, each case
     stopped at V/V0 = ``quick_volume``), every case's parameters checked with them before anything runs."""
-    from . import parameters as P
+    from .. import parameters as P
 
     overrides = ("mesh.n_meridian=24", "mesh.n_thickness=2", f"run.volume_end={quick_volume}") if quick else ()
     for case in cases:
@@ -200,7 +200,7 @@ def _run_one(case: Case, ranks: int) -> CaseResult:
     if under_mpi_launcher():
         from mpi4py import MPI
 
-        from .cli import main
+        from ..cli import main
 
         status = main(_run_arguments(case))
         MPI.COMM_WORLD.Barrier()

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import logging
 
-from . import parameters as P
+from .. import parameters as P
 
 log = logging.getLogger(__name__)
 

@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import parameters as P
-from .files import write_atomic
+from .. import parameters as P
+from ..files import write_atomic
 
 SAFE_ON_RESUME = ("run.t_end", "run.p_end", "run.volume_end", "run.max_steps", "run.output_interval",
                   "run.checkpoint_steps", "run.checkpoint_minutes")

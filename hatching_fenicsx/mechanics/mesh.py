@@ -14,8 +14,8 @@ import dolfinx.io.gmsh
 import gmsh
 import ufl
 
-from .geometry.two_shells import CELL_TAGS, FACET_TAGS, build
-from .parameters import Parameters, meshed_theta0, opening_elements
+from ..geometry.two_shells import CELL_TAGS, FACET_TAGS, build
+from ..parameters import Parameters, meshed_theta0, opening_elements
 
 log = logging.getLogger(__name__)
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from .parameters import Numerics
+from ..parameters import Numerics
 
 GROWTH_MAX = 2.0
 SHRINK_MIN = 0.2

@@ -37,13 +37,13 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from .bordered import BorderedNewton
-from .forms import VirtualWork, axis_condition, body_cells
+from ..mechanics.forms import VirtualWork, axis_condition, body_cells
 from . import solver_options
-from .loading import CavityDrive
-from .observables import Observables
-from .state import MechanicsState
-from .stress_update import StressUpdate
-from .timing import Timings
+from ..mechanics.loading import CavityDrive
+from ..mechanics.observables import Observables
+from ..mechanics.state import MechanicsState
+from ..mechanics.stress_update import StressUpdate
+from ..timing import Timings
 
 log = logging.getLogger(__name__)
 

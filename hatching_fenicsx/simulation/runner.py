@@ -27,21 +27,21 @@ from pathlib import Path
 from mpi4py import MPI
 
 from . import checkpoint
-from . import mesh as M
-from . import parameters as P
-from . import solver_options
-from .forms import VirtualWork
+from ..mechanics import mesh as M
+from .. import parameters as P
+from ..schemes import solver_options
+from ..mechanics.forms import VirtualWork
 from .history import history_curve
 from .events import detect
-from .explicit import ExplicitScheme
-from .implicit import ImplicitScheme
-from .observables import Observables
+from ..schemes.explicit import ExplicitScheme
+from ..schemes.implicit import ImplicitScheme
+from ..mechanics.observables import Observables
 from .output import OutputError, Recorder
 from .pictures import pv_picture
 from .progress import Progress
-from .state import MechanicsState
-from .stepping import StepController
-from .timing import Timings
+from ..mechanics.state import MechanicsState
+from ..schemes.stepping import StepController
+from ..timing import Timings
 
 log = logging.getLogger(__name__)
 
@@ -76,7 +76,7 @@ class Simulation:
             self.observables = Observables(self.state, self.forms)
             self.interface = None
             if params.geometry.with_zona:
-                from .contact import PenaltyInterface
+                from ..mechanics.contact import PenaltyInterface
 
                 self.interface = PenaltyInterface(self.state, self.timings)
             self.scheme = SCHEMES[params.run.scheme](self.state, self.forms, self.observables, self.interface, self.timings)
@@ -405,7 +405,7 @@ def provenance(comm: MPI.Comm) -> dict:
     import dolfinx
     from petsc4py import PETSc
 
-    from . import __version__
+    from .. import __version__
 
     return {"hatching_fenicsx": __version__, "dolfinx": dolfinx.__version__,
             "petsc": ".".join(map(str, PETSc.Sys.getVersion())), "python": platform.python_version(),
