@@ -25,22 +25,20 @@ try:  # the PyPI wheel's DOLFINx must load MPI first; conda-forge/Docker DOLFINx
 except ImportError:
     pass
 
-from importlib.metadata import PackageNotFoundError, version
-
-try:  # one version source: pyproject.toml, through the installed metadata
-    __version__ = version("hatching-fenicsx")
-except PackageNotFoundError:
-    __version__ = "unknown (not installed)"
-
 from .parameters import load  # noqa: E402  (parameters need no solver)
+from .version import __version__  # noqa: E402
 
 __all__ = ["load", "run", "Simulation", "__version__"]
 
 
 def __getattr__(name: str):
     """``run`` and ``Simulation`` on first use, so that importing the package needs no DOLFINx."""
-    if name in ("run", "Simulation"):
-        from .simulation import runner
+    if name == "run":
+        from .simulation.runner import run
 
-        return getattr(runner, name)
+        return run
+    if name == "Simulation":
+        from .simulation.simulation import Simulation
+
+        return Simulation
     raise AttributeError(f"module 'hatching_fenicsx' has no attribute {name!r}")

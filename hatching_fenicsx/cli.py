@@ -9,24 +9,16 @@ by SIGINT/SIGTERM (a checkpoint is written: ``hatching run --resume DIR``).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import hashlib
 import json
 import logging
-import os
-import shutil
 import sys
-import traceback
 from pathlib import Path
 
-from . import __version__
+from .version import __version__
 from . import parameters as P
-
-EXIT_BAD_INPUT = 2
-EXIT_NUMERICAL_FAILURE = 3
-EXIT_INTERRUPTED = 4
-#: modules of the solver stack: without them only presets and plot work
-SOLVER_MODULES = ("dolfinx", "dolfinx_solver", "petsc4py", "mpi4py", "ufl", "basix", "ffcx")
+from .errors import EXIT_INTERRUPTED, EXIT_NUMERICAL_FAILURE, every_rank_ends_on_error, exit_status
+from .simulation.folder import claim as claim_folder
 
 log = logging.getLogger("hatching_fenicsx")
 
@@ -75,37 +67,14 @@ def _out_dir(args, params: P.Parameters) -> Path:
     return out
 
 
-#: what a run writes into its folder (cleared by --overwrite)
-RUN_FILES = ("history.csv", "summary.json", "config.toml", "pv.png", "movie.gif", "checkpoint", "fields*.bp",
-             "snapshot_*.png")
 _held_locks = []  # open lock files of the folders this process writes into (released by cmd_run)
-
-
-def _claim_run_folder(out: Path, overwrite: bool, resume: bool) -> None:
-    """Refuse a folder that holds a run (unless --overwrite, which clears it, or --resume) or that another
-    run is writing into (a lock held while this process lives)."""
-    import fcntl
-
-    lock = open(out / ".lock", "w")
-    try:
-        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        raise P.ParameterError(f"{out}: another run is writing into this folder") from None
-    found = [path for pattern in RUN_FILES for path in out.glob(pattern)]
-    if found and not resume and not overwrite:
-        lock.close()
-        raise P.ParameterError(f"--out {out} holds a run ({found[0].name}, ...): give another --out, "
-                               "--overwrite to replace it, or --resume to continue it")
-    _held_locks.append(lock)
-    for path in found if not resume else ():
-        shutil.rmtree(path) if path.is_dir() else path.unlink()
 
 
 def _run_folder(args, params: P.Parameters) -> tuple[Path | None, str | None]:
     """(folder, None) ready for the run, or (None, the reason it is refused)."""
     try:
         out = args.resume if args.resume is not None else _out_dir(args, params)
-        _claim_run_folder(out, args.overwrite, args.resume is not None)
+        _held_locks.append(claim_folder(out, args.overwrite, args.resume is not None))
         return out, None
     except P.ParameterError as exc:
         return None, str(exc)
@@ -209,7 +178,7 @@ def cmd_run(args) -> int:
 
         snapshots = DEFAULT_MOVIE_VOLUMES
     try:
-        with _every_rank_ends_on_error(comm):
+        with every_rank_ends_on_error(comm):
             result = run(params, out, comm, snapshots=snapshots,
                          snapshot_pressures=tuple(args.snapshot_pressures), snapshot_last=args.snapshot_last,
                          resume=args.resume is not None)
@@ -229,26 +198,7 @@ def cmd_run(args) -> int:
               f"{result.summary['newton_iterations']} Newton iterations, {result.summary['wall_seconds']:.1f} s")
         print(f"final: t = {final['time']:.4g} t_i ({final['hours']:.2f} h), p = {final['pressure']:.5g} E_i^a, "
               f"V/V0 = {final['volume_ratio']:.4f}; results in {out}")
-    return {"finished": 0, "interrupted": EXIT_INTERRUPTED}.get(result.status, EXIT_NUMERICAL_FAILURE)
-
-
-@contextlib.contextmanager
-def _every_rank_ends_on_error(comm):
-    """Under MPI, an error on one rank ends every rank (MPI_Abort with the exit status the error maps to),
-    instead of leaving the others waiting in a collective call; the failing rank prints the one-line message.
-    Serial: the error goes on to ``main`` as usual."""
-    try:
-        yield
-    except (Exception, KeyboardInterrupt) as exc:
-        if comm.size == 1:
-            raise
-        status = _exit_status(exc)
-        if status is None:  # a bug: its traceback, then every rank ends
-            traceback.print_exc()
-            status = (1, f"{type(exc).__name__}: {exc}")
-        print(f"hatching: error on MPI rank {comm.rank} of {comm.size}: {status[1]}", file=sys.stderr, flush=True)
-        comm.Abort(status[0])
-        os._exit(status[0])  # MPI_Abort may return before the launcher ends this process
+    return result.exit_status
 
 
 def _until_overrides(args) -> list[str]:
@@ -270,7 +220,7 @@ def cmd_compare(args) -> int:
     comm = MPI.COMM_WORLD
     out = _out_dir(args, params) if comm.rank == 0 else None
     out = comm.bcast(out, root=0)
-    with _every_rank_ends_on_error(comm):
+    with every_rank_ends_on_error(comm):
         report = compare(params, out, comm)
     if comm.rank == 0:
         print(f"{'':10s} {'wall s':>9s} {'steps':>9s} {'residuals':>10s}  termination")
@@ -396,8 +346,8 @@ def cmd_validate(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    # -v/-q before or after the subcommand; they set this package's loggers only (not matplotlib's, ...)
     """The ``hatching`` argument parser: its subcommands and their options."""
+    # -v/-q before or after the subcommand; they set this package's loggers only (not matplotlib's, ...)
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("-v", "--verbose", action="store_true", default=argparse.SUPPRESS,
                         help="this package's debug messages (a run: every step accepted or rejected; "
@@ -417,13 +367,25 @@ def build_parser() -> argparse.ArgumentParser:
     mesh = sub.add_parser("mesh", parents=[common], help="build the two-shell mesh, write mesh.msh/json/png")
     _add_model_arguments(mesh)
     mesh.set_defaults(func=cmd_mesh)
+    _add_run_command(sub, common)
+    plot = sub.add_parser("plot", parents=[common], help="overlay the p-V curves of run folders into pv.png")
+    plot.add_argument("runs", nargs="+", type=Path, help="run folders (with history.csv and summary.json)")
+    plot.add_argument("--out", type=Path, default=Path("pv.png"), help="picture to write (default pv.png)")
+    plot.add_argument("--label", nargs="+", default=None, metavar="TEXT", help="legend labels, one per run folder")
+    plot.set_defaults(func=cmd_plot)
+    _add_study_commands(sub, common)
+    return parser
+
+
+def _add_run_command(sub, common: argparse.ArgumentParser) -> None:
+    """``hatching run`` and its options."""
     run = sub.add_parser("run", parents=[common], help="run a case, write history.csv, summary.json, config.toml, fields.bp")
     _add_model_arguments(run)
     run.add_argument("--overwrite", action="store_true",
                      help="replace the run in --out (its history, summary, checkpoint, fields, pictures)")
     run.add_argument("--resume", type=Path, default=None, metavar="DIR",
                      help="continue the run in DIR from its last checkpoint (only run.* end criteria may change)")
-    run.add_argument("--scheme", default=None, choices=["implicit", "explicit"],
+    run.add_argument("--scheme", default=None, choices=P.SCHEMES,
                      help="implicit (Newton, adaptive steps; the default) or explicit (central differences, "
                           "the publication's)")
     run.add_argument("--until-time", type=float, default=None, metavar="T", help="stop at time T [t_i]")
@@ -438,11 +400,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--movie", action="store_true",
                      help="write movie.gif from the snapshots (default frames at V/V0 = 1.05 ... 50 if none given)")
     run.set_defaults(func=cmd_run)
-    plot = sub.add_parser("plot", parents=[common], help="overlay the p-V curves of run folders into pv.png")
-    plot.add_argument("runs", nargs="+", type=Path, help="run folders (with history.csv and summary.json)")
-    plot.add_argument("--out", type=Path, default=Path("pv.png"), help="picture to write (default pv.png)")
-    plot.add_argument("--label", nargs="+", default=None, metavar="TEXT", help="legend labels, one per run folder")
-    plot.set_defaults(func=cmd_plot)
+
+
+def _add_study_commands(sub, common: argparse.ArgumentParser) -> None:
+    """``hatching compare``, ``refine``, ``sweep`` and ``validate`` and their options."""
     cmp = sub.add_parser("compare", parents=[common], help="run the implicit and the explicit scheme, write compare.json/png")
     _add_model_arguments(cmp)
     cmp.add_argument("--until-volume", type=float, default=None, metavar="X", help="stop both at V/V0 = X")
@@ -488,25 +449,6 @@ def build_parser() -> argparse.ArgumentParser:
     val.add_argument("--rerun", action="store_true", help="run again even where a finished run of the same "
                                                           "parameters exists")
     val.set_defaults(func=cmd_validate)
-    return parser
-
-
-def _exit_status(exc: BaseException, command: str = "run") -> tuple[int, str] | None:
-    """(exit status, one-line message) of an error a user can cause; None for a bug (which keeps its traceback)."""
-    if isinstance(exc, P.ParameterError):
-        return EXIT_BAD_INPUT, str(exc)
-    if isinstance(exc, ModuleNotFoundError) and exc.name in SOLVER_MODULES:
-        return EXIT_BAD_INPUT, (f"'hatching {command}' needs DOLFINx 0.11 ({exc.name} is missing): pip install "
-                                "'hatching-fenicsx[dolfinx]', or use conda-forge's fenics-dolfinx=0.11")
-    output = sys.modules.get("hatching_fenicsx.simulation.output")  # only loaded (and its error only raised) by a solve
-    if output is not None and isinstance(exc, output.OutputError):
-        return EXIT_BAD_INPUT, str(exc)
-    if isinstance(exc, OSError):
-        where = f"{exc.filename}: " if exc.filename else ""
-        return EXIT_BAD_INPUT, f"{where}{exc.strerror or exc}"
-    if isinstance(exc, KeyboardInterrupt):
-        return EXIT_INTERRUPTED, "interrupted"
-    return None
 
 
 def main(argv=None) -> int:
@@ -520,7 +462,7 @@ def main(argv=None) -> int:
     try:
         return args.func(args)
     except (Exception, KeyboardInterrupt) as exc:
-        status = _exit_status(exc, args.command)
+        status = exit_status(exc, args.command)
         if status is None:
             raise
         if _rank() == 0:  # an error before the collective work is the same on every rank: said once

@@ -48,6 +48,19 @@ class Geometry:
     theta0: float = 47.0  #: half-angle of the zona opening around +z [degrees]
     with_zona: bool = True  #: False: the blastocyst alone (no zona, no contact)
 
+    def check(self) -> None:
+        """ParameterError for a radius or opening angle out of range."""
+        for key in ("R_i", "R_s", "R_o"):
+            v = getattr(self, key)
+            _check(f"geometry.{key}", v, _finite(v) and RADIUS_RANGE[0] <= v <= RADIUS_RANGE[1],
+                   f"{RADIUS_RANGE[0]:g} to {RADIUS_RANGE[1]:g} (units of R_i)")
+        _check("geometry.R_s", self.R_s, self.R_s >= self.R_i * (1 + MIN_THICKNESS),
+               f"R_i < R_s < R_o, each shell at least {MIN_THICKNESS:g} R_i thick (R_i = {self.R_i})")
+        _check("geometry.R_o", self.R_o, self.R_o >= self.R_s + MIN_THICKNESS * self.R_i,
+               f"R_i < R_s < R_o, each shell at least {MIN_THICKNESS:g} R_i thick (R_s = {self.R_s})")
+        _check("geometry.theta0", self.theta0, _finite(self.theta0) and 0 <= self.theta0 < 180,
+               "0 <= theta0 < 180 degrees")
+
 
 @dataclass(frozen=True)
 class Shell:
@@ -68,6 +81,19 @@ class Shell:
     strain_measure: str = "nominal"
     nu: float = 0.49  #: Poisson's ratio of the elastic part (not given in the publication)
 
+    def check(self, body: str) -> None:
+        """ParameterError for a modulus, viscosity, stiffening strain or Poisson's ratio of ``body`` out of range."""
+        for key in ("E_a", "E_b"):
+            v = getattr(self, key)
+            _check(f"{body}.{key}", v, _finite(v) and v > 0, "a finite number > 0")
+        for key in ("mu_a", "mu_b"):
+            v = getattr(self, key)
+            _check(f"{body}.{key}", v, not math.isnan(v) and v > 0, "> 0 (inf: elastic)")
+        _check(f"{body}.eps_s", self.eps_s, not math.isnan(self.eps_s) and self.eps_s > 0, "> 0 (inf: no stiffening)")
+        _check(f"{body}.strain_measure", self.strain_measure, self.strain_measure in STRAIN_MEASURES,
+               " or ".join(f'"{m}"' for m in STRAIN_MEASURES))
+        _check(f"{body}.nu", self.nu, _finite(self.nu) and 0 <= self.nu < 0.5, "0 <= nu < 0.5")
+
 
 #: the time integration schemes (run.scheme)
 SCHEMES = ("implicit", "explicit")
@@ -85,6 +111,10 @@ class Medium:
 
     c: float = 0.0  #: normalised viscosity c_N = c R_i^2 / (E_i^a t_i)
 
+    def check(self) -> None:
+        """ParameterError for a negative or infinite viscosity."""
+        _check("medium.c", self.c, _finite(self.c) and self.c >= 0, "a finite number >= 0")
+
 
 @dataclass(frozen=True)
 class Contact:
@@ -100,6 +130,15 @@ class Contact:
     #: slave surface the springs are integrated over: "current" (deformed, as Eq. 4) or "reference"
     area: str = "current"
 
+    def check(self) -> None:
+        """ParameterError for a penalty, facet kind, area, rounding or rule out of range."""
+        _check("contact.penalty", self.penalty, _finite(self.penalty) and self.penalty > 0, "a finite number > 0")
+        _check("contact.facet", self.facet, self.facet in ("quadratic", "segment"), '"quadratic" or "segment"')
+        _check("contact.area", self.area, self.area in ("current", "reference"), '"current" or "reference"')
+        _check("contact.end_rounding", self.end_rounding,
+               _finite(self.end_rounding) and 0 <= self.end_rounding <= 5, "0 to 5 facet lengths")
+        _check("contact.points_per_facet", self.points_per_facet, 1 <= self.points_per_facet <= 10, "1 to 10")
+
 
 @dataclass(frozen=True)
 class Loading:
@@ -114,6 +153,10 @@ class Loading:
     volume_table: str = ""
     influx: float = 0.0  #: pumped fluid Q in units of V0 / t_i (mode "influx")
     leak: float = 0.0  #: leak conductance L in units of V0 / (E_i^a t_i): outflow L p (mode "influx")
+
+    def check(self) -> None:
+        """ParameterError for a negative or infinite rate (the mode's own needs: :func:`validate`)."""
+        _check("loading.pdot", self.pdot, _finite(self.pdot) and self.pdot >= 0, "a finite number >= 0")
 
 
 @dataclass(frozen=True)
@@ -141,6 +184,34 @@ class Numerics:
     stall_steps: int = 1000
     stall_time: float = 0.01  #: see stall_steps [t_i]
 
+    def check(self) -> None:
+        """ParameterError for a density, element, rule, Newmark pair, step, tolerance or limit out of range."""
+        _check("numerics.rho", self.rho, _finite(self.rho) and self.rho >= 0, "a finite number >= 0")
+        _check("numerics.element", self.element, self.element in ("S", "Q"), '"S" (serendipity) or "Q" (Lagrange)')
+        for key in ("stress_points", "mass_points", "pressure_points"):
+            v = getattr(self, key)
+            _check(f"numerics.{key}", v, 1 <= v <= 6, "1 to 6")
+        _check("numerics.drag_regularisation", self.drag_regularisation,
+               _finite(self.drag_regularisation) and self.drag_regularisation > 0, "a finite number > 0")
+        gamma, beta = self.newmark_gamma, self.newmark_beta
+        _check("numerics.newmark_gamma", gamma, 0.5 <= gamma <= 1.0, "0.5 <= gamma <= 1")
+        _check("numerics.newmark_beta", beta, gamma / 2 - 1e-12 <= beta <= 1.0 if _finite(beta) else False,
+               f"gamma/2 = {gamma / 2:g} <= beta <= 1 (unconditionally stable)")
+        for key in ("dt_initial", "dt_min", "dt_max", "error_tolerance", "newton_rtol", "newton_atol", "newton_stol",
+                    "tau1_limit"):
+            v = getattr(self, key)
+            _check(f"numerics.{key}", v, _finite(v) and v > 0, "a finite number > 0")
+        _check("numerics.newton_rtol", self.newton_rtol, self.newton_rtol < 1,
+               "0 < newton_rtol < 1 (a fraction of the first residual)")
+        _check("numerics.dt_max", self.dt_max, self.dt_max >= self.dt_min, f"dt_max >= dt_min = {self.dt_min}")
+        _check("numerics.dt_initial", self.dt_initial, self.dt_min <= self.dt_initial <= self.dt_max,
+               f"dt_min = {self.dt_min} <= dt_initial <= dt_max = {self.dt_max}")
+        _check("numerics.stall_steps", self.stall_steps, 10 <= self.stall_steps <= MAX_WHOLE_NUMBER, "10 to 1e15")
+        _check("numerics.stall_time", self.stall_time, not math.isnan(self.stall_time) and self.stall_time >= 0,
+               ">= 0 t_i (0: never stalled)")
+        _check("numerics.max_newton_iterations", self.max_newton_iterations, 1 <= self.max_newton_iterations <= 200,
+               "1 to 200")
+
 
 @dataclass(frozen=True)
 class Mesh:
@@ -150,6 +221,26 @@ class Mesh:
     n_meridian: int = 92  #: elements from pole to pole
     n_meridian_zona: int = 0  #: the zona's own count for non-matching interfaces (0: n_meridian)
     refine: int = 1  #: multiplies both counts
+
+    def check(self) -> None:
+        """ParameterError for an element count out of range, or a mesh too large for this machine's memory
+        (named by the count furthest above its default)."""
+        for key in ("n_thickness", "n_meridian", "refine"):
+            v = getattr(self, key)
+            _check(f"mesh.{key}", v, v >= 1, "a whole number >= 1")
+        _check("mesh.n_meridian", self.n_meridian, self.n_meridian >= 4, "a whole number >= 4")
+        _check("mesh.n_meridian_zona", self.n_meridian_zona, self.n_meridian_zona == 0 or self.n_meridian_zona >= 4,
+               "0 (same as n_meridian) or a whole number >= 4")
+        cells = self.n_thickness * (self.n_meridian + (self.n_meridian_zona or self.n_meridian)) * self.refine ** 2
+        need, have = cells * BYTES_PER_CELL, 0.5 * _physical_memory()
+        default = Mesh()
+        growth = {"refine": self.refine ** 2, "n_thickness": self.n_thickness / default.n_thickness,
+                  "n_meridian": self.n_meridian / default.n_meridian,
+                  "n_meridian_zona": self.n_meridian_zona / default.n_meridian}
+        largest = max(growth, key=growth.get)
+        _check(f"mesh.{largest}", getattr(self, largest), need <= have,
+               f"a mesh that fits in memory: {cells:.3g} cells would need about {need / 1e9:.3g} GB "
+               f"(estimate {BYTES_PER_CELL / 1e3:.0f} kB per cell), half this machine's memory is {have / 1e9:.3g} GB")
 
 
 @dataclass(frozen=True)
@@ -167,6 +258,21 @@ class Run:
     #: "implicit" (Newton, adaptive steps) or "explicit" (central differences, the publication's scheme)
     scheme: str = "implicit"
 
+    def check(self) -> None:
+        """ParameterError for an end criterion, scheme, checkpoint cadence or interval out of range."""
+        for key in ("t_end", "p_end"):
+            v = getattr(self, key)
+            _check(f"run.{key}", v, not math.isnan(v) and v > 0, "> 0 (inf: no limit)")
+        _check("run.volume_end", self.volume_end, not math.isnan(self.volume_end) and self.volume_end > 1,
+               "> 1, a V/V0 above the initial one (inf: no limit)")
+        _check("run.max_steps", self.max_steps, self.max_steps >= 1, "a whole number >= 1")
+        _check("run.scheme", self.scheme, self.scheme in SCHEMES, " or ".join(f'"{s}"' for s in SCHEMES))
+        _check("run.checkpoint_steps", self.checkpoint_steps, self.checkpoint_steps >= 1, "a whole number >= 1")
+        _check("run.checkpoint_minutes", self.checkpoint_minutes, self.checkpoint_minutes > 0, "> 0")
+        for key in ("history_interval", "output_interval"):
+            v = getattr(self, key)
+            _check(f"run.{key}", v, _finite(v) and v >= 0, "a finite number >= 0")
+
 
 @dataclass(frozen=True)
 class Units:
@@ -175,6 +281,12 @@ class Units:
     t_i_minutes: float = 20.0  #: the time unit t_i in minutes
     E_kPa: float = 7.0  #: the stress unit E_i^a in kPa
     R_i_um: float = 50.0  #: the length unit R_i in micrometres (not given in the publication)
+
+    def check(self) -> None:
+        """ParameterError for a unit that is not a finite positive number."""
+        for key in ("t_i_minutes", "E_kPa", "R_i_um"):
+            v = getattr(self, key)
+            _check(f"units.{key}", v, _finite(v) and v > 0, "a finite number > 0")
 
 
 @dataclass(frozen=True)
@@ -387,110 +499,30 @@ def _finite(x: float) -> bool:
 
 
 def validate(p: Parameters) -> None:
-    """Raise :class:`ParameterError` for the first inconsistent or out-of-range parameter."""
+    """Raise :class:`ParameterError` for the first out-of-range or inconsistent parameter: each section's own
+    ranges (its ``check``), then what ties sections together."""
     _check("name", p.name, 0 < len(p.name) <= 100 and p.name not in (".", "..")
            and not any(c in p.name for c in "/\\\0"), "1 to 100 characters without / \\ or NUL (a folder name)")
-    g = p.geometry
-    for key in ("R_i", "R_s", "R_o"):
-        v = getattr(g, key)
-        _check(f"geometry.{key}", v, _finite(v) and RADIUS_RANGE[0] <= v <= RADIUS_RANGE[1],
-               f"{RADIUS_RANGE[0]:g} to {RADIUS_RANGE[1]:g} (units of R_i)")
-    _check("geometry.R_s", g.R_s, g.R_s >= g.R_i * (1 + MIN_THICKNESS),
-           f"R_i < R_s < R_o, each shell at least {MIN_THICKNESS:g} R_i thick (R_i = {g.R_i})")
-    _check("geometry.R_o", g.R_o, g.R_o >= g.R_s + MIN_THICKNESS * g.R_i,
-           f"R_i < R_s < R_o, each shell at least {MIN_THICKNESS:g} R_i thick (R_s = {g.R_s})")
-    _check("geometry.theta0", g.theta0, _finite(g.theta0) and 0 <= g.theta0 < 180, "0 <= theta0 < 180 degrees")
+    p.geometry.check()
     for body in ("blastocyst", "zona"):
-        s: Shell = getattr(p, body)
-        for key in ("E_a", "E_b"):
-            v = getattr(s, key)
-            _check(f"{body}.{key}", v, _finite(v) and v > 0, "a finite number > 0")
-        for key in ("mu_a", "mu_b"):
-            v = getattr(s, key)
-            _check(f"{body}.{key}", v, not math.isnan(v) and v > 0, "> 0 (inf: elastic)")
-        _check(f"{body}.eps_s", s.eps_s, not math.isnan(s.eps_s) and s.eps_s > 0, "> 0 (inf: no stiffening)")
-        _check(f"{body}.strain_measure", s.strain_measure, s.strain_measure in STRAIN_MEASURES,
-               " or ".join(f'"{m}"' for m in STRAIN_MEASURES))
-        _check(f"{body}.nu", s.nu, _finite(s.nu) and 0 <= s.nu < 0.5, "0 <= nu < 0.5")
-    _check("medium.c", p.medium.c, _finite(p.medium.c) and p.medium.c >= 0, "a finite number >= 0")
-    _check("contact.penalty", p.contact.penalty, _finite(p.contact.penalty) and p.contact.penalty > 0,
-           "a finite number > 0")
-    _check("contact.facet", p.contact.facet, p.contact.facet in ("quadratic", "segment"), '"quadratic" or "segment"')
-    _check("contact.area", p.contact.area, p.contact.area in ("current", "reference"), '"current" or "reference"')
-    _check("contact.end_rounding", p.contact.end_rounding,
-           _finite(p.contact.end_rounding) and 0 <= p.contact.end_rounding <= 5, "0 to 5 facet lengths")
-    _check("contact.points_per_facet", p.contact.points_per_facet, 1 <= p.contact.points_per_facet <= 10, "1 to 10")
-    _check("loading.pdot", p.loading.pdot, _finite(p.loading.pdot) and p.loading.pdot >= 0, "a finite number >= 0")
-    n = p.numerics
-    _check("numerics.rho", n.rho, _finite(n.rho) and n.rho >= 0, "a finite number >= 0")
-    _check("numerics.element", n.element, n.element in ("S", "Q"), '"S" (serendipity) or "Q" (Lagrange)')
-    for key in ("stress_points", "mass_points", "pressure_points"):
-        v = getattr(n, key)
-        _check(f"numerics.{key}", v, 1 <= v <= 6, "1 to 6")
-    _check("numerics.drag_regularisation", n.drag_regularisation,
-           _finite(n.drag_regularisation) and n.drag_regularisation > 0, "a finite number > 0")
-    _check("numerics.newmark_gamma", n.newmark_gamma, 0.5 <= n.newmark_gamma <= 1.0, "0.5 <= gamma <= 1")
-    _check("numerics.newmark_beta", n.newmark_beta,
-           n.newmark_gamma / 2 - 1e-12 <= n.newmark_beta <= 1.0 if _finite(n.newmark_beta) else False,
-           f"gamma/2 = {n.newmark_gamma / 2:g} <= beta <= 1 (unconditionally stable)")
-    for key in ("dt_initial", "dt_min", "dt_max", "error_tolerance", "newton_rtol", "newton_atol", "newton_stol", "tau1_limit"):
-        v = getattr(n, key)
-        _check(f"numerics.{key}", v, _finite(v) and v > 0, "a finite number > 0")
-    _check("numerics.newton_rtol", n.newton_rtol, n.newton_rtol < 1, "0 < newton_rtol < 1 (a fraction of the first residual)")
-    _check("numerics.dt_max", n.dt_max, n.dt_max >= n.dt_min, f"dt_max >= dt_min = {n.dt_min}")
-    _check("numerics.dt_initial", n.dt_initial, n.dt_min <= n.dt_initial <= n.dt_max,
-           f"dt_min = {n.dt_min} <= dt_initial <= dt_max = {n.dt_max}")
-    _check("numerics.stall_steps", n.stall_steps, 10 <= n.stall_steps <= MAX_WHOLE_NUMBER, "10 to 1e15")
-    _check("numerics.stall_time", n.stall_time, not math.isnan(n.stall_time) and n.stall_time >= 0,
-           ">= 0 t_i (0: never stalled)")
-    _check("numerics.max_newton_iterations", n.max_newton_iterations, 1 <= n.max_newton_iterations <= 200, "1 to 200")
-    m = p.mesh
-    for key in ("n_thickness", "n_meridian", "refine"):
-        v = getattr(m, key)
-        _check(f"mesh.{key}", v, v >= 1, "a whole number >= 1")
-    _check("mesh.n_meridian", m.n_meridian, m.n_meridian >= 4, "a whole number >= 4")
-    _check("mesh.n_meridian_zona", m.n_meridian_zona, m.n_meridian_zona == 0 or m.n_meridian_zona >= 4,
-           "0 (same as n_meridian) or a whole number >= 4")
-    cells = m.n_thickness * (m.n_meridian + (m.n_meridian_zona or m.n_meridian)) * m.refine ** 2
-    need, have = cells * BYTES_PER_CELL, 0.5 * _physical_memory()
-    default = Mesh()  # the refused mesh is named by its count furthest above the default
-    growth = {"refine": m.refine ** 2, "n_thickness": m.n_thickness / default.n_thickness,
-              "n_meridian": m.n_meridian / default.n_meridian, "n_meridian_zona": m.n_meridian_zona / default.n_meridian}
-    largest = max(growth, key=growth.get)
-    _check(f"mesh.{largest}", getattr(m, largest), need <= have,
-           f"a mesh that fits in memory: {cells:.3g} cells would need about {need / 1e9:.3g} GB "
-           f"(estimate {BYTES_PER_CELL / 1e3:.0f} kB per cell), half this machine's memory is {have / 1e9:.3g} GB")
-    n_open = opening_elements(p)
+        getattr(p, body).check(body)
+    for section in (p.medium, p.contact, p.loading, p.numerics, p.mesh, p.run, p.units):
+        section.check()
+    g, n, r = p.geometry, p.numerics, p.run
     if g.with_zona:
+        n_open = opening_elements(p)
         _check("geometry.theta0", g.theta0, n_open < zona_meridian_elements(p),
                "an opening that leaves at least one zona element")
         element = 180.0 / zona_meridian_elements(p)
         _check("geometry.theta0", g.theta0, g.theta0 == 0 or n_open >= 1,
                f"0 (a closed zona) or at least half a zona element, {element / 2:.4g} deg on this mesh "
                "(the opening is a whole number of elements)")
-    r = p.run
-    for key in ("t_end", "p_end"):
-        v = getattr(r, key)
-        _check(f"run.{key}", v, not math.isnan(v) and v > 0, "> 0 (inf: no limit)")
     _check("run.t_end", r.t_end, r.t_end >= n.dt_min, f">= numerics.dt_min = {n.dt_min:g} t_i (inf: no limit)")
-    _check("run.volume_end", r.volume_end, not math.isnan(r.volume_end) and r.volume_end > 1,
-           "> 1, a V/V0 above the initial one (inf: no limit)")
-    _check("run.max_steps", r.max_steps, r.max_steps >= 1, "a whole number >= 1")
-    _check("run.scheme", r.scheme, r.scheme in SCHEMES, " or ".join(f'"{s}"' for s in SCHEMES))
     if r.scheme == "explicit":
         _check("numerics.rho", n.rho, n.rho > 0, '> 0 with run.scheme = "explicit" (central differences need a mass)')
         _check("loading.mode", p.loading.mode, p.loading.mode != "volume",
                '"pressure" or "influx" with run.scheme = "explicit" (a prescribed volume needs "implicit")')
     _validate_drive(p)
-    _check("run.checkpoint_steps", r.checkpoint_steps, r.checkpoint_steps >= 1, "a whole number >= 1")
-    _check("run.checkpoint_minutes", r.checkpoint_minutes, r.checkpoint_minutes > 0, "> 0")
-    _check("run.history_interval", r.history_interval, _finite(r.history_interval) and r.history_interval >= 0,
-           "a finite number >= 0")
-    _check("run.output_interval", r.output_interval, _finite(r.output_interval) and r.output_interval >= 0,
-           "a finite number >= 0")
-    for key in ("t_i_minutes", "E_kPa", "R_i_um"):
-        v = getattr(p.units, key)
-        _check(f"units.{key}", v, _finite(v) and v > 0, "a finite number > 0")
 
 
 MODES = ("pressure", "volume", "influx")

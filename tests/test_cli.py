@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from hatching_fenicsx import cli
+from hatching_fenicsx import cli, errors
 
 
 def test_version_is_the_installed_package_version(capsys):
@@ -61,7 +61,7 @@ def test_without_dolfinx_plot_works_and_a_solve_says_what_to_install(tmp_path):
               f"assert cli.main(['plot', {str(run_dir)!r}, '--out', {str(tmp_path / 'pv.png')!r}]) == 0\n"
               "sys.exit(cli.main(['run', 'case1']))\n")
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
-    assert done.returncode == cli.EXIT_BAD_INPUT, done.stderr
+    assert done.returncode == errors.EXIT_BAD_INPUT, done.stderr
     assert done.stderr.count("\n") == 1 and "needs DOLFINx 0.11" in done.stderr
     assert (tmp_path / "pv.png").read_bytes()[:4] == b"\x89PNG"
 
@@ -69,12 +69,12 @@ def test_without_dolfinx_plot_works_and_a_solve_says_what_to_install(tmp_path):
 @pytest.mark.parametrize("content", ["", "step,time,pressure,volume_ratio\n", "step,time\n1,x\n"])
 def test_plot_refuses_an_unreadable_history_in_one_line(tmp_path, capsys, content):
     (tmp_path / "history.csv").write_text(content)
-    assert cli.main(["plot", str(tmp_path), "--out", str(tmp_path / "pv.png")]) == cli.EXIT_BAD_INPUT
+    assert cli.main(["plot", str(tmp_path), "--out", str(tmp_path / "pv.png")]) == errors.EXIT_BAD_INPUT
     assert "cannot be read" in capsys.readouterr().err
 
 
 def test_plot_refuses_an_unknown_picture_format(tmp_path, capsys):
-    assert cli.main(["plot", str(tmp_path), "--out", "x.xyz"]) == cli.EXIT_BAD_INPUT
+    assert cli.main(["plot", str(tmp_path), "--out", "x.xyz"]) == errors.EXIT_BAD_INPUT
     assert "x.xyz" in capsys.readouterr().err
 
 
@@ -108,7 +108,7 @@ def test_a_used_folder_is_refused_unless_overwrite_and_variants_get_their_own(tm
     args = ["run", "case1", "--set", "mesh.n_meridian=23", "--set", "mesh.n_thickness=1", "--until-time", "1"]
     assert cli.main([*args, "--out", "a", "--snapshot-last"]) == 0
     old = sorted(p.name for p in (tmp_path / "a").iterdir())
-    assert cli.main([*args, "--out", "a"]) == cli.EXIT_BAD_INPUT
+    assert cli.main([*args, "--out", "a"]) == errors.EXIT_BAD_INPUT
     assert "holds a run" in capsys.readouterr().err
     assert sorted(p.name for p in (tmp_path / "a").iterdir()) == old
     assert cli.main([*args, "--out", "a", "--overwrite"]) == 0
@@ -124,5 +124,5 @@ def test_plot_labels_one_per_run(tmp_path, capsys):
     (run_dir / "history.csv").write_text("step,time,pressure,volume_ratio\n0,0,0,1\n1,1,0.001,1.1\n")
     out = str(tmp_path / "pv.png")
     assert cli.main(["plot", str(run_dir), str(run_dir), "--label", "a", "b", "--out", out]) == 0
-    assert cli.main(["plot", str(run_dir), "--label", "a", "b", "--out", out]) == cli.EXIT_BAD_INPUT
+    assert cli.main(["plot", str(run_dir), "--label", "a", "b", "--out", out]) == errors.EXIT_BAD_INPUT
     assert "one label per run folder (1), got 2" in capsys.readouterr().err

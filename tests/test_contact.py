@@ -7,7 +7,8 @@ from conftest import assert_parallel_equals_serial, shared_dir
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.mechanics.closed_forms import (compressible_hencky_sphere_pressure, hencky_sphere_pressure,
                                            interface_overlap)
-from hatching_fenicsx.simulation.runner import Simulation, run
+from hatching_fenicsx.simulation.runner import run
+from hatching_fenicsx.simulation.simulation import Simulation
 
 RADII, MODULI = [1.0, 1.2, 1.4], [1.0, 4.286]
 COARSE = ["mesh.n_meridian=16", "mesh.n_thickness=2"]

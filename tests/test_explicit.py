@@ -9,7 +9,8 @@ from mpi4py import MPI
 
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.simulation.history import pressure_at_volumes
-from hatching_fenicsx.simulation.runner import Simulation, run
+from hatching_fenicsx.simulation.runner import run
+from hatching_fenicsx.simulation.simulation import Simulation
 
 # case 2 (viscous medium) on a coarse mesh, loaded 8x faster than published to keep the explicit run short
 CASE2 = ["mesh.n_meridian=16", "mesh.n_thickness=1", "loading.pdot=3e-3", "run.volume_end=1.5"]

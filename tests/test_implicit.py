@@ -11,7 +11,8 @@ from mpi4py import MPI
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.mechanics.closed_forms import compressible_hencky_sphere_pressure, hencky_sphere_pressure
 from hatching_fenicsx.simulation.history import read_history
-from hatching_fenicsx.simulation.runner import Simulation, run
+from hatching_fenicsx.simulation.runner import run
+from hatching_fenicsx.simulation.simulation import Simulation
 
 COARSE = ["mesh.n_meridian=16", "mesh.n_thickness=2"]
 
@@ -78,14 +79,12 @@ def test_zero_pressure_stays_at_rest(tmp_path):
 
 def radial_spread(refine: int) -> float:
     """Relative spread in theta of the radial displacement on the pressure surface."""
-    params = P.load("thick-sphere", [*COARSE, f"mesh.refine={refine}", "loading.pdot=0.005"])
+    params = P.load("thick-sphere", [*COARSE, f"mesh.refine={refine}", "loading.pdot=0.005",
+                                     "numerics.dt_initial=1", "numerics.dt_max=1"])
     sim = Simulation(params)
-    t = 0.0
-    for _ in range(8):
-        outcome = sim.scheme.solve_step(t + 1.0, 1.0)
-        assert outcome.converged
-        sim.scheme.commit(1.0)
-        t += 1.0
+    while sim.t < 8.0:
+        sim.step([8.0])
+    assert sim.t == pytest.approx(8.0)
     V2 = fem.functionspace(sim.shell_mesh.mesh, ("Lagrange", 2, (2,)))
     u = fem.Function(V2)
     u.interpolate(sim.state.u_n)

@@ -11,7 +11,8 @@ from test_resume import same_rows
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.schemes.bordered import VOLUME_TOLERANCE
 from hatching_fenicsx.mechanics.closed_forms import compressible_hencky_sphere_pressure
-from hatching_fenicsx.simulation.runner import Simulation, run
+from hatching_fenicsx.simulation.runner import run
+from hatching_fenicsx.simulation.simulation import Simulation
 
 COARSE = ["mesh.n_meridian=16", "mesh.n_thickness=2"]
 VOLUME = 'loading.mode="volume"'

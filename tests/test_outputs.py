@@ -11,7 +11,7 @@ import ufl
 from conftest import shared_dir
 from mpi4py import MPI
 
-from hatching_fenicsx import cli
+from hatching_fenicsx import cli, errors
 from hatching_fenicsx.simulation import output, pictures, snapshots
 from hatching_fenicsx.mechanics import mesh as M
 from hatching_fenicsx import parameters as P
@@ -87,7 +87,7 @@ def test_run_writes_pictures_and_events(tmp_path, monkeypatch):
 
 
 def test_plot_refuses_a_folder_without_history(tmp_path, capsys):
-    assert cli.main(["plot", str(tmp_path)]) == cli.EXIT_BAD_INPUT
+    assert cli.main(["plot", str(tmp_path)]) == errors.EXIT_BAD_INPUT
     assert "no history.csv" in capsys.readouterr().err
 
 

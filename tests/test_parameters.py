@@ -6,7 +6,7 @@ import tomllib
 
 import pytest
 
-from hatching_fenicsx import cli
+from hatching_fenicsx import cli, errors
 from hatching_fenicsx import parameters as P
 
 MU_I = 2.0 / 3.0  # t_i = 3 mu / (2 E) = 1 with E = 1
@@ -130,7 +130,7 @@ def test_malformed_and_unknown_toml(tmp_path):
     ["mesh", "case1", "--refine", "0"],
 ])
 def test_cli_bad_input_exits_2_with_one_line(argv, capsys, tmp_path):
-    assert cli.main([*argv, "--out", str(tmp_path)]) == cli.EXIT_BAD_INPUT
+    assert cli.main([*argv, "--out", str(tmp_path)]) == errors.EXIT_BAD_INPUT
     err = capsys.readouterr().err.strip()
     assert err.startswith("hatching: error:") and len(err.splitlines()) == 1
     assert not (tmp_path / "mesh.msh").exists()

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from hatching_fenicsx import cli
+from hatching_fenicsx import cli, errors
 from hatching_fenicsx import parameters as P
 
 COARSE = ["--set", "mesh.n_meridian=24", "--set", "mesh.n_thickness=2"]
@@ -125,7 +125,7 @@ def test_fuzzed_command_lines_end_in_exit_0_or_one_named_line(tmp_path, monkeypa
         if status == 0:
             outcomes["accepted"] += 1
             continue
-        assert status == cli.EXIT_BAD_INPUT, (argv, message)
+        assert status == errors.EXIT_BAD_INPUT, (argv, message)
         assert len(message.splitlines()) == 1 and message.startswith("hatching: error:"), (argv, message)
         assert _names_what_is_wrong(message, argv), (argv, message)
         outcomes["refused"] += 1
@@ -217,7 +217,7 @@ def short_run(tmp_path):
 
 
 def _refused(argv, capsys, *words):
-    assert cli.main(argv) == cli.EXIT_BAD_INPUT
+    assert cli.main(argv) == errors.EXIT_BAD_INPUT
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "Traceback" not in err, err
     for word in words:
@@ -307,7 +307,7 @@ def test_a_stalled_run_ends_failed_with_the_reason(tmp_path, capsys):
     """10 steps that advance t by less than 1000 t_i (always, here): the stall detector ends the run, exit 3."""
     argv = ["run", "case1", *COARSE, "--set", "numerics.stall_steps=10", "--set", "numerics.stall_time=1000",
             "--out", str(tmp_path), "-q"]
-    assert cli.main(argv) == cli.EXIT_NUMERICAL_FAILURE
+    assert cli.main(argv) == errors.EXIT_NUMERICAL_FAILURE
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["termination"].startswith("stalled (10 steps") and summary["steps"] == 10
 
@@ -329,12 +329,12 @@ def test_mpi_errors_on_one_rank_end_every_rank(tmp_path):
     npz = folder / "checkpoint" / "rank1-of-2.npz"
     npz.write_bytes(npz.read_bytes()[:64])
     done = mpirun(["run", "--resume", str(folder), "--set", "run.max_steps=6"])
-    assert done.returncode == cli.EXIT_BAD_INPUT and "checkpoint is damaged" in done.stderr, done.stderr
+    assert done.returncode == errors.EXIT_BAD_INPUT and "checkpoint is damaged" in done.stderr, done.stderr
     assert "rank1-of-2.npz" in done.stderr and "Traceback" not in done.stderr
     blocked = tmp_path / "blocked"
     (blocked / "history.csv.tmp").mkdir(parents=True)  # rank 0 cannot write history.csv through it
     done = mpirun(["run", "case1", *COARSE, "--set", "run.max_steps=4", "--out", str(blocked)])
-    assert done.returncode == cli.EXIT_BAD_INPUT and "history.csv.tmp" in done.stderr, done.stderr
+    assert done.returncode == errors.EXIT_BAD_INPUT and "history.csv.tmp" in done.stderr, done.stderr
 
 
 def test_a_second_ctrl_c_during_the_final_writes_loses_nothing(tmp_path):
@@ -348,7 +348,7 @@ def test_a_second_ctrl_c_during_the_final_writes_loses_nothing(tmp_path):
     time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == cli.EXIT_INTERRUPTED and "Traceback" not in err, err
+    assert proc.returncode == errors.EXIT_INTERRUPTED and "Traceback" not in err, err
     assert json.loads((tmp_path / "summary.json").read_text())["termination"] == "interrupted"
     assert (tmp_path / "pv.png").read_bytes()[:4] == b"\x89PNG"
     assert (tmp_path / "checkpoint" / "state.json").exists()
@@ -363,4 +363,4 @@ def test_ctrl_c_during_start_up_says_interrupted_without_a_traceback(tmp_path, d
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert "Traceback" not in err, err
-    assert proc.returncode in (0, cli.EXIT_INTERRUPTED), (proc.returncode, err)
+    assert proc.returncode in (0, errors.EXIT_INTERRUPTED), (proc.returncode, err)

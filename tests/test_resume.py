@@ -10,7 +10,7 @@ import pytest
 from conftest import shared_dir
 from mpi4py import MPI
 
-from hatching_fenicsx import cli
+from hatching_fenicsx import cli, errors
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.simulation.runner import run
 
@@ -42,7 +42,7 @@ def test_resume_continues_exactly(tmp_path, preset):
 def test_resume_refuses_changed_physics(tmp_path, capsys):
     assert cli.main(["run", "free-blastocyst", *sum((["--set", o] for o in COARSE), []), "--set", "run.max_steps=3",
                      "--out", str(tmp_path)]) == 0
-    assert cli.main(["run", "--resume", str(tmp_path), "--set", "blastocyst.E_a=2"]) == cli.EXIT_BAD_INPUT
+    assert cli.main(["run", "--resume", str(tmp_path), "--set", "blastocyst.E_a=2"]) == errors.EXIT_BAD_INPUT
     assert "blastocyst.E_a changed" in capsys.readouterr().err
     assert cli.main(["run", "--resume", str(tmp_path), "--until-time", "5"]) == 0
 
@@ -57,7 +57,7 @@ def test_sigint_checkpoints_and_resume_finishes(tmp_path):
         time.sleep(0.2)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == cli.EXIT_INTERRUPTED, err
+    assert proc.returncode == errors.EXIT_INTERRUPTED, err
     assert "Traceback" not in err
     summary = (tmp_path / "summary.json").read_text()
     assert '"termination": "interrupted"' in summary
@@ -88,7 +88,7 @@ def test_fuzzed_overrides_give_exit_2_and_one_line(tmp_path, capsys):
         except P.ParameterError:
             pass
         argv = ["mesh", "case1", *sum((["--set", o] for o in overrides), []), "--out", str(tmp_path / "x")]
-        assert cli.main(argv) == cli.EXIT_BAD_INPUT
+        assert cli.main(argv) == errors.EXIT_BAD_INPUT
         err = capsys.readouterr().err.strip()
         assert err.startswith("hatching: error:") and len(err.splitlines()) == 1, err
         key = overrides[0].partition("=")[0]
@@ -107,7 +107,7 @@ def test_fuzzed_toml_files(tmp_path):
         path.write_text(text)
         proc = subprocess.run([sys.executable, "-m", "hatching_fenicsx.cli", "run", str(path), "--out",
                                str(tmp_path / f"out{k}")], capture_output=True, text=True, timeout=120)
-        assert proc.returncode == cli.EXIT_BAD_INPUT, (text, proc.stderr)
+        assert proc.returncode == errors.EXIT_BAD_INPUT, (text, proc.stderr)
         assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
         assert not (tmp_path / f"out{k}" / "history.csv").exists()
 

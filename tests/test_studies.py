@@ -57,9 +57,9 @@ def test_sweep_input_is_checked():
     (["refine", "case1", "--set", "mesh.n_meridian=-3"], "mesh.n_meridian"),
 ])
 def test_refine_command_refuses_bad_input_before_running(tmp_path, capsys, argv, message):
-    from hatching_fenicsx import cli
+    from hatching_fenicsx import cli, errors
 
-    assert cli.main([*argv, "--out", str(tmp_path / "study")]) == cli.EXIT_BAD_INPUT
+    assert cli.main([*argv, "--out", str(tmp_path / "study")]) == errors.EXIT_BAD_INPUT
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1 and not (tmp_path / "study").exists()
 

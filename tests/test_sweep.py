@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from hatching_fenicsx import cli
+from hatching_fenicsx import cli, errors
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.mechanics.closed_forms import compressible_hencky_sphere_pressure
 from hatching_fenicsx.studies.parameter_sweep import parse_vary, point_overrides, run_sweep, sweep_points
@@ -111,7 +111,7 @@ def test_points_are_the_product_of_the_values():
     (["--vary", "zona.E_a=2,3", "--jobs", "0"], "--jobs 0"),
 ])
 def test_sweep_command_refuses_bad_input_before_running(tmp_path, capsys, argv, message):
-    assert cli.main(["sweep", "case1", *argv, "--out", str(tmp_path / "sweep")]) == cli.EXIT_BAD_INPUT
+    assert cli.main(["sweep", "case1", *argv, "--out", str(tmp_path / "sweep")]) == errors.EXIT_BAD_INPUT
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1 and not (tmp_path / "sweep").exists()
 

@@ -41,12 +41,11 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from ..mechanics.forms import VirtualWork, axis_condition
-from .implicit import StepOutcome
-from ..mechanics.loading import CavityDrive
 from ..mechanics.observables import Observables
 from ..mechanics.state import MechanicsState
 from ..mechanics.stress_update import StressUpdate
 from ..timing import Timings
+from .scheme import StepOutcome, TimeScheme
 
 log = logging.getLogger(__name__)
 
@@ -56,19 +55,16 @@ RESTIMATE_EVERY = 200
 HISTORY_INTERVAL = 0.05
 
 
-class ExplicitScheme:
+class ExplicitScheme(TimeScheme):
     """Central differences with a lumped mass (module docstring): the step limited by the stable dt."""
     name = "explicit"
     history_interval = HISTORY_INTERVAL
 
     def __init__(self, state: MechanicsState, forms: VirtualWork, observables: Observables, interface=None,
                  timings: Timings | None = None):
+        super().__init__(state, forms, observables, interface, timings)
         p = state.params  # run.scheme = "explicit" is validated with rho > 0 and no prescribed volume
-        self.state, self.forms, self.observables, self.interface = state, forms, observables, interface
-        self.timings = timings if timings is not None else Timings()
         self.rho, self.c = p.numerics.rho, p.medium.c
-        self.drive = CavityDrive(p.loading, p.units)
-        self.cavity_pressure = 0.0  #: p of the last step [E_i^a]
         u = state.u
         committed = {b: forms.tau_n for b in forms.bodies}
         self._residual = fem.form(forms.stress_work(committed, u) + forms.pressure_work(u))
@@ -84,8 +80,6 @@ class ExplicitScheme:
         self._tangent = fem.form(ufl.derivative(static, u))
         self._dt_stable = self._estimate_stable_dt()
         self._steps = 0
-        self.newton_iterations = 0
-        self.residual_assemblies = 0
         self.external_work = 0.0  #: int p dV of the cavity
         self.dissipated = 0.0  #: work of the medium's drag
         self.static_work = 0.0  #: sum of R . du: the discrete balance is kinetic + dissipated + static_work = 0
@@ -221,21 +215,12 @@ class ExplicitScheme:
     def _cavity_volume(self) -> float:
         return self.state.shell_mesh.comm.allreduce(fem.assemble_scalar(self._volume), MPI.SUM)
 
-    def reject(self) -> None:
-        """Return to the committed state after a failed trial (u <- u_n)."""
-        self.state.u.x.array[:] = self.state.u_n.x.array
-
-    def stress_work_increment(self) -> float:
-        """Work of the stress and the springs over the step: R . du + p dV (before ``commit``)."""
+    def commit(self, dt: float) -> float:
+        """Accept u_{n+1}: half-step velocity, acceleration, stress, stiffening flags, energies; returns the
+        work of the stress and the springs over the step, R . du + p dV [E_i^a R_i^3]."""
+        s = self.state
         volume = self._cavity_volume()
         pressure_work = float(self.forms.pressure.value) * (volume - self._last_volume)
-        self._pending = (volume, pressure_work)
-        return self._static_work + pressure_work
-
-    def commit(self, dt: float) -> None:
-        """Accept u_{n+1}: half-step velocity, acceleration, stress, stiffening flags, energies."""
-        s = self.state
-        volume, pressure_work = self._pending
         self._last_volume = volume
         self.external_work += pressure_work
         self.cavity_pressure = float(self.forms.pressure.value)
@@ -250,6 +235,7 @@ class ExplicitScheme:
             self._dt_stable = self._estimate_stable_dt()
         if self.interface is not None and self._steps % RESTIMATE_EVERY == 0:
             self.interface.begin_step()
+        return self._static_work + pressure_work
 
     def kinetic_energy(self) -> float:
         """1/2 v M v with the lumped mass (half-step velocity)."""
@@ -258,7 +244,7 @@ class ExplicitScheme:
         return self.state.shell_mesh.comm.allreduce(float(0.5 * (self.mass[:n] * v * v).sum()), MPI.SUM)
 
     def energies(self) -> dict:
-        """Kinetic energy, external work, dissipation [E_i^a R_i^3] and the relative energy balance error."""
+        """History columns: kinetic energy, external work, dissipation [E_i^a R_i^3] and the relative energy balance error."""
         kinetic = self.kinetic_energy()
         scale = max(abs(self.external_work), 1e-300)
         return {"kinetic_energy": kinetic, "external_work": self.external_work, "dissipated": self.dissipated,

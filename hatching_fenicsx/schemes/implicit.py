@@ -27,8 +27,6 @@ Jacobian and LU.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
-
 import dolfinx.fem as fem
 import dolfinx.fem.petsc
 import numpy as np
@@ -39,11 +37,11 @@ from petsc4py import PETSc
 from .bordered import BorderedNewton
 from ..mechanics.forms import VirtualWork, axis_condition, body_cells
 from . import solver_options
-from ..mechanics.loading import CavityDrive
 from ..mechanics.observables import Observables
 from ..mechanics.state import MechanicsState
 from ..mechanics.stress_update import StressUpdate
 from ..timing import Timings
+from .scheme import StepOutcome, TimeScheme
 
 log = logging.getLogger(__name__)
 
@@ -54,25 +52,13 @@ SNES_REASONS = {getattr(PETSc.SNES.ConvergedReason, k): k for k in dir(PETSc.SNE
 SMALL_UPDATE_RESIDUAL_DROP = 1e-6
 
 
-@dataclass
-class StepOutcome:
-    """What a trial step gave: converged or not and why, Newton iterations, the error indicator, residuals."""
-    converged: bool
-    reason: str  #: SNES converged reason name (or a domain error)
-    newton_iterations: int
-    error: float = np.inf  #: local error indicator (<= 1 acceptable)
-    residuals: list = field(default_factory=list)  #: residual norm per Newton iteration
-
-
-class ImplicitScheme:
+class ImplicitScheme(TimeScheme):
     """One Newton (SNES) solve of the virtual-work equation per step (module docstring)."""
     name = "implicit"
 
     def __init__(self, state: MechanicsState, forms: VirtualWork, observables: Observables, interface=None,
                  timings: Timings | None = None):
-        self.state, self.forms, self.observables = state, forms, observables
-        self.interface = interface
-        self.timings = timings if timings is not None else Timings()
+        super().__init__(state, forms, observables, interface, timings)
         p = state.params
         n = p.numerics
         self.dynamic = n.rho > 0
@@ -103,11 +89,7 @@ class ImplicitScheme:
             nodes = np.unique(state.V.dofmap.list[cells]) if len(cells) else np.zeros(0, np.int32)
             self._body_dofs[b] = nodes[nodes < n_owned]
         self._predictor = fem.Function(state.V)
-        self.newton_iterations = 0
-        self.residual_assemblies = 0
-        self.drive = CavityDrive(p.loading, p.units)
         self.bordered = None if self.drive.prescribed_pressure else BorderedNewton(self)
-        self.cavity_pressure = 0.0  #: p of the committed state [E_i^a]
         self.pressure_rate = 0.0  #: dp/dt of the last accepted step [E_i^a / t_i] (the pressure predictor)
         self._trial_pressure = 0.0
 
@@ -203,14 +185,6 @@ class ImplicitScheme:
         """Any step is stable: the controller's proposal is taken as it is."""
         return dt
 
-    def reject(self) -> None:
-        """Return to the pre-step state after a failed or inaccurate trial (u <- u_n)."""
-        self.state.u.x.array[:] = self.state.u_n.x.array
-
-    def stress_work_increment(self) -> float:
-        """Stress work of the trial step (before ``commit``)."""
-        return self.stress_update.work_increment()
-
     def _deformation_error(self) -> float:
         """max |u - u_pred| once each body's mean z-translation error is removed [R_i].
 
@@ -238,8 +212,10 @@ class ImplicitScheme:
         a = (u - u_n - dt * v_n) / (self.beta * dt**2) - (1 / (2 * self.beta) - 1) * a_n
         return v_n + dt * ((1 - self.gamma) * a_n + self.gamma * a), a
 
-    def commit(self, dt: float) -> None:
-        """Accept the trial state: rates, stress, stiffening flags, then u_n <- u."""
+    def commit(self, dt: float) -> float:
+        """Accept the trial state: rates, stress, stiffening flags, then u_n <- u; returns the step's stress
+        work int (tau_n + tau_{n+1})/2 : D 2piR dA [E_i^a R_i^3]."""
+        work = self.stress_update.work_increment()
         s = self.state
         u, u_n, v_n, a_n = s.u.x.array, s.u_n.x.array, s.v_n.x.array, s.a_n.x.array
         v_new, a_new = self.rates(u, u_n, v_n, a_n, dt)
@@ -252,3 +228,4 @@ class ImplicitScheme:
         self.cavity_pressure = self._trial_pressure
         if self.interface is not None:
             self.interface.commit()
+        return work

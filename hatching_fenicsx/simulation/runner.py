@@ -26,141 +26,61 @@ from pathlib import Path
 
 from mpi4py import MPI
 
-from . import checkpoint
-from ..mechanics import mesh as M
 from .. import parameters as P
-from ..schemes import solver_options
-from ..mechanics.forms import VirtualWork
-from .history import history_curve
+from ..mechanics import mesh as M
+from . import checkpoint
 from .events import detect
-from ..schemes.explicit import ExplicitScheme
-from ..schemes.implicit import ImplicitScheme
-from ..mechanics.observables import Observables
+from .history import history_curve
 from .output import OutputError, Recorder
 from .pictures import pv_picture
 from .progress import Progress
-from ..mechanics.state import MechanicsState
-from ..schemes.stepping import StepController
-from ..timing import Timings
+from .simulation import Simulation, StepFailure
 
 log = logging.getLogger(__name__)
 
-SCHEMES = {"implicit": ImplicitScheme, "explicit": ExplicitScheme}
-#: a step may pass run.volume_end by this fraction of it; beyond, it is redone shorter, aiming at half of it
-#: past the end volume (secant in time), so that a run ends at or just above run.volume_end
-VOLUME_TOLERANCE = 1e-4
 #: a meshed opening angle further than this from the requested one is warned about [degrees]
 THETA0_TOLERANCE = 0.1
+#: exit status of the command line for each status of a run (a physical stop is a success)
+EXIT_STATUS = {"finished": 0, "failed": 3, "interrupted": 4}
 
 
 @dataclass
 class RunResult:
     """A run's outcome: status, termination reason, the history rows and summary.json's content."""
-    status: str  #: "finished" or "failed"
+    status: str  #: "finished", "failed" or "interrupted"
     termination: str
     history: list[dict]
     summary: dict
 
-
-class Simulation:
-    """Everything a run needs, built once (forms compiled once per run)."""
-
-    def __init__(self, params: P.Parameters, comm: MPI.Comm = MPI.COMM_WORLD):
-        self.params = params
-        self.timings = Timings()
-        solver_options.check(params)
-        with self.timings("setup"):
-            self.shell_mesh = M.create(params, comm)
-            self.state = MechanicsState(self.shell_mesh, params)
-            self.forms = VirtualWork(self.state)
-            self.observables = Observables(self.state, self.forms)
-            self.interface = None
-            if params.geometry.with_zona:
-                from ..mechanics.contact import PenaltyInterface
-
-                self.interface = PenaltyInterface(self.state, self.timings)
-            self.scheme = SCHEMES[params.run.scheme](self.state, self.forms, self.observables, self.interface, self.timings)
-        self.stress_work = 0.0
-        self.drive = self.scheme.drive
-
-    def pressure(self, t: float) -> float:
-        """Cavity pressure of the committed state at time t [E_i^a]: prescribed, or the scheme's unknown."""
-        return self.drive.pressure(t) if self.drive.prescribed_pressure else self.scheme.cavity_pressure
-
-    def observe(self, step: int, t: float, dt: float, its: int, rejected: int) -> dict:
-        """The history row of the committed state after ``step`` at time t [t_i] (dt, Newton iterations, rejections)."""
-        p = self.params
-        ob = self.observables
-        row = {"step": step, "time": t, "hours": P.hours(t, p.units), "dt": dt,
-               "pressure": self.pressure(t), "volume_ratio": ob.volume_ratio(),
-               "newton_its": its, "rejected": rejected, "kinetic_energy": ob.kinetic_energy(),
-               "stress_work": self.stress_work}
-        extremes = {b: ob.extremes(b) for b in self.forms.bodies}
-        for body in ("blastocyst", "zona"):
-            e = extremes.get(body)
-            row[f"tau1_{body}"] = e.tau1 if e else math.nan
-            row[f"eps_max_{body}"] = e.eps_max if e else math.nan
-        row["tau1_max"] = max(e.tau1 for e in extremes.values())
-        row["tau1_at"] = {b: e.tau1_at for b, e in extremes.items()}
-        row["tau1_ratio"] = {b: e.tau1_ratio for b, e in extremes.items()}
-        if self.interface is not None:
-            row.update(self.interface.observables())
-            row["escaped_fraction"] = ob.escaped_fraction()
-        row["stiffened_fraction"] = extremes["blastocyst"].stiffened_fraction
-        if hasattr(self.scheme, "energies"):
-            row.update(self.scheme.energies())
-        return row
-
-
-def _stop_reason(params: P.Parameters, t: float, row: dict | None, step: int, drive) -> str | None:
-    r = params.run
-    eps = 1e-9
-    if t >= r.t_end * (1 - eps):
-        return "end time reached"
-    if t >= drive.end_time() * (1 - eps):
-        return "end of volume table reached"
-    if drive.prescribed_pressure and drive.pressure(t) >= r.p_end * (1 - eps):
-        return "end pressure reached"
-    if step >= r.max_steps:
-        return "step limit reached"
-    if row is not None:
-        if not drive.prescribed_pressure and row["pressure"] >= r.p_end:
-            return "end pressure reached"
-        if row["volume_ratio"] >= r.volume_end:
-            return "end volume reached"
-        for body, ratio in row["tau1_ratio"].items():
-            if ratio >= params.numerics.tau1_limit:
-                return f"tau1 limit in {body}"
-    return None
+    @property
+    def exit_status(self) -> int:
+        """The command line's exit status of this outcome (0 finished, 3 failed, 4 interrupted)."""
+        return EXIT_STATUS[self.status]
 
 
 @dataclass
 class LoopState:
-    """The time loop's own state (checkpointed with the fields)."""
+    """The time loop's own state (checkpointed with the fields; the clock is the Simulation's)."""
 
-    t: float = 0.0
-    step: int = 0
-    rejected_here: int = 0
+    rejected_here: int = 0  #: rejected trials since the last history row
     last_row_time: float = 0.0
     next_output: float = 0.0
     pending_snapshots: list = dataclass_field(default_factory=list)  #: V/V0 values still to draw
     pending_snapshot_times: list = dataclass_field(default_factory=list)  #: times [t_i] still to draw (must-hit)
-    stress_work: float = 0.0
     wall_before: float = 0.0  #: wall seconds of the run's earlier sessions (before a resume)
-    volume_landing: float | None = None  #: end time [t_i] of a step shortened to land on run.volume_end
     stall_window: tuple[int, float] = (0, 0.0)  #: (step, time [t_i]) where the stall detector's window began
     run_id: str = ""  #: identity of the run, kept across resumes (checkpoint.identity)
 
 
-def _stalled(numerics: P.Numerics, loop: LoopState) -> str | None:
+def _stalled(numerics: P.Numerics, loop: LoopState, sim: Simulation) -> str | None:
     """The stall detector: a failure reason once ``stall_steps`` accepted steps advanced the time by less
     than ``stall_time`` (checked once per window of steps), else None."""
     step0, t0 = loop.stall_window
-    if loop.step - step0 < numerics.stall_steps:
+    if sim.steps - step0 < numerics.stall_steps:
         return None
-    loop.stall_window = (loop.step, loop.t)
-    if loop.t - t0 < numerics.stall_time:
-        return (f"stalled ({loop.step - step0} steps advanced t by {loop.t - t0:.3g} t_i, less than "
+    loop.stall_window = (sim.steps, sim.t)
+    if sim.t - t0 < numerics.stall_time:
+        return (f"stalled ({sim.steps - step0} steps advanced t by {sim.t - t0:.3g} t_i, less than "
                 f"numerics.stall_time = {numerics.stall_time:g})")
     return None
 
@@ -191,6 +111,17 @@ class _Interruption:
             signal.signal(sig, handler)
 
 
+@dataclass
+class _Options:
+    """What ``run`` was asked besides the parameters (see its docstring)."""
+    progress: bool | None = None
+    on_step: object = None
+    snapshots: tuple[float, ...] = ()
+    snapshot_pressures: tuple[float, ...] = ()
+    snapshot_last: bool = False
+    resume: bool = False
+
+
 def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD,
         progress: bool | None = None, sim: Simulation | None = None, on_step=None,
         snapshots: tuple[float, ...] = (), snapshot_pressures: tuple[float, ...] = (),
@@ -198,7 +129,7 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     """Run to a stopping criterion, writing the results contract into ``out_dir``.
 
     ``sim``: a fresh :class:`Simulation` of ``params`` to use (it is left in the final state);
-    ``on_step(sim, row)``: called after every accepted step; ``snapshots``: V/V0 values at which
+    ``on_step(sim, row)``: called after every recorded step; ``snapshots``: V/V0 values at which
     to draw snapshot_XXX.png and write the fields (the first recorded step at or beyond each);
     ``snapshot_pressures``: p values [E_i^a] at which to do the same (the stepper lands on them);
     ``snapshot_last``: draw the last accepted state as well (where the run ended);
@@ -206,182 +137,169 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     A run checkpoints every ``run.checkpoint_steps`` steps and ``run.checkpoint_minutes``
     minutes, and when it ends; SIGINT/SIGTERM end it after the current step ("interrupted").
     """
+    options = _Options(progress, on_step, snapshots, snapshot_pressures, snapshot_last, resume)
     with _Interruption(comm) as interruption:
-        return _run(params, out_dir, comm, progress, sim, on_step, snapshots, snapshot_pressures,
-                    snapshot_last, resume, interruption)
+        return _Run(params, Path(out_dir), comm, sim, options, interruption).to_the_end()
 
 
-def _run(params, out_dir, comm, progress, sim, on_step, snapshots, snapshot_pressures, snapshot_last,
-         resume, interruption) -> RunResult:
-    wall_start = time.perf_counter()
-    scheme = params.run.scheme
-    if snapshot_pressures and params.loading.mode != "pressure":
-        raise P.ParameterError(f"--snapshot-pressures with loading.mode = {params.loading.mode!r}: valid only with "
-                               '"pressure" (the pressure is an output here: draw at volumes with --snapshots)')
-    sim = sim if sim is not None else Simulation(params, comm)
-    theta0 = sim.shell_mesh.theta0_deg
-    if params.geometry.with_zona and abs(theta0 - params.geometry.theta0) > THETA0_TOLERANCE:
-        log.warning("%s: the mesh opens the zona at theta0 = %.3f deg (a whole number of meridian elements), "
-                    "not the requested geometry.theta0 = %g deg", params.name, theta0, params.geometry.theta0)
-    log.info("%s [%s]: %d cells, %d dofs, meshed theta0 = %.3f deg", params.name, scheme,
-             sim.shell_mesh.mesh.topology.index_map(2).size_global, sim.state.num_dofs(), theta0)
-    controller = StepController(params.numerics)
-    r = params.run
-    pdot = params.loading.pdot
-    drive = sim.drive
-    snapshot_times = [drive.time_at_pressure(p) for p in snapshot_pressures]
-    loop = LoopState(next_output=r.output_interval, pending_snapshots=sorted(snapshots),
-                     pending_snapshot_times=sorted(t for t in snapshot_times if t is not None),
-                     run_id=comm.bcast(uuid.uuid4().hex if comm.rank == 0 else None))
-    previous_rows = None
-    if resume:
-        meta = checkpoint.load(out_dir, comm, sim.state)
-        loop = LoopState(**meta["loop"])
-        controller.restore(meta["controller"])
-        sim.scheme.restore_state(meta["scheme"])
-        sim.stress_work = loop.stress_work
-        previous_rows = meta["history_rows"]
-    recorder = Recorder(out_dir, params, sim.state, resume_rows=previous_rows, first_step=loop.step,
-                        interface=sim.interface)
-    targets = []
-    if drive.time_at_pressure(r.p_end) is not None and math.isfinite(r.p_end):
-        targets.append(drive.time_at_pressure(r.p_end))
-    if math.isfinite(r.t_end):
-        targets.append(r.t_end)
-    display = Progress(comm, f"{params.name} [{scheme}]", progress, min(targets + [drive.end_time()]))
-    targets += drive.must_hit_times()
-    history_interval = r.history_interval or getattr(sim.scheme, "history_interval", 0.0)
-    if resume:
-        row = recorder.rows[-1]
-        row["tau1_ratio"] = sim.observe(loop.step, loop.t, 0.0, 0, 0)["tau1_ratio"]
-    else:
-        row = sim.observe(0, 0.0, 0.0, 0, 0)
-        recorder.append(row)
-        recorder.write_fields(0.0)
-    renderer = None
-    if loop.pending_snapshots or loop.pending_snapshot_times or snapshot_last:
-        from .snapshots import SnapshotRenderer
+class _Run:
+    """One call of :func:`run`: the Simulation stepped by a loop that records, draws and checkpoints."""
 
-        renderer = SnapshotRenderer(sim, out_dir)
-    status, termination = "finished", None
-    last_checkpoint = (loop.step, time.perf_counter())
+    def __init__(self, params: P.Parameters, out_dir: Path, comm: MPI.Comm, sim: Simulation | None,
+                 options: _Options, interruption: _Interruption):
+        self.wall_start = time.perf_counter()
+        if options.snapshot_pressures and params.loading.mode != "pressure":
+            raise P.ParameterError(f"--snapshot-pressures with loading.mode = {params.loading.mode!r}: valid only "
+                                   'with "pressure" (the pressure is an output here: draw at volumes with --snapshots)')
+        self.params, self.out_dir, self.comm, self.options, self.interruption = \
+            params, out_dir, comm, options, interruption
+        self.title = f"{params.name} [{params.run.scheme}]"
+        self.sim = sim = sim if sim is not None else Simulation(params, comm)
+        self._log_mesh()
+        drive, r = sim.drive, params.run
+        snapshot_times = [drive.time_at_pressure(p) for p in options.snapshot_pressures]
+        self.loop = LoopState(next_output=r.output_interval, pending_snapshots=sorted(options.snapshots),
+                              pending_snapshot_times=sorted(t for t in snapshot_times if t is not None),
+                              run_id=comm.bcast(uuid.uuid4().hex if comm.rank == 0 else None))
+        previous_rows = None
+        if options.resume:
+            meta = sim.restore(out_dir)
+            self.loop = LoopState(**{k: v for k, v in meta["loop"].items() if k in LoopState.__dataclass_fields__})
+            previous_rows = meta["history_rows"]
+        self.recorder = Recorder(out_dir, params, sim.state, resume_rows=previous_rows, first_step=sim.steps,
+                                 interface=sim.interface)
+        self.targets = [t for t in (drive.time_at_pressure(r.p_end),) if t is not None and math.isfinite(r.p_end)]
+        self.targets += [r.t_end] if math.isfinite(r.t_end) else []
+        self.display = Progress(comm, self.title, options.progress, min(self.targets + [drive.end_time()]))
+        self.targets += drive.must_hit_times()
+        self.history_interval = r.history_interval or sim.scheme.history_interval
+        self.row = self._first_row()
+        self.renderer = None
+        if self.loop.pending_snapshots or self.loop.pending_snapshot_times or options.snapshot_last:
+            from .snapshots import SnapshotRenderer
 
-    def save_checkpoint():
-        loop.stress_work = sim.stress_work
-        meta = {**checkpoint.identity(params, loop.run_id),
-                "loop": asdict(loop) | {"wall_before": loop.wall_before + time.perf_counter() - wall_start},
-                "controller": controller.state(), "scheme": sim.scheme.checkpoint_state(),
-                "history_rows": len(recorder.rows)}
-        with sim.timings("checkpoint"):
-            try:
-                checkpoint.save(out_dir, comm, sim.state, meta)
-            except OSError as exc:
-                raise OutputError(f"the checkpoint cannot be written ({exc})") from None
+            self.renderer = SnapshotRenderer(sim, out_dir)
+        self.last_checkpoint = (sim.steps, time.perf_counter())
 
-    try:
-        while (termination := _stop_reason(params, loop.t, row if loop.step else None, loop.step, drive)) is None:
-            if interruption.requested():
-                status, termination = "interrupted", "interrupted"
-                break
-            t = loop.t
+    def _log_mesh(self) -> None:
+        sim, params = self.sim, self.params
+        theta0 = sim.shell_mesh.theta0_deg
+        if params.geometry.with_zona and abs(theta0 - params.geometry.theta0) > THETA0_TOLERANCE:
+            log.warning("%s: the mesh opens the zona at theta0 = %.3f deg (a whole number of meridian elements), "
+                        "not the requested geometry.theta0 = %g deg", params.name, theta0, params.geometry.theta0)
+        log.info("%s: %d cells, %d dofs, meshed theta0 = %.3f deg", self.title,
+                 sim.shell_mesh.mesh.topology.index_map(2).size_global, sim.state.num_dofs(), theta0)
+
+    def _first_row(self) -> dict:
+        """The row the loop starts from: t = 0 (recorded, with its fields), or a resumed run's last row."""
+        if self.options.resume:
+            row = self.recorder.rows[-1]
+            row["tau1_ratio"] = self.sim.observe()["tau1_ratio"]
+            return row
+        row = self.sim.observe()
+        self.recorder.append(row)
+        self.recorder.write_fields(0.0)
+        return row
+
+    def to_the_end(self) -> RunResult:
+        """Step until an end criterion, a failure or an interruption; then the final writes."""
+        status, output_failed = "finished", False
+        try:
+            status, termination = self._steps()
+            self._final_outputs(status)
+        except OutputError as exc:
+            self.display.close()
+            status, termination, output_failed = "failed", f"output error: {exc}", True
+            log.error("%s: %s; writing the checkpoint and summary", self.params.name, exc)
+        try:
+            self._checkpoint()
+        except OutputError as exc:
+            log.error("%s: %s", self.params.name, exc)
+        return self._finish(status, termination, output_failed)
+
+    def _steps(self) -> tuple[str, str]:
+        """(status, termination) of the time loop."""
+        sim, loop, r = self.sim, self.loop, self.params.run
+        while (termination := sim.stop_reason(self.row if sim.steps else None)) is None:
+            if self.interruption.requested():
+                return "interrupted", "interrupted"
             output_times = [loop.next_output] if r.output_interval > 0 else []
-            landing = [loop.volume_landing] if loop.volume_landing is not None else []
-            dt = sim.scheme.limit_dt(controller.step_to(t, targets + output_times + loop.pending_snapshot_times
-                                                        + landing))
-            with sim.timings("solve"):
-                outcome = sim.scheme.solve_step(t + dt, dt)
-            if not outcome.converged or outcome.error > 1.0:
-                reason = outcome.reason if not outcome.converged else "error estimate"
-                sim.scheme.reject()
-                loop.rejected_here += 1
-                log.debug("step %d rejected at t = %g, dt = %g: %s (error %.3g)", loop.step + 1, t, dt, reason,
-                          outcome.error)
-                if not controller.reject(reason, outcome.error if outcome.converged else None):
-                    status, termination = "failed", f"time step below dt_min ({reason})"
-                    break
-                continue
-            if math.isfinite(r.volume_end):
-                loop.volume_landing = _volume_landing(sim, r.volume_end, t, dt)
-                if loop.volume_landing is not None:  # redo the step shorter, to end on the volume
-                    sim.scheme.reject()
-                    continue
-            with sim.timings("commit"):
-                sim.stress_work += sim.scheme.stress_work_increment()
-                sim.scheme.commit(dt)
-            loop.t, loop.step = t + dt, loop.step + 1
-            log.debug("step %d accepted: t = %g, dt = %g, %d Newton iterations, error %.3g", loop.step, loop.t, dt,
-                      outcome.newton_iterations, outcome.error)
-            controller.accept(outcome.error, outcome.newton_iterations)
-            if (stall := _stalled(params.numerics, loop)) is not None:
-                status, termination = "failed", stall
-                break
-            snapshot_time = bool(loop.pending_snapshot_times) and loop.t >= loop.pending_snapshot_times[0] * (1 - 1e-12)
-            if (loop.t - loop.last_row_time >= history_interval * (1 - 1e-9) or snapshot_time
-                    or _stop_reason(params, loop.t, None, loop.step, drive) is not None):
-                with sim.timings("observe"):
-                    row = sim.observe(loop.step, loop.t, dt, outcome.newton_iterations, loop.rejected_here)
-                recorder.append(row)
-                loop.rejected_here, loop.last_row_time = 0, loop.t
-                display.update(row)
-                if on_step is not None:
-                    on_step(sim, row)
-                if _snapshot_due(loop, row):
-                    renderer.render(row)
-                    recorder.write_fields(loop.t, force=True)
-                if r.output_interval == 0 or loop.t >= loop.next_output * (1 - 1e-9):
-                    recorder.write_fields(loop.t)
-                    while r.output_interval > 0 and loop.next_output <= loop.t * (1 + 1e-9):
-                        loop.next_output += r.output_interval
-                steps_since, since = loop.step - last_checkpoint[0], time.perf_counter() - last_checkpoint[1]
-                # one decision for all ranks: their clocks differ; the first one early (a kill then leaves
-                # something to resume)
-                due = steps_since >= r.checkpoint_steps or since >= 60 * r.checkpoint_minutes
-                if comm.allreduce(due or last_checkpoint[0] == 0, MPI.LOR):
-                    save_checkpoint()
-                    last_checkpoint = (loop.step, time.perf_counter())
-        display.close()
-        if recorder.rows[-1]["step"] != loop.step:  # the last accepted step had no row yet
-            row = sim.observe(loop.step, loop.t, 0.0, 0, loop.rejected_here)
-            recorder.append(row)
-        if snapshot_last:
-            renderer.render(recorder.rows[-1])
-        if r.output_interval > 0 or status != "finished":
-            recorder.write_fields(loop.t)
-    except OutputError as exc:
-        display.close()
-        status, termination, output_failed = "failed", f"output error: {exc}", True
-        log.error("%s: %s; writing the checkpoint and summary", params.name, exc)
-    else:
-        output_failed = False
-    try:
-        save_checkpoint()
-    except OutputError as exc:
-        log.error("%s: %s", params.name, exc)
-    wall = loop.wall_before + time.perf_counter() - wall_start
-    summary = _summary(sim, params, scheme, status, termination, recorder.rows, controller, wall)
-    summary["run_id"] = loop.run_id
-    summary["events"] = detect(recorder.rows)
-    summary["snapshots"] = renderer.drawn if renderer is not None else []
-    recorder.finish(summary, output_failed)
-    if comm.rank == 0 and not output_failed:
-        pv_picture([history_curve(recorder.rows, f"{params.name} [{scheme}]", summary["events"])],
-                   Path(out_dir) / "pv.png", f"{params.name} [{scheme}]: {termination}",
-                   hours_per_pressure=P.hours(1.0, params.units) / pdot if pdot > 0 and drive.prescribed_pressure
-                   else None)
-    log.info("%s [%s]: %s after %d steps (%d rejected), t = %.4g, p = %.5g, V/V0 = %.4f, %.1f s",
-             params.name, scheme, termination, loop.step, controller.rejected, loop.t,
-             recorder.rows[-1]["pressure"], recorder.rows[-1]["volume_ratio"], summary["wall_seconds"])
-    return RunResult(status, termination, recorder.rows, summary)
+            try:
+                step = sim.step(self.targets + output_times + loop.pending_snapshot_times)
+            except StepFailure as failure:
+                loop.rejected_here += failure.rejected
+                return "failed", str(failure)
+            loop.rejected_here += step.rejected
+            if (stall := _stalled(self.params.numerics, loop, sim)) is not None:
+                return "failed", stall
+            snapshot_time = bool(loop.pending_snapshot_times) and sim.t >= loop.pending_snapshot_times[0] * (1 - 1e-12)
+            if (sim.t - loop.last_row_time >= self.history_interval * (1 - 1e-9) or snapshot_time
+                    or sim.stop_reason() is not None):
+                self._record(step.dt, step.newton_iterations)
+        return "finished", termination
 
+    def _record(self, dt: float, newton_iterations: int) -> None:
+        """The history row of the step just accepted, and the snapshot, fields and checkpoint that fall due."""
+        sim, loop, r = self.sim, self.loop, self.params.run
+        with sim.timings("observe"):
+            self.row = row = sim.observe(dt, newton_iterations, loop.rejected_here)
+        self.recorder.append(row)
+        loop.rejected_here, loop.last_row_time = 0, sim.t
+        self.display.update(row)
+        if self.options.on_step is not None:
+            self.options.on_step(sim, row)
+        if _snapshot_due(loop, row):
+            self.renderer.render(row)
+            self.recorder.write_fields(sim.t, force=True)
+        if r.output_interval == 0 or sim.t >= loop.next_output * (1 - 1e-9):
+            self.recorder.write_fields(sim.t)
+            while r.output_interval > 0 and loop.next_output <= sim.t * (1 + 1e-9):
+                loop.next_output += r.output_interval
+        steps_since, since = sim.steps - self.last_checkpoint[0], time.perf_counter() - self.last_checkpoint[1]
+        # one decision for all ranks: their clocks differ; the first one early (a kill then leaves something
+        # to resume)
+        due = steps_since >= r.checkpoint_steps or since >= 60 * r.checkpoint_minutes
+        if self.comm.allreduce(due or self.last_checkpoint[0] == 0, MPI.LOR):
+            self._checkpoint()
+            self.last_checkpoint = (sim.steps, time.perf_counter())
 
-def _volume_landing(sim: Simulation, volume_end: float, t: float, dt: float) -> float | None:
-    """The end time of a shorter step if the trial step passes ``volume_end`` by more than
-    ``VOLUME_TOLERANCE`` (secant in time from the committed volume), else None."""
-    before, after = sim.observables.volume_ratio(), sim.observables.trial_volume_ratio()
-    if before >= volume_end or after <= volume_end * (1 + VOLUME_TOLERANCE):
-        return None
-    aim = volume_end * (1 + 0.5 * VOLUME_TOLERANCE)
-    return t + dt * (aim - before) / (after - before)
+    def _final_outputs(self, status: str) -> None:
+        """The last accepted state's row (if it has none yet), the last snapshot and the fields."""
+        self.display.close()
+        sim = self.sim
+        if self.recorder.rows[-1]["step"] != sim.steps:
+            self.recorder.append(sim.observe(0.0, 0, self.loop.rejected_here))
+        if self.options.snapshot_last:
+            self.renderer.render(self.recorder.rows[-1])
+        if self.params.run.output_interval > 0 or status != "finished":
+            self.recorder.write_fields(sim.t)
+
+    def _checkpoint(self) -> None:
+        """The fields, the simulation's and the loop's state, the run's identity and the history's length."""
+        wall = self.loop.wall_before + time.perf_counter() - self.wall_start
+        self.sim.checkpoint(self.out_dir, {**checkpoint.identity(self.params, self.loop.run_id),
+                                           "loop": asdict(self.loop) | {"wall_before": wall},
+                                           "history_rows": len(self.recorder.rows)})
+
+    def _finish(self, status: str, termination: str, output_failed: bool) -> RunResult:
+        """summary.json (with the events and snapshots), pv.png and the closing log line."""
+        sim, params, rows = self.sim, self.params, self.recorder.rows
+        wall = self.loop.wall_before + time.perf_counter() - self.wall_start
+        summary = _summary(sim, params, status, termination, rows, wall)
+        summary["run_id"] = self.loop.run_id
+        summary["events"] = detect(rows)
+        summary["snapshots"] = self.renderer.drawn if self.renderer is not None else []
+        self.recorder.finish(summary, output_failed)
+        pdot = params.loading.pdot
+        if self.comm.rank == 0 and not output_failed:
+            pv_picture([history_curve(rows, self.title, summary["events"])], self.out_dir / "pv.png",
+                       f"{self.title}: {termination}",
+                       hours_per_pressure=P.hours(1.0, params.units) / pdot
+                       if pdot > 0 and sim.drive.prescribed_pressure else None)
+        log.info("%s: %s after %d steps (%d rejected), t = %.4g, p = %.5g, V/V0 = %.4f, %.1f s", self.title,
+                 termination, sim.steps, sim.controller.rejected, sim.t, rows[-1]["pressure"],
+                 rows[-1]["volume_ratio"], summary["wall_seconds"])
+        return RunResult(status, termination, rows, summary)
 
 
 def _snapshot_due(loop: LoopState, row: dict) -> bool:
@@ -405,7 +323,7 @@ def provenance(comm: MPI.Comm) -> dict:
     import dolfinx
     from petsc4py import PETSc
 
-    from .. import __version__
+    from ..version import __version__
 
     return {"hatching_fenicsx": __version__, "dolfinx": dolfinx.__version__,
             "petsc": ".".join(map(str, PETSc.Sys.getVersion())), "python": platform.python_version(),
@@ -413,12 +331,13 @@ def provenance(comm: MPI.Comm) -> dict:
             "host": platform.node(), "mpi_ranks": comm.size}
 
 
-def _summary(sim: Simulation, params, scheme, status, termination, rows, controller, wall) -> dict:
+def _summary(sim: Simulation, params: P.Parameters, status: str, termination: str, rows: list[dict], wall: float) -> dict:
+    """summary.json's content (module docstring of output.py) but for the events and snapshots."""
     info = M.summary(sim.shell_mesh)
     last = rows[-1]
     return {
         "case": params.name,
-        "scheme": scheme,
+        "scheme": params.run.scheme,
         "provenance": provenance(sim.shell_mesh.comm),
         "status": status,
         "termination": termination,
@@ -428,8 +347,8 @@ def _summary(sim: Simulation, params, scheme, status, termination, rows, control
         "dofs": sim.state.num_dofs(),
         "mpi_ranks": sim.shell_mesh.comm.size,
         "steps": last["step"],
-        "rejected_steps": controller.rejected,
-        "rejections": controller.rejections,
+        "rejected_steps": sim.controller.rejected,
+        "rejections": sim.controller.rejections,
         "newton_iterations": sim.scheme.newton_iterations,
         "residual_assemblies": sim.scheme.residual_assemblies,
         "wall_seconds": wall,

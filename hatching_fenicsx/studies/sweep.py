@@ -198,17 +198,50 @@ def _command(case: Case, ranks: int) -> list[str]:
 def _run_one(case: Case, ranks: int) -> CaseResult:
     start = time.perf_counter()
     if under_mpi_launcher():
-        from mpi4py import MPI
-
-        from ..cli import main
-
-        status = main(_run_arguments(case))
-        MPI.COMM_WORLD.Barrier()
+        status = _run_here(case)
     else:
         case.out.mkdir(parents=True, exist_ok=True)
         with open(case.out / "run.log", "w") as logfile:
             status = subprocess.run(_command(case, ranks), stdout=logfile, stderr=subprocess.STDOUT).returncode
     return _result(case, status, time.perf_counter() - start)
+
+
+def _run_here(case: Case) -> int:
+    """Under mpiexec: the case on every rank of this process, as ``hatching run`` would run it; its exit status."""
+    from mpi4py import MPI
+
+    from .. import parameters as P
+    from ..errors import every_rank_ends_on_error, exit_status
+    from ..simulation.folder import claim
+    from ..simulation.runner import run
+
+    comm = MPI.COMM_WORLD
+    lock, refused = None, None
+    try:
+        params = P.load(case.model, [*case.overrides, f"run.scheme={case.scheme}"])
+    except ParameterError as exc:  # the same on every rank
+        refused = exit_status(exc)
+    if refused is None and comm.rank == 0:  # the sweep's own folder: cleared
+        try:
+            case.out.mkdir(parents=True, exist_ok=True)
+            lock = claim(case.out, overwrite=True, resume=False)
+        except (ParameterError, OSError) as exc:
+            refused = exit_status(exc)
+    refused = comm.bcast(refused)
+    if refused is not None:
+        log.error("%s: %s", case.label, refused[1])
+        return refused[0]
+    try:
+        with every_rank_ends_on_error(comm):
+            return run(params, case.out, comm, snapshots=case.snapshots, snapshot_pressures=case.snapshot_pressures,
+                       snapshot_last=case.snapshot_last).exit_status
+    except ParameterError as exc:  # serial, or raised alike on every rank before any collective work
+        log.error("%s: %s", case.label, exc)
+        return exit_status(exc)[0]
+    finally:
+        if lock is not None:
+            lock.close()
+        comm.Barrier()
 
 
 def _result(case: Case, status: int, wall: float) -> CaseResult:

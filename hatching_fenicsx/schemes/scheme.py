@@ -1,0 +1,83 @@
+"""The contract between a time scheme and the simulation that steps it.
+
+A step from the committed state (u_n, v_n, a_n, tau_n, flags at t_n) to t_{n+1}:
+
+1. ``limit_dt(dt)``: the step the scheme can take of the size proposed (its stability limit);
+2. ``solve_step(t_{n+1}, dt)``: the trial state into ``u`` (and the scheme's own trial values); the
+   committed state is untouched, so a trial can be thrown away;
+3. either ``reject()``: back to the committed state (u <- u_n), or ``commit(dt)``: the trial becomes the
+   committed state; it returns the step's stress work [E_i^a R_i^3] (summed by the simulation).
+
+Between steps: ``checkpoint_state()``/``restore_state()`` (JSON-serialisable counters and accumulators;
+the fields are checkpointed by the simulation), ``energies()`` (the history columns the scheme adds),
+``cavity_pressure`` (p of the committed state), ``drive`` (the cavity's load law) and the counters
+``newton_iterations``, ``residual_assemblies``.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..mechanics.forms import VirtualWork
+from ..mechanics.loading import CavityDrive
+from ..mechanics.observables import Observables
+from ..mechanics.state import MechanicsState
+from ..timing import Timings
+
+
+@dataclass
+class StepOutcome:
+    """What a trial step gave: converged or not and why, Newton iterations, the error indicator, residuals."""
+    converged: bool
+    reason: str  #: SNES converged reason name (or a domain error)
+    newton_iterations: int
+    error: float = np.inf  #: local error indicator (<= 1 acceptable)
+    residuals: list = field(default_factory=list)  #: residual norm per Newton iteration
+
+
+class TimeScheme(abc.ABC):
+    """A time scheme on the shared mechanics (module docstring: the step contract)."""
+
+    name: str
+    #: default spacing of the history rows [t_i] when ``run.history_interval`` = 0 (0: a row every step)
+    history_interval: float = 0.0
+
+    def __init__(self, state: MechanicsState, forms: VirtualWork, observables: Observables, interface=None,
+                 timings: Timings | None = None):
+        self.state, self.forms, self.observables, self.interface = state, forms, observables, interface
+        self.timings = timings if timings is not None else Timings()
+        self.drive = CavityDrive(state.params.loading, state.params.units)
+        self.cavity_pressure = 0.0  #: p of the committed state [E_i^a]
+        self.newton_iterations = 0  #: over the run, rejected trials included
+        self.residual_assemblies = 0  #: over the run, rejected trials included
+
+    @abc.abstractmethod
+    def limit_dt(self, dt: float) -> float:
+        """The step size [t_i] taken when ``dt`` is proposed."""
+
+    @abc.abstractmethod
+    def solve_step(self, t_new: float, dt: float) -> StepOutcome:
+        """Try the step to ``t_new`` [t_i]: the trial state into ``u``, the committed state untouched."""
+
+    def reject(self) -> None:
+        """Return to the committed state after a failed or inaccurate trial (u <- u_n)."""
+        self.state.u.x.array[:] = self.state.u_n.x.array
+
+    @abc.abstractmethod
+    def commit(self, dt: float) -> float:
+        """Accept the trial state of the step ``dt``; returns its stress work [E_i^a R_i^3]."""
+
+    @abc.abstractmethod
+    def checkpoint_state(self) -> dict:
+        """The counters and accumulators a checkpoint keeps (JSON-serialisable)."""
+
+    @abc.abstractmethod
+    def restore_state(self, state: dict) -> None:
+        """Continue from :meth:`checkpoint_state`."""
+
+    def energies(self) -> dict:
+        """History columns of the scheme's energy account (none unless the scheme keeps one)."""
+        return {}

@@ -1,0 +1,34 @@
+"""A run folder: what a run writes into it, and claiming it for one run (no DOLFINx needed)."""
+
+from __future__ import annotations
+
+import fcntl
+import shutil
+from pathlib import Path
+from typing import IO
+
+from ..parameters import ParameterError
+
+#: what a run writes into its folder (cleared by an overwrite)
+RUN_FILES = ("history.csv", "summary.json", "config.toml", "pv.png", "movie.gif", "checkpoint", "fields*.bp",
+             "snapshot_*.png")
+
+
+def claim(out: Path, overwrite: bool, resume: bool) -> IO:
+    """Lock ``out`` for this process and return the lock file (close it when the run is over); refuse a
+    folder another run is writing into, or that holds a run unless ``overwrite`` (which clears it) or
+    ``resume``."""
+    lock = open(out / ".lock", "w")
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        lock.close()
+        raise ParameterError(f"{out}: another run is writing into this folder") from None
+    found = [path for pattern in RUN_FILES for path in out.glob(pattern)]
+    if found and not resume and not overwrite:
+        lock.close()
+        raise ParameterError(f"--out {out} holds a run ({found[0].name}, ...): give another --out, "
+                             "--overwrite to replace it, or --resume to continue it")
+    for path in found if not resume else ():
+        shutil.rmtree(path) if path.is_dir() else path.unlink()
+    return lock

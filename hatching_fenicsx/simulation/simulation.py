@@ -1,0 +1,208 @@
+"""A simulation of one case: the mechanics and a time scheme built once, advanced one accepted step at a time.
+
+``Simulation(params).step()`` advances the committed state from ``t`` by one accepted step: the step
+controller proposes dt (landing on the requested times), the scheme tries it, a failed or inaccurate
+trial is rejected and retried shorter, a trial that passes ``run.volume_end`` is redone shorter to land
+on it.  ``observe()`` gives the history row of the committed state, ``stop_reason()`` the physical end
+criteria, ``checkpoint()``/``restore()`` write and read everything a resume needs.  The time loop with
+its outputs is runner.py.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from mpi4py import MPI
+
+from .. import parameters as P
+from ..mechanics import mesh as M
+from ..mechanics.forms import VirtualWork
+from ..mechanics.observables import Observables
+from ..mechanics.state import MechanicsState
+from ..schemes import solver_options
+from ..schemes.explicit import ExplicitScheme
+from ..schemes.implicit import ImplicitScheme
+from ..schemes.scheme import StepOutcome, TimeScheme
+from ..schemes.stepping import StepController
+from ..timing import Timings
+from . import checkpoint
+from .output import OutputError
+
+log = logging.getLogger(__name__)
+
+SCHEMES: dict[str, type[TimeScheme]] = {"implicit": ImplicitScheme, "explicit": ExplicitScheme}
+#: a step may pass run.volume_end by this fraction of it; beyond, it is redone shorter, aiming at half of it
+#: past the end volume (secant in time), so that a run ends at or just above run.volume_end
+VOLUME_TOLERANCE = 1e-4
+#: the simulation's own entries of a checkpoint's "loop" record (the clock and the accumulated stress work)
+CLOCK_KEYS = ("t", "step", "stress_work", "volume_landing")
+
+
+@dataclass
+class AcceptedStep:
+    """One accepted step: its size [t_i], Newton iterations and the trials rejected before it."""
+    dt: float
+    newton_iterations: int
+    rejected: int
+
+
+class StepFailure(Exception):
+    """The step size fell below ``numerics.dt_min``: no step can be accepted from the committed state."""
+
+    def __init__(self, reason: str, rejected: int):
+        super().__init__(f"time step below dt_min ({reason})")
+        self.rejected = rejected  #: trials rejected in the failed attempt (the last one included)
+
+
+class Simulation:
+    """Everything a run needs, built once (forms compiled once per run), and its committed state's clock."""
+
+    def __init__(self, params: P.Parameters, comm: MPI.Comm = MPI.COMM_WORLD):
+        self.params = params
+        self.timings = Timings()
+        solver_options.check(params)
+        with self.timings("setup"):
+            self.shell_mesh = M.create(params, comm)
+            self.state = MechanicsState(self.shell_mesh, params)
+            self.forms = VirtualWork(self.state)
+            self.observables = Observables(self.state, self.forms)
+            self.interface = None
+            if params.geometry.with_zona:
+                from ..mechanics.contact import PenaltyInterface
+
+                self.interface = PenaltyInterface(self.state, self.timings)
+            self.scheme = SCHEMES[params.run.scheme](self.state, self.forms, self.observables, self.interface,
+                                                     self.timings)
+        self.drive = self.scheme.drive
+        self.controller = StepController(params.numerics)
+        self.t = 0.0  #: time of the committed state [t_i]
+        self.steps = 0  #: accepted steps
+        self.stress_work = 0.0  #: stress work of the accepted steps [E_i^a R_i^3]
+        self.volume_landing: float | None = None  #: end time [t_i] of a step redone to land on run.volume_end
+
+    # ------------------------------------------------------------ stepping
+    def step(self, must_hit: list[float] = ()) -> AcceptedStep:
+        """Advance the committed state by one accepted step, landing on the next of the times ``must_hit``
+        [t_i] that it would pass; StepFailure once the step size would fall below ``numerics.dt_min``."""
+        rejected = 0
+        while True:
+            landing = [self.volume_landing] if self.volume_landing is not None else []
+            dt = self.scheme.limit_dt(self.controller.step_to(self.t, list(must_hit) + landing))
+            with self.timings("solve"):
+                outcome = self.scheme.solve_step(self.t + dt, dt)
+            if not outcome.converged or outcome.error > 1.0:
+                rejected += 1
+                self._reject(outcome, dt, rejected)
+                continue
+            if self._shortened_to_volume_end(dt):
+                continue
+            with self.timings("commit"):
+                self.stress_work += self.scheme.commit(dt)
+            self.t, self.steps = self.t + dt, self.steps + 1
+            log.debug("step %d accepted: t = %g, dt = %g, %d Newton iterations, error %.3g", self.steps, self.t,
+                      dt, outcome.newton_iterations, outcome.error)
+            self.controller.accept(outcome.error, outcome.newton_iterations)
+            return AcceptedStep(dt, outcome.newton_iterations, rejected)
+
+    def _reject(self, outcome: StepOutcome, dt: float, rejected: int) -> None:
+        """Throw the trial away and cut the step (StepFailure below dt_min)."""
+        reason = outcome.reason if not outcome.converged else "error estimate"
+        self.scheme.reject()
+        log.debug("step %d rejected at t = %g, dt = %g: %s (error %.3g)", self.steps + 1, self.t, dt, reason,
+                  outcome.error)
+        if not self.controller.reject(reason, outcome.error if outcome.converged else None):
+            raise StepFailure(reason, rejected)
+
+    def _shortened_to_volume_end(self, dt: float) -> bool:
+        """Whether the converged trial passes ``run.volume_end`` by more than ``VOLUME_TOLERANCE``; it is then
+        thrown away and the next trial ends where the volume reaches it (secant in time from the committed
+        volume)."""
+        volume_end = self.params.run.volume_end
+        if not math.isfinite(volume_end):
+            return False
+        self.volume_landing = None
+        before, after = self.observables.volume_ratio(), self.observables.trial_volume_ratio()
+        if before >= volume_end or after <= volume_end * (1 + VOLUME_TOLERANCE):
+            return False
+        aim = volume_end * (1 + 0.5 * VOLUME_TOLERANCE)
+        self.volume_landing = self.t + dt * (aim - before) / (after - before)
+        self.scheme.reject()
+        return True
+
+    # ---------------------------------------------------------- the state
+    def pressure(self) -> float:
+        """Cavity pressure of the committed state [E_i^a]: prescribed, or the scheme's unknown."""
+        return self.drive.pressure(self.t) if self.drive.prescribed_pressure else self.scheme.cavity_pressure
+
+    def observe(self, dt: float = 0.0, newton_iterations: int = 0, rejected: int = 0) -> dict:
+        """The history row of the committed state (with the last step's dt [t_i], Newton iterations and
+        rejections)."""
+        p = self.params
+        ob = self.observables
+        row = {"step": self.steps, "time": self.t, "hours": P.hours(self.t, p.units), "dt": dt,
+               "pressure": self.pressure(), "volume_ratio": ob.volume_ratio(),
+               "newton_its": newton_iterations, "rejected": rejected, "kinetic_energy": ob.kinetic_energy(),
+               "stress_work": self.stress_work}
+        extremes = {b: ob.extremes(b) for b in self.forms.bodies}
+        for body in ("blastocyst", "zona"):
+            e = extremes.get(body)
+            row[f"tau1_{body}"] = e.tau1 if e else math.nan
+            row[f"eps_max_{body}"] = e.eps_max if e else math.nan
+        row["tau1_max"] = max(e.tau1 for e in extremes.values())
+        row["tau1_at"] = {b: e.tau1_at for b, e in extremes.items()}
+        row["tau1_ratio"] = {b: e.tau1_ratio for b, e in extremes.items()}
+        if self.interface is not None:
+            row.update(self.interface.observables())
+            row["escaped_fraction"] = ob.escaped_fraction()
+        row["stiffened_fraction"] = extremes["blastocyst"].stiffened_fraction
+        row.update(self.scheme.energies())
+        return row
+
+    def stop_reason(self, row: dict | None = None) -> str | None:
+        """The physical end criterion the committed state meets (``row``: its history row, for the criteria on
+        observed values), or None."""
+        r, drive, t = self.params.run, self.drive, self.t
+        eps = 1e-9
+        if t >= r.t_end * (1 - eps):
+            return "end time reached"
+        if t >= drive.end_time() * (1 - eps):
+            return "end of volume table reached"
+        if drive.prescribed_pressure and drive.pressure(t) >= r.p_end * (1 - eps):
+            return "end pressure reached"
+        if self.steps >= r.max_steps:
+            return "step limit reached"
+        if row is not None:
+            if not drive.prescribed_pressure and row["pressure"] >= r.p_end:
+                return "end pressure reached"
+            if row["volume_ratio"] >= r.volume_end:
+                return "end volume reached"
+            for body, ratio in row["tau1_ratio"].items():
+                if ratio >= self.params.numerics.tau1_limit:
+                    return f"tau1 limit in {body}"
+        return None
+
+    # --------------------------------------------------------- checkpoints
+    def checkpoint(self, out_dir: Path, meta: dict) -> None:
+        """Write the fields and the simulation's state, with the caller's ``meta`` (its "loop" record is
+        completed with ``CLOCK_KEYS``), into out_dir/checkpoint; OutputError if that cannot be written."""
+        clock = {"t": self.t, "step": self.steps, "stress_work": self.stress_work,
+                 "volume_landing": self.volume_landing}
+        meta = {**meta, "loop": {**meta.get("loop", {}), **clock}, "controller": self.controller.state(),
+                "scheme": self.scheme.checkpoint_state()}
+        with self.timings("checkpoint"):
+            try:
+                checkpoint.save(out_dir, self.shell_mesh.comm, self.state, meta)
+            except OSError as exc:
+                raise OutputError(f"the checkpoint cannot be written ({exc})") from None
+
+    def restore(self, out_dir: Path) -> dict:
+        """Continue from the checkpoint in ``out_dir``; returns its metadata (the caller's part included)."""
+        meta = checkpoint.load(out_dir, self.shell_mesh.comm, self.state)
+        loop = meta["loop"]
+        self.t, self.steps, self.stress_work, self.volume_landing = (loop[k] for k in CLOCK_KEYS)
+        self.controller.restore(meta["controller"])
+        self.scheme.restore_state(meta["scheme"])
+        return meta
