@@ -68,7 +68,7 @@ def test_contact_jacobian_matches_finite_differences(area, facet):
         return b.getArray().copy()
 
     assert itf.observables()["max_penetration"] > 0.01
-    du = rng.standard_normal(state.u.x.array.shape) * itf._free_dofs(bcs)[: state.u.x.array.size]
+    du = rng.standard_normal(state.u.x.array.shape) * itf.free_dofs(bcs)[: state.u.x.array.size]
     x0 = state.u.x.array.copy()
     v, Adu = A.createVecs()
     v.setArray(du)
@@ -131,8 +131,8 @@ def test_closest_point_on_distorted_facets_matches_brute_force():
     b_nodes = blastocyst.seg_nodes[:, [0, 2, 1]].ravel()  # the nodes at xi = 0, 1/2, 1 of each facet
     X = blastocyst.seg_X.reshape(-1, 2)
     u[b_nodes] = X / np.linalg.norm(X, axis=1)[:, None] * rng.uniform(-0.06, 0.06, (len(b_nodes), 1))
-    u_nodes = itf._interface_displacements()
-    ev = itf._evaluate(blastocyst, zona, u_nodes)
+    u_nodes = itf.interface_displacements()
+    _, _, cp = itf.evaluate("blastocyst", "zona", u_nodes)
 
     x_s = blastocyst.points_X + np.einsum("pa,pac->pc", blastocyst.point_basis, u_nodes[blastocyst.point_rows])
     y = zona.seg_X + np.einsum("sjb,sbc->sjc", zona.seg_basis, u_nodes[zona.seg_rows])
@@ -144,8 +144,8 @@ def test_closest_point_on_distorted_facets_matches_brute_force():
     nearest = d.argmin(axis=1)
     brute = d.min(axis=1)
     at_rim_corner = nearest < 50  # the nearest sample is the free end of facet 0
-    chosen = y[ev["seg"]]
-    found = np.linalg.norm(x_s - np.einsum("pj,pjc->pc", quadratic_basis(np.clip(ev["xi"], 0, 1)), chosen), axis=1)
+    chosen = y[cp.seg]
+    found = np.linalg.norm(x_s - np.einsum("pj,pjc->pc", quadratic_basis(np.clip(cp.xi, 0, 1)), chosen), axis=1)
     inside = ~at_rim_corner & (brute < 0.2)
     assert inside.sum() > 40
     np.testing.assert_allclose(found[inside], brute[inside], atol=1e-7)
@@ -161,10 +161,9 @@ def test_large_sliding_keeps_contact_without_penetration_spikes(tmp_path):
     facets, in_contact, penetration_ratio, force = [], [], [], []
 
     def on_step(sim, row):
-        ev = sim.interface._evaluate(sim.interface.surfaces["blastocyst"], sim.interface.surfaces["zona"],
-                                     sim.interface._interface_displacements())
-        facets.append(ev["seg"])
-        in_contact.append(ev["active"])
+        _, _, cp = sim.interface.evaluate("blastocyst", "zona", sim.interface.interface_displacements())
+        facets.append(cp.seg)
+        in_contact.append(cp.active)
         penetration_ratio.append(row["max_penetration"] * params.contact.penalty / row["pressure"])
         force.append(row["contact_force"])
 

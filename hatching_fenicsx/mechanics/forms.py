@@ -3,7 +3,7 @@
     R(u; du) =  sum_bodies  int tau : (dF F^{-1}) 2piR dA          stress work
               + int (c v + rho a) . du 2piR dA                      viscous medium [Eq. 3], inertia
               + int p J F^{-T} N . du 2piR dS_p                     follower pressure
-              - (interface springs, see contact.py)                 [Eqs. 4, 5]
+              - (interface springs, see contact/)                 [Eqs. 4, 5]
 
 Sign: N is the outward normal of the blastocyst on rho = R_i (pointing into
 the cavity), so the pressure pushes the shell outwards.  The stress tau is

@@ -1,0 +1,279 @@
+"""The contact lifecycle a time scheme drives, and the penalty springs between the two shells that follow it.
+
+Lifecycle (both schemes, every step)::
+
+    begin_step()            candidates fixed from the trial (predicted) state: each slave point's window of
+                            ``WINDOW`` master facets on each side of its closest facet; pairing_escaped <- False
+    coupled_node_pairs()    the node pairs those candidates couple (the Jacobian's extra pattern)
+    add_residual(b, bcs)    \\  any number of times while the step's state is iterated (Newton, line search);
+    add_jacobian(A, bcs)    /   each evaluation re-projects every point onto its candidate facets
+    pairing_escaped         whether an active point's closest facet left its window: the step must be redone
+    commit()                the step is accepted
+    observables(), contact_pressures()   of the current state; they change no state
+
+State and when it changes (the ONE place this is stated):
+
+* the candidate windows and the coupled node pairs change only at ``begin_step``;
+* inside a step (between ``begin_step`` and the next ``begin_step``) only two things change,
+  both at every ``add_residual``/``add_jacobian``: the ``held`` facet of each candidate point
+  (the hysteresis at vertices and kinks, projection.py: a point keeps the facet of its
+  previous evaluation while it stays near that facet's ends) and ``pairing_escaped``
+  (only ever set, never cleared, within a step);
+* ``commit`` stores nothing: the pairings come from the current configuration at each step.
+  A rejected step needs no undo: the next ``begin_step`` resets ``held`` and ``pairing_escaped``.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from ..state import MechanicsState
+from ...timing import Timings
+from .pattern import form_pairs, jacobian_matrix, owned_pair_keys
+from .penalty import point_terms, slave_weights
+from .projection import ClosestPoints, closest_points
+from .surface import InterfaceNodes, Surface, axis_nodes, gather_surface
+
+log = logging.getLogger(__name__)
+
+#: candidate facets on each side of a point's closest facet, fixed within a step
+WINDOW = 4
+#: a point is a candidate when closer than this to the master surface at the step start [R_i]
+SEARCH_RADIUS = 0.1
+#: a zona point counts as touching the blastocyst while its gap is below this [R_i] (5 % of the zona's
+#: thickness): with the viscous medium the shells stay a hair apart in places (gaps ~1e-4 R_i) long before
+#: they separate
+TOUCHING_GAP = 0.01
+
+
+@runtime_checkable
+class ContactInterface(Protocol):
+    """What a time scheme needs of a contact between bodies (lifecycle and state: module docstring)."""
+
+    pairing_escaped: bool  #: an active pairing left its candidate window since ``begin_step``
+
+    def begin_step(self) -> None:
+        """Fix the candidates from the current (trial/predicted) state."""
+
+    def coupled_node_pairs(self) -> np.ndarray:
+        """(K, 2) global node pairs (row, column) the contact couples in the Jacobian for this step."""
+
+    def add_residual(self, b: PETSc.Vec, bcs) -> None:
+        """Add the contact forces at the current state to this rank's rows of b (Dirichlet rows left alone)."""
+
+    def add_jacobian(self, A: PETSc.Mat, bcs) -> None:
+        """Add the contact stiffness at the current state to this rank's rows of A (Dirichlet rows/columns left out)."""
+
+    def commit(self) -> None:
+        """The step is accepted."""
+
+    def observables(self) -> dict:
+        """History values of the current state (names and units: the implementation's docstring)."""
+
+    def contact_pressures(self) -> dict:
+        """Per slave body: (reference polar angle [deg], contact pressure [E_i^a]) of its points."""
+
+
+class PenaltyInterface:
+    """Frictionless penalty springs between the shells' interfaces [Eqs. 4-5] with large sliding (ContactInterface).
+
+    Symmetric two-pass (default): blastocyst -> zona and zona -> blastocyst with w_pass = 1/2 each,
+    so the penalty means the same in one- and two-pass runs; one-pass uses the blastocyst's points
+    only (w_pass = 1).  With ``contact.rim`` the zona's opening rim face belongs to the zona's surface.
+    Parallel: the surfaces (a few hundred points) are gathered on every rank once, the interface
+    displacements at each evaluation; each rank adds the contributions to its own rows.
+    """
+
+    def __init__(self, state: MechanicsState, timings: Timings | None = None):
+        self.state = state
+        self.timings = timings if timings is not None else Timings()
+        p = state.params
+        self.penalty = p.contact.penalty  #: K/delta_n [E_i^a / R_i]
+        self.coupling = p.contact.coupling  #: False: the Jacobian without the blocks coupling the bodies
+        self.end_rounding = p.contact.end_rounding
+        self.current_area = p.contact.area == "current"
+        self.comm = state.shell_mesh.comm
+        self.R_i = p.geometry.R_i
+        self.imap = state.V.dofmap.index_map
+        self.n0 = self.imap.local_range[0]
+        self.n_owned = self.imap.size_local
+        on_axis = axis_nodes(state)
+        zona_facets = ["interface_zona"] + (["opening_rim"] if p.contact.rim else [])
+        q, chord = p.contact.points_per_facet, p.contact.facet == "segment"
+        self.surfaces: dict[str, Surface] = {
+            "blastocyst": gather_surface(state, ["interface_blastocyst"], q, chord, on_axis),
+            "zona": gather_surface(state, zona_facets, q, chord, on_axis),
+        }
+        if p.contact.two_pass:
+            self.passes = [("blastocyst", "zona", 0.5), ("zona", "blastocyst", 0.5)]
+        else:
+            self.passes = [("blastocyst", "zona", 1.0)]
+        self.interface_nodes = InterfaceNodes(state, list(self.surfaces.values()))
+        self.candidates: dict = {}  #: (slave, master) -> (points, (P, 2 WINDOW + 1) facets), fixed at begin_step
+        self.held: dict = {}  #: (slave, master) -> facet of each candidate point at its last evaluation
+        self.pairing_escaped = False
+        self._bc_dofs = None
+        self._pattern_key = None
+        self._matrix = None
+        self._install = None
+
+    # ------------------------------------------------------- evaluation
+    def interface_displacements(self) -> np.ndarray:
+        """Displacements (len(nodes), 2) [R_i] of all interface nodes, gathered on every rank."""
+        return self.interface_nodes.displacements()
+
+    def evaluate(self, slave: str, master: str, u_nodes: np.ndarray, points=None, candidates=None,
+                 held=None) -> tuple[np.ndarray, np.ndarray, ClosestPoints]:
+        """(points, their current positions, their closest points) of the slave body's points
+        ``points`` (default: all) on the master body's current surface (projection.closest_points)."""
+        s, m = self.surfaces[slave], self.surfaces[master]
+        idx = np.arange(len(s.points_X)) if points is None else points
+        x_s = s.current_points(u_nodes, idx)
+        cp = closest_points(x_s, m.current_curve(u_nodes, self.end_rounding), candidates, held)
+        self.pairing_escaped |= cp.escaped
+        return idx, x_s, cp
+
+    def _pass_terms(self, want_matrix: bool):
+        """Per pass: (nodes, residual, Jacobian) of its active points; updates ``held`` (the hysteresis)."""
+        u_nodes = self.interface_displacements()
+        for slave, master, weight in self.passes:
+            idx, cand = self.candidates[(slave, master)]
+            pts, x_s, cp = self.evaluate(slave, master, u_nodes, idx, cand, self.held[(slave, master)])
+            self.held[(slave, master)] = cp.seg
+            yield point_terms(self.surfaces[slave], self.surfaces[master], cp, x_s, pts, u_nodes,
+                              self.penalty * weight, self.current_area, self.coupling, want_matrix)
+
+    # --------------------------------------------------------- lifecycle
+    def begin_step(self) -> None:
+        """Fix each point's candidate facets from the current trial state (the predictor)."""
+        self.pairing_escaped = False
+        u_nodes = self.interface_displacements()
+        for slave, master, _ in self.passes:
+            _, _, cp = self.evaluate(slave, master, u_nodes)
+            S = len(self.surfaces[master].seg_nodes)
+            near = (cp.dist < SEARCH_RADIUS) | (cp.g < 0)
+            centre = np.clip(cp.seg, WINDOW, max(S - 1 - WINDOW, WINDOW))
+            window = np.clip(centre[:, None] + np.arange(-WINDOW, WINDOW + 1)[None, :], 0, S - 1)
+            self.candidates[(slave, master)] = (np.flatnonzero(near), window[near])
+            self.held[(slave, master)] = cp.seg[near]
+        if self._install is not None:  # only a Newton solver needs the Jacobian's pattern
+            self._update_pattern()
+
+    def create_matrix(self, problem, install) -> None:
+        """Build the Jacobian matrix (form pattern + contact candidates); ``install(A)`` on every rebuild."""
+        self._form_pairs = form_pairs(problem.J)
+        self._lgmap = problem.A.getLGMap()
+        self._prefix = problem.A.getOptionsPrefix()
+        self._install = install
+        self.begin_step()
+
+    def _update_pattern(self) -> None:
+        contact = owned_pair_keys(self.coupled_node_pairs(), self.imap)
+        key = hash(contact.tobytes())
+        # the matrix is created collectively: rebuild on every rank when any rank's rows changed
+        if not self.comm.allreduce(key != self._pattern_key, MPI.LOR):
+            return
+        self._pattern_key = key
+        A = jacobian_matrix(self._form_pairs, contact, self.imap, self._lgmap, self._prefix)
+        old, self._matrix = self._matrix, A
+        self._install(A)
+        if old is not None:
+            old.destroy()
+        log.debug("contact pattern rebuilt: %d node pairs", len(contact))
+
+    def coupled_node_pairs(self) -> np.ndarray:
+        """(K, 2) global node pairs coupled by the step's candidates: each candidate point's facet nodes
+        with those of every facet of its window, both ways."""
+        N = self.imap.size_global
+        keys = [np.zeros(0, dtype=np.int64)]
+        for slave, master, _ in self.passes:
+            idx, cand = self.candidates[(slave, master)]
+            s, m = self.surfaces[slave], self.surfaces[master]
+            for j in range(cand.shape[1]):
+                nodes = np.concatenate([s.point_nodes[idx], m.seg_nodes[cand[:, j]]], axis=1)
+                keys.append((nodes[:, :, None] * N + nodes[:, None, :]).ravel())
+        keys = np.unique(np.concatenate(keys))
+        return np.stack([keys // N, keys % N], axis=1)
+
+    def _dof_masks(self, nodes: np.ndarray, bcs):
+        dofs = (2 * nodes[:, :, None] + np.arange(2)).reshape(len(nodes), 2 * nodes.shape[1])
+        owned = (dofs >= 2 * self.n0) & (dofs < 2 * (self.n0 + self.n_owned))
+        free = self.free_dofs(bcs)[dofs]
+        return dofs, owned, free
+
+    def free_dofs(self, bcs) -> np.ndarray:
+        """Mask over all global (unrolled) dofs: False at Dirichlet dofs (the same on every rank)."""
+        if self._bc_dofs is None:
+            local = np.concatenate([bc.dof_indices()[0][: bc.dof_indices()[1]] for bc in bcs])
+            glob = 2 * self.imap.local_to_global((local // 2).astype(np.int32)) + local % 2
+            self._bc_dofs = np.ones(2 * self.imap.size_global, dtype=bool)
+            self._bc_dofs[np.concatenate(self.comm.allgather(glob))] = False
+        return self._bc_dofs
+
+    def add_residual(self, b: PETSc.Vec, bcs) -> None:
+        """Add the spring forces to this rank's rows of the residual (Dirichlet rows left alone)."""
+        array = b.getArray()
+        for nodes, residual, _ in self._pass_terms(want_matrix=False):
+            dofs, owned, free = self._dof_masks(nodes, bcs)
+            keep = owned & free
+            np.add.at(array, dofs[keep] - 2 * self.n0, residual[keep])
+
+    def add_jacobian(self, A: PETSc.Mat, bcs) -> None:
+        """Add the spring stiffness to this rank's rows (Dirichlet rows and columns left out)."""
+        for nodes, _, K in self._pass_terms(want_matrix=True):
+            if not len(nodes):
+                continue
+            dofs, owned, free = self._dof_masks(nodes, bcs)
+            rows = np.where(owned & free, dofs, -1).astype(PETSc.IntType)  # PETSc skips negative indices
+            cols = np.where(free, dofs, -1).astype(PETSc.IntType)
+            A.setValuesRCV(rows, cols, K, addv=PETSc.InsertMode.ADD_VALUES)
+
+    def commit(self) -> None:
+        """Nothing to store: the pairings come from the current configuration at each step."""
+
+    # ------------------------------------------------------- observables
+    def contact_pressures(self) -> dict:
+        """Per pass (keyed by the slave body): the slave points' reference polar angle [deg] and their
+        spring pressure (K/delta_n) <-g> phi [E_i^a], in the current configuration."""
+        u_nodes = self.interface_displacements()
+        out = {}
+        for slave, master, _ in self.passes:
+            s = self.surfaces[slave]
+            _, _, cp = self.evaluate(slave, master, u_nodes)
+            theta = np.degrees(np.arctan2(s.points_X[:, 0], s.points_X[:, 1]))
+            out[slave] = (theta, self.penalty * np.maximum(-cp.g, 0.0) * cp.phi)
+        return out
+
+    def _touching(self, cp: ClosestPoints) -> np.ndarray:
+        """Points within ``TOUCHING_GAP`` of the master surface (and not beyond its free end)."""
+        return (cp.g < TOUCHING_GAP * self.R_i) & (cp.phi > 0)
+
+    def observables(self) -> dict:
+        """contact_fraction (of the blastocyst's reference interface area with active springs),
+        zona_contact_fraction (of the zona's interface area touching the blastocyst, gap below
+        ``TOUCHING_GAP``: it falls when the blastocyst separates from the zona),
+        max_penetration [R_i], contact_force (the springs' total force [E_i^a R_i^2], on the area
+        of ``contact.area``)."""
+        u_nodes = self.interface_displacements()
+        fraction, penetration, force = {}, 0.0, 0.0
+        for slave, master, weight in self.passes:
+            s = self.surfaces[slave]
+            _, x_s, cp = self.evaluate(slave, master, u_nodes)
+            act = cp.active
+            fraction[slave] = float(s.weights[act if slave == "blastocyst" else self._touching(cp)].sum()
+                                    / s.weights.sum())
+            if act.any():
+                penetration = max(penetration, float(-cp.g[act].min()) / self.R_i)
+            area, _ = slave_weights(s, x_s[act], u_nodes, np.flatnonzero(act), self.current_area)
+            force += float(np.sum(weight * self.penalty * area * -cp.g[act]))
+        if "zona" not in fraction:  # one pass: the zona's points are not springs, but their contact is seen
+            _, _, cp = self.evaluate("zona", "blastocyst", u_nodes)
+            fraction["zona"] = float(self.surfaces["zona"].weights[self._touching(cp)].sum()
+                                     / self.surfaces["zona"].weights.sum())
+        return {"contact_fraction": fraction["blastocyst"], "zona_contact_fraction": fraction["zona"],
+                "max_penetration": penetration, "contact_force": force}

@@ -1,0 +1,133 @@
+"""The penalty springs' residual and exact Jacobian per slave point, in terms of the point's 12 dofs [Eqs. 4-5].
+
+Traction on the slave T = -(K/delta_n) g n for g <= 0, 0 otherwise; its virtual work
+per pass is w_pass int T . d[u] dS over the slave's current interface
+(``contact.area = "current"``: dS = 2 pi r |dx/dxi| dxi, as the publication writes it)
+or its reference interface (``"reference"``: 2 pi R |dX/dxi| dxi, which makes the
+springs the gradient of the energy w_pass int 1/2 (K/delta_n) <-g>^2 phi dS).
+
+The dofs of a point: its facet's 3 nodes (basis N_a) x 2 components, then the
+master facet's 3 nodes (basis M_b(xi)) x 2.  With tau = x_m', l^2 = tau.tau,
+kappa = n.x_m'', m = l^2 - g kappa and the dof vectors
+    c = (N n, -M n),  a = (N tau, -M tau),  b = (0, M' n):
+    grad g = c,   d xi = (a + g b)/m,
+    Hess g = -kappa/(l^2 m) a a^T - (a b^T + b a^T)/m - g/m b b^T.
+Per point the residual is k w G, G = grad(1/2 phi g^2), k = K/delta_n x w_pass, w the
+area weight; the Jacobian k w Hess(1/2 phi g^2) + k G (dw/dq)^T.  The exact Jacobian
+(the normal and the projection move with the master's nodes) couples the shells and
+keeps Newton quadratic while they slide; with the current area it is unsymmetric.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .projection import ClosestPoints
+from .surface import Surface
+
+
+def _outer(x, z):
+    return np.einsum("ai,aj->aij", x, z)
+
+
+def slave_weights(s: Surface, x: np.ndarray, u_nodes: np.ndarray, pts: np.ndarray, current_area: bool):
+    """Area weights [R_i^2] of slave points ``pts`` (current positions ``x``) and their derivative
+    w.r.t. the slave's 6 dofs (None for the reference area).
+
+    Reference: w = w_q 2 pi R |dX/dxi| (constant).  Current [Eq. 4]: w = w_q 2 pi r |t|,
+    t = dx/dxi = sum_a N_a' x_a, so dw/dx_a = w_q 2 pi (N_a |t| e_r + r N_a' t/|t|).
+    """
+    if not current_area:
+        return s.weights[pts], None
+    t = s.points_dX[pts] + np.einsum("pa,pac->pc", s.point_dbasis[pts], u_nodes[s.point_rows[pts]])
+    speed = np.linalg.norm(t, axis=-1)
+    scale = 2 * math.pi * s.rule_weights[pts]
+    dw = (scale[:, None, None] * (s.point_basis[pts][:, :, None] * (speed[:, None] * [1.0, 0.0])[:, None, :]
+                                  + (x[:, 0] / speed)[:, None, None] * s.point_dbasis[pts][:, :, None]
+                                  * t[:, None, :])).reshape(len(pts), 6)
+    return scale * x[:, 0] * speed, dw
+
+
+def xi_hessian(N, M, dM, d2M, n, tau, curvature, g, mm, dxi):
+    """Second derivative of the projection xi w.r.t. the 12 dofs, (A, 12, 12).
+
+    From f(xi, q) = (x_s - x_m(xi)) . x_m'(xi) = 0, with D = dx_s - dx_m, T = dx_m',
+    T2 = dx_m'' (per dof, 2-vectors), f_xi = -m, f_xixi = -3 tau . x_m'':
+        d2xi = (f_qq + f_qxi dxi^T + dxi f_qxi^T + f_xixi dxi dxi^T) / m,
+        f_qq = D T^T + T D^T,  f_qxi = D . x_m'' - 2 T . tau + g T2 . n.
+    """
+    A = len(N)
+    eye = np.eye(2)
+
+    def per_dof(slave_w, master_w):  # (A, 6) node weights -> (A, 12, 2) dof vectors
+        w = np.concatenate([slave_w, master_w], axis=1)
+        return (w[:, :, None, None] * eye[None, None]).reshape(A, 12, 2)
+
+    zero = np.zeros_like(N)
+    D, T, T2 = per_dof(N, -M), per_dof(zero, dM), per_dof(zero, d2M)
+    f_qq = np.einsum("aic,ajc->aij", D, T)
+    f_qq = f_qq + f_qq.transpose(0, 2, 1)
+    f_qxi = (np.einsum("aic,ac->ai", D, curvature) - 2 * np.einsum("aic,ac->ai", T, tau)
+             + g[:, None] * np.einsum("aic,ac->ai", T2, n))
+    f_xixi = -3 * np.einsum("ac,ac->a", tau, curvature)
+    outer = np.einsum("ai,aj->aij", f_qxi, dxi)
+    return (f_qq + outer + outer.transpose(0, 2, 1)
+            + f_xixi[:, None, None] * np.einsum("ai,aj->aij", dxi, dxi)) / mm[:, None, None]
+
+
+def point_terms(s: Surface, m: Surface, cp: ClosestPoints, x_s: np.ndarray, points: np.ndarray, u_nodes,
+                k: float, current_area: bool, coupling: bool, want_matrix: bool):
+    """(nodes (A, 6), residual (A, 12), Jacobian (A, 12, 12) or None) of the active points of a pass.
+
+    ``cp``: the closest points of the slave points ``points`` (current positions ``x_s``)
+    of ``s`` on the master ``m``; k = K/delta_n x w_pass [E_i^a / R_i]; ``coupling`` False
+    drops the blocks that couple the two bodies (for comparison only).  Module docstring.
+    """
+    act = np.flatnonzero(cp.active)
+    g = cp.g[act]
+    pts, seg = points[act], cp.seg[act]
+    area, darea = slave_weights(s, x_s[act], u_nodes, pts, current_area)
+    kw = k * area
+    nodes = np.concatenate([s.point_nodes[pts], m.seg_nodes[seg]], axis=1)  # (A, 6)
+    L, dL, d2L = (B[act] for B in cp.basis)
+    M = np.einsum("aj,ajb->ab", L, m.seg_basis[seg])
+    dM = np.einsum("aj,ajb->ab", dL, m.seg_basis[seg])
+    N = s.point_basis[pts]
+
+    def dof_vector(slave_w, master_w, vec):  # (A, 6 nodes, 2) -> (A, 12)
+        return (np.concatenate([slave_w, master_w], axis=1)[:, :, None] * vec[:, None, :]).reshape(len(act), 12)
+
+    n, tau = cp.n[act], cp.tau[act]
+    c, a, b = dof_vector(N, -M, n), dof_vector(N, -M, tau), dof_vector(np.zeros_like(N), dM, n)
+    mm = cp.l2[act] - g * cp.kappa[act]
+    dxi = (a + g[:, None] * b) / mm[:, None]  # d xi / d dofs
+    grad = (cp.phi[act] * g)[:, None] * c + (0.5 * g**2 * cp.dphi[act])[:, None] * dxi  # grad(1/2 phi(xi) g^2)
+    residual = kw[:, None] * grad
+    if not want_matrix:
+        return nodes, residual, None
+    K = _stiffness(cp, act, kw, c, a, b, dxi, mm)
+    fading = np.flatnonzero(cp.dphi[act] != 0)
+    if len(fading):  # beyond the rim corner phi depends on xi: add 1/2 k g^2 phi' d2xi
+        f = fading
+        K[f] += (0.5 * kw[f] * g[f] ** 2 * cp.dphi[act][f])[:, None, None] * xi_hessian(
+            N[f], M[f], dM[f], np.einsum("aj,ajb->ab", d2L[f], m.seg_basis[seg[f]]),
+            n[f], tau[f], cp.curvature[act][f], g[f], mm[f], dxi[f])
+    if darea is not None:  # the current area moves with the slave's nodes
+        K[:, :, :6] += k * grad[:, :, None] * darea[:, None, :]
+    if not coupling:  # drop the blocks that couple the two bodies
+        K[:, :6, 6:] = 0.0
+        K[:, 6:, :6] = 0.0
+    return nodes, residual, K
+
+
+def _stiffness(cp: ClosestPoints, act, kw, c, a, b, dxi, mm):
+    """k w Hess(1/2 phi(xi) g^2) without the phi' d2xi term (added beyond a free end), (A, 12, 12)."""
+    g, l2, kappa = cp.g[act], cp.l2[act], cp.kappa[act]
+    phi, dphi, d2phi = cp.phi[act], cp.dphi[act], cp.d2phi[act]
+    hess = (-(kappa / (l2 * mm))[:, None, None] * _outer(a, a) - (_outer(a, b) + _outer(b, a)) / mm[:, None, None]
+            - (g / mm)[:, None, None] * _outer(b, b))
+    return (kw * phi)[:, None, None] * (_outer(c, c) + g[:, None, None] * hess) \
+        + (kw * g * dphi)[:, None, None] * (_outer(c, dxi) + _outer(dxi, c)) \
+        + (0.5 * kw * g**2 * d2phi)[:, None, None] * _outer(dxi, dxi)

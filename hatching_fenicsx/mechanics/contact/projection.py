@@ -1,0 +1,228 @@
+"""Closest-point projection of points onto a surface of quadratic facets (pure NumPy, no DOLFINx, no MPI).
+
+A master surface is a chain of facets ordered along it; facet s is the quadratic
+curve x_m(xi) = sum_j L_j(xi) y_sj, 0 <= xi <= 1, through its current points y_s0,
+y_s1, y_s2 at xi = 0, 1/2, 1 (straight where y_s1 is the chord's mid-point).  For a
+point x_s the closest point solves
+
+    f(xi) = (x_s - x_m(xi)) . x_m'(xi) = 0,        gap g = (x_s - x_m(xi)) . n      [docs/model.md §3]
+
+with n = sign rot90(x_m') / |x_m'| the unit normal pointing out of the master body
+(g < 0: interpenetration).  Invariants the callers rely on:
+
+* Newton's method on f, Gauss-Newton where 1/2 |x_s - x_m|^2 is not convex in xi;
+  inner facets are searched within -1/2 <= xi <= 3/2 (beyond, a neighbour is closer).
+* The closest facet wins; at a tie (a vertex) a facet whose projection lies inside it.
+* Hysteresis (``held``): a point keeps its previous facet while its xi stays within
+  ``VERTEX_HYSTERESIS`` beyond the facet's ends, and inside a kink (no other facet
+  contains the projection) within ``KINK_HYSTERESIS``.  Without it a point at a vertex
+  flips between the two facets' normals from one Newton iterate to the next.
+* Beyond a free end of the surface the end facet continues as its tangent line (C1),
+  and the spring fades with the end factor phi = (1 - r^2)^2, r = overshoot / rho
+  (``end_rounding`` rho, in facet lengths): a rounded corner.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: tolerance on xi at the free ends of a master surface (end_rounding = 0: the spring is cut there)
+END_TOLERANCE = 1e-6
+#: Newton iterations of the closest-point projection on the candidate facets (to choose one) ...
+SELECTION_ITERATIONS = 3
+#: ... and at most on the chosen facet (to roundoff)
+PROJECTION_ITERATIONS = 10
+#: a point keeps its facet while its parameter stays within [-h, 1 + h] (hysteresis at vertices)
+VERTEX_HYSTERESIS = 1e-3
+#: ... and within [-h, 1 + h] with this h while no other facet contains its projection (inside a kink)
+KINK_HYSTERESIS = 0.5
+
+_SECOND_DERIVATIVE = np.array([4.0, -8.0, 4.0])
+
+
+def rot90(v: np.ndarray) -> np.ndarray:
+    """The 2-vectors v (..., 2) turned by +90 degrees."""
+    return np.stack([-v[..., 1], v[..., 0]], axis=-1)
+
+
+def lagrange(xi):
+    """Quadratic Lagrange basis on the nodes 0, 1/2, 1 and its first derivative, (..., 3) each."""
+    xi = np.asarray(xi, dtype=float)[..., None]
+    L = np.concatenate([2 * (xi - 0.5) * (xi - 1), -4 * xi * (xi - 1), 2 * xi * (xi - 0.5)], axis=-1)
+    dL = np.concatenate([4 * xi - 3, 4 - 8 * xi, 4 * xi - 1], axis=-1)
+    return L, dL
+
+
+def facet_basis(xi, linear):
+    """Basis of a facet curve at xi and its first and second xi-derivatives, (..., 3) each.
+
+    The quadratic Lagrange basis, except where ``linear``: there the facet is continued
+    beyond its nearer end by its tangent line at that end (C1; used beyond a free end).
+    """
+    xi = np.asarray(xi, dtype=float)
+    end = np.minimum(np.maximum(xi, 0.0), 1.0)  # (np.clip is several times slower on small arrays)
+    L, dL = lagrange(np.where(linear, end, xi))
+    lin = np.asarray(linear)[..., None]
+    L = np.where(lin, L + (xi - end)[..., None] * dL, L)
+    d2L = np.where(lin, 0.0, np.broadcast_to(_SECOND_DERIVATIVE, L.shape))
+    return L, dL, d2L
+
+
+@dataclass(frozen=True)
+class MasterCurve:
+    """A master surface in its current configuration: the chain of facets it is made of."""
+    facets: np.ndarray  #: (S, 3, 2) current points of each facet at xi = 0, 1/2, 1 [R_i], ordered along the surface
+    sign: np.ndarray  #: (S,) +1/-1: outward normal = sign * rot90(dx/dxi) / |dx/dxi|
+    free_start: bool = False  #: whether the surface's first vertex is a free end (else: continued by symmetry)
+    free_end: bool = False  #: whether its last vertex is a free end
+    end_rounding: float = 1.0  #: facet lengths over which a spring fades beyond a free end (0: cut at once)
+
+    def continued(self, seg: np.ndarray, xi: np.ndarray) -> np.ndarray:
+        """Where xi lies beyond a free end of the surface (there the facet continues as a straight line)."""
+        S = len(self.facets)
+        return (self.free_start & (seg == 0) & (xi < 0)) | (self.free_end & (seg == S - 1) & (xi > 1))
+
+
+@dataclass(frozen=True)
+class ClosestPoints:
+    """The closest points of P slave points on a :class:`MasterCurve` and the local geometry there."""
+    seg: np.ndarray  #: (P,) facet of each point's closest point
+    xi: np.ndarray  #: (P,) its parameter on that facet (beyond [0, 1] only near a vertex, a kink or a free end)
+    g: np.ndarray  #: (P,) gap (x_s - x_m) . n [R_i], negative where the point penetrates
+    n: np.ndarray  #: (P, 2) unit outward normal of the master at x_m
+    tau: np.ndarray  #: (P, 2) tangent x_m' = dx_m/dxi [R_i]
+    l2: np.ndarray  #: (P,) tau . tau [R_i^2]
+    curvature: np.ndarray  #: (P, 2) x_m'' [R_i] (0 on a continuation beyond a free end)
+    kappa: np.ndarray  #: (P,) n . x_m'' [R_i]
+    dist: np.ndarray  #: (P,) distance to the chosen facet at the selection stage [R_i]
+    phi: np.ndarray  #: (P,) end factor (1 on the surface, fading beyond a free end)
+    dphi: np.ndarray  #: (P,) d phi / d xi
+    d2phi: np.ndarray  #: (P,) d2 phi / d xi^2
+    basis: tuple  #: (L, dL, d2L), (P, 3) each: the facet basis at xi
+    escaped: bool = False  #: an active point's closest facet lies beyond its candidate window
+
+    @property
+    def active(self) -> np.ndarray:
+        """(P,) the points whose spring acts: penetrating (g < 0) and not beyond a free end (phi > 0)."""
+        return (self.g < 0) & (self.phi > 0)
+
+
+def project(curve: MasterCurve, x_s, Y, seg, xi, iterations: int):
+    """Newton's method for the closest point xi of x_s (..., 2) on the facet curves Y (..., 3, 2) of facets seg.
+
+    Inner facets are searched within [-1/2, 3/2] (beyond, a neighbour is closer), facets at
+    a free end as far as their fading continuation reaches."""
+    reach = 1.0 + max(curve.end_rounding, 0.0)
+    low = np.where(curve.free_start & (seg == 0), -reach, -0.5)
+    high = np.where(curve.free_end & (seg == len(curve.facets) - 1), 1.0 + reach, 1.5)
+    for _ in range(iterations):
+        L, dL, d2L = facet_basis(xi, curve.continued(seg, xi))
+        r = x_s - np.einsum("...j,...jc->...c", L, Y)
+        tau = np.einsum("...j,...jc->...c", dL, Y)
+        curv = np.einsum("...j,...jc->...c", d2L, Y)
+        l2 = np.einsum("...c,...c->...", tau, tau)
+        hessian = l2 - np.einsum("...c,...c->...", r, curv)  # of 1/2 |x_s - x_m(xi)|^2
+        # far from a curved facet the distance is not convex in xi: Gauss-Newton step there
+        hessian = np.where(hessian > 0.1 * l2, hessian, l2)
+        new = np.minimum(np.maximum(xi + np.einsum("...c,...c->...", r, tau) / hessian, low), high)
+        converged = np.abs(new - xi).max(initial=0.0) < 1e-14
+        xi = new
+        if converged:
+            break
+    return xi
+
+
+def end_factor(curve: MasterCurve, seg: np.ndarray, xi: np.ndarray):
+    """Penalty factor phi(xi) and its xi-derivatives: 1 on the surface, fading beyond a free end.
+
+    Beyond a free end (the rim corner) the end facet is continued for ``end_rounding``
+    facet lengths rho with phi = (1 - r^2)^2, r = overshoot / rho, which rounds the
+    corner: a point sliding off releases its spring force continuously instead of at once.
+    """
+    S = len(curve.facets)
+    over = np.zeros_like(xi)
+    side = np.zeros_like(xi)
+    start = curve.free_start & (seg == 0) & (xi < 0)
+    end = curve.free_end & (seg == S - 1) & (xi > 1)
+    over[start], side[start] = -xi[start], -1.0
+    over[end], side[end] = xi[end] - 1.0, 1.0
+    rho = curve.end_rounding
+    if rho <= 0:
+        return (over <= END_TOLERANCE).astype(float), np.zeros_like(xi), np.zeros_like(xi)
+    r = over / rho
+    inside = r < 1
+    phi = np.where(inside, (1 - r**2) ** 2, 0.0)
+    dphi = np.where(inside, -4 * r * (1 - r**2) * side / rho, 0.0)
+    d2phi = np.where(inside & (over > 0), (12 * r**2 - 4) / rho**2, 0.0)
+    return phi, dphi, d2phi
+
+
+def _select(curve: MasterCurve, x_s, cand, held):
+    """Choose each point's facet among its candidates ``cand`` (P, C): (facet, xi, distance, window column).
+
+    The closest chord and its two neighbours (and the held facet) are projected on with
+    ``SELECTION_ITERATIONS`` Newton steps; the closest one wins, subject to the hysteresis.
+    """
+    y, rows = curve.facets, np.arange(len(x_s))
+    x1, x2 = y[cand, 0], y[cand, 2]  # chords (P, C, 2)
+    t = x2 - x1
+    chord_xi = np.einsum("pci,pci->pc", x_s[:, None, :] - x1, t) / np.einsum("pci,pci->pc", t, t)
+    chord_dist = np.linalg.norm(x_s[:, None, :] - (x1 + np.clip(chord_xi, 0, 1)[..., None] * t), axis=-1)
+    nearest = np.argmin(chord_dist - 1e-12 * ((chord_xi >= 0) & (chord_xi <= 1)), axis=1)
+    columns = [nearest - 1, nearest, nearest + 1]
+    if held is not None:
+        is_held = cand == held[:, None]
+        columns.append(np.where(is_held.any(axis=1), np.argmax(is_held, axis=1), nearest))
+    cols = np.clip(np.stack(columns, axis=1), 0, cand.shape[1] - 1)  # (P, K) columns of cand
+    sub = cand[rows[:, None], cols]
+    Yc = y[sub]  # (P, K, 3, 2)
+    xi = project(curve, x_s[:, None, :], Yc, sub, np.clip(chord_xi[rows[:, None], cols], 0.0, 1.0),
+                 SELECTION_ITERATIONS)
+    L, _, _ = facet_basis(np.clip(xi, 0.0, 1.0), False)
+    dist = np.linalg.norm(x_s[:, None, :] - np.einsum("pkj,pkjc->pkc", L, Yc), axis=-1)
+    in_range = (xi >= 0) & (xi <= 1)
+    best = np.argmin(dist - 1e-12 * in_range, axis=1)  # a tie at a vertex: prefer a facet that projects
+    if held is not None:
+        j = len(columns) - 1  # the held facet's column (the nearest chord's if not among the candidates)
+        xi_held, dist_held = xi[:, j], dist[:, j]
+        near_vertex = (xi_held >= -VERTEX_HYSTERESIS) & (xi_held <= 1 + VERTEX_HYSTERESIS)
+        # in the overlap of two facets' continuations (a point inside a kink) no facet
+        # contains the projection: keep the held one until another one does
+        contained_elsewhere = (in_range & (dist < dist_held[:, None])).any(axis=1)
+        in_kink = (np.abs(xi_held - 0.5) <= 0.5 + KINK_HYSTERESIS) & ~contained_elsewhere
+        best = np.where(is_held.any(axis=1) & (near_vertex | in_kink), j, best)
+    return sub[rows, best], xi[rows, best], dist[rows, best], cols[rows, best]
+
+
+def closest_points(points: np.ndarray, curve: MasterCurve, candidates: np.ndarray | None = None,
+                   held: np.ndarray | None = None) -> ClosestPoints:
+    """The closest points of ``points`` (P, 2) [R_i] on ``curve`` (module docstring).
+
+    ``candidates``: (P, C) facets to search per point, a window of consecutive facets
+    (default: all facets); ``held``: (P,) each point's facet at its previous evaluation
+    (the hysteresis; None: none).  With a window, ``escaped`` tells whether an active
+    point's closest point lies beyond the window's outer facets.
+    """
+    y, S = curve.facets, len(curve.facets)
+    cand = np.broadcast_to(np.arange(S), (len(points), S)) if candidates is None else candidates
+    seg, xi, dist, column = _select(curve, points, cand, held)
+    xi = project(curve, points, y[seg], seg, xi, PROJECTION_ITERATIONS)  # to roundoff on the chosen facet
+    Y = y[seg]
+    L, dL, d2L = facet_basis(xi, curve.continued(seg, xi))
+    x_m = np.einsum("pj,pjc->pc", L, Y)
+    tau = np.einsum("pj,pjc->pc", dL, Y)
+    curv = np.einsum("pj,pjc->pc", d2L, Y)  # x_m'': constant along a quadratic facet, 0 on a continuation
+    l2 = np.einsum("pc,pc->p", tau, tau)
+    n = curve.sign[seg][:, None] * rot90(tau) / np.sqrt(l2)[:, None]
+    g = np.einsum("pi,pi->p", points - x_m, n)
+    phi, dphi, d2phi = end_factor(curve, seg, xi)
+    escaped = False
+    if candidates is not None:  # the closest facet may lie beyond the window: the step must be redone
+        beyond = (((column == 0) & (xi < 0) & (seg > 0))
+                  | ((column == cand.shape[1] - 1) & (xi > 1) & (seg < S - 1)))
+        escaped = bool(np.any((g < 0) & (phi > 0) & beyond))
+    return ClosestPoints(seg=seg, xi=xi, g=g, n=n, tau=tau, l2=l2, curvature=curv,
+                         kappa=np.einsum("pc,pc->p", n, curv), dist=dist, phi=phi, dphi=dphi, d2phi=d2phi,
+                         basis=(L, dL, d2L), escaped=escaped)

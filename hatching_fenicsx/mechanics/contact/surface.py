@@ -1,0 +1,165 @@
+"""One body's contact surface gathered on every rank: its facets ordered along the surface, its slave points.
+
+Each facet is a quadratic curve in its parameter xi (0 at its first vertex, 1 at
+its second), given by its values at xi = 0, 1/2, 1: the reference position and the
+values of the basis functions of its 3 nodes (vertex, vertex, edge).  With
+``contact.facet = "segment"`` the mid-point values become the vertex average (the
+chord; the mid-side node carries no spring force).  The facets are ordered along the
+surface (by polar angle; the opening rim's face after the zona's interface, by
+radius) and oriented so that the second vertex of one is the first of the next.
+The data are identical on every rank (a few hundred facets), so that the projection
+needs no communication.
+"""
+
+from __future__ import annotations
+
+import math
+
+import basix
+import dolfinx.fem as fem
+import numpy as np
+
+from ..state import MechanicsState
+from .projection import MasterCurve, lagrange, rot90
+
+
+class Surface:
+    """Gathered facet data of one body's contact surface (identical on every rank), and its slave points:
+    the Gauss points of a ``q``-point rule on each facet."""
+
+    def __init__(self, seg_nodes, seg_X, seg_basis, seg_sign, free_start: bool, free_end: bool, q: int):
+        self.seg_nodes = seg_nodes  #: (S, 3) global nodes (vertex, vertex, edge), ordered along the surface
+        self.seg_X = seg_X  #: (S, 3, 2) reference positions at xi = 0, 1/2, 1 [R_i]
+        self.seg_basis = seg_basis  #: (S, 3, 3) [point j, node b] basis values at xi = 0, 1/2, 1
+        self.seg_sign = seg_sign  #: (S,) +1/-1: outward normal = sign * rot90(dx/dxi) / |dx/dxi|
+        self.free_start, self.free_end = free_start, free_end  #: whether the surface's ends are free edges
+        s, w = basix.make_quadrature(basix.CellType.interval, 2 * q - 1)
+        L, dL = lagrange(s[:, 0])
+        S = len(seg_nodes)
+        self.points_X = np.einsum("qj,sjc->sqc", L, seg_X).reshape(-1, 2)  #: (P, 2) Gauss points at rest [R_i]
+        self.point_nodes = np.repeat(seg_nodes, len(w), axis=0)  #: (P, 3) nodes of each point's facet
+        self.point_basis = np.einsum("qj,sjb->sqb", L, seg_basis).reshape(-1, 3)  #: (P, 3) basis values
+        self.point_dbasis = np.einsum("qj,sjb->sqb", dL, seg_basis).reshape(-1, 3)  #: (P, 3) their d/dxi
+        self.points_dX = np.einsum("qj,sjc->sqc", dL, seg_X).reshape(-1, 2)  #: (P, 2) dX/dxi at rest [R_i]
+        self.rule_weights = np.tile(w, S)  #: (P,) weights of the facet rule on 0 <= xi <= 1
+        #: (P,) quadrature weight x |dX/dxi| x 2 pi R (reference) [R_i^2]
+        self.weights = self.rule_weights * np.linalg.norm(self.points_dX, axis=-1) * 2 * math.pi * self.points_X[:, 0]
+        self.point_rows = self.seg_rows = None  #: rows of the nodes in the gathered displacements (``index``)
+
+    def index(self, nodes: np.ndarray) -> None:
+        """Locate this surface's nodes among the sorted interface ``nodes`` (rows of the gathered displacements)."""
+        self.point_rows = np.searchsorted(nodes, self.point_nodes)
+        self.seg_rows = np.searchsorted(nodes, self.seg_nodes)
+
+    def current_points(self, u_nodes: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """Current positions (len(points), 2) [R_i] of the slave points ``points``; u_nodes: gathered displacements."""
+        return self.points_X[points] + np.einsum("pa,pac->pc", self.point_basis[points], u_nodes[self.point_rows[points]])
+
+    def current_curve(self, u_nodes: np.ndarray, end_rounding: float) -> MasterCurve:
+        """The surface as a master in its current configuration."""
+        y = self.seg_X + np.einsum("sjb,sbc->sjc", self.seg_basis, u_nodes[self.seg_rows])  # (S, 3, 2) current
+        return MasterCurve(y, self.seg_sign, self.free_start, self.free_end, end_rounding)
+
+
+class InterfaceNodes:
+    """The nodes of all contact surfaces (sorted global indices) and the gathering of their displacements."""
+
+    def __init__(self, state: MechanicsState, surfaces):
+        imap = state.V.dofmap.index_map
+        self.comm, n0 = state.shell_mesh.comm, imap.local_range[0]
+        self.state = state
+        self.nodes = np.unique(np.concatenate([s.seg_nodes.ravel() for s in surfaces]))  #: sorted global nodes
+        owned = self.nodes[(self.nodes >= n0) & (self.nodes < n0 + imap.size_local)]
+        self._owned_local = (owned - n0).astype(np.int32)
+        self._gather_order = np.searchsorted(self.nodes, np.concatenate(self.comm.allgather(owned)))
+        for surface in surfaces:
+            surface.index(self.nodes)
+
+    def displacements(self) -> np.ndarray:
+        """Current displacements (len(nodes), 2) [R_i] of all interface nodes, gathered on every rank."""
+        u = self.state.u.x.array.reshape(-1, 2)
+        out = np.empty((len(self.nodes), 2))
+        out[self._gather_order] = np.concatenate(self.comm.allgather(u[self._owned_local]))
+        return out
+
+
+def axis_nodes(state: MechanicsState) -> set:
+    """Global indices of the nodes on the symmetry axis (of both bodies), on every rank."""
+    sm, V = state.shell_mesh, state.V
+    imap, comm = V.dofmap.index_map, sm.comm
+    facets = np.concatenate([sm.facets("axis_blastocyst"), sm.facets("axis_zona")]).astype(np.int32)
+    dofs = fem.locate_dofs_topological(V, 1, facets)
+    local = dofs[dofs < imap.size_local].astype(np.int32)
+    return set(np.concatenate(comm.allgather(imap.local_to_global(local))).tolist())
+
+
+def _local_facets(state: MechanicsState, facet_names: list[str]):
+    """This rank's facets of the named surfaces: (nodes, X, basis, sign, ordering key) per facet, unordered.
+
+    The ordering key is the facet's polar angle (from the z axis), or for the opening
+    rim's face theta0 - (radius - R_s), which puts the rim after the zona's interface."""
+    sm, V = state.shell_mesh, state.V
+    msh, imap = sm.mesh, V.dofmap.index_map
+    facets = np.concatenate([sm.facets(n) for n in facet_names]).astype(np.int32)
+    rim_facets = sm.facets("opening_rim") if "opening_rim" in facet_names else np.zeros(0, np.int32)
+    pairs = np.asarray(fem.compute_integration_domains(
+        fem.IntegralType.exterior_facet, msh.topology, facets)).reshape(-1, 2)  # owned facets only
+    c_to_f = msh.topology.connectivity(2, 1)
+    ref_vertices = basix.geometry(basix.CellType.quadrilateral)
+    facet_vertices = basix.topology(basix.CellType.quadrilateral)[1]
+    layout = V.dofmap.dof_layout
+    scalar = V.element.basix_element
+    cmap = msh.geometry.cmaps[0]
+    geometry_element = basix.create_element(basix.ElementFamily.P, basix.CellType.quadrilateral,
+                                            cmap.degree, basix.LagrangeVariant(cmap.variant))
+    x_geom = msh.geometry.x[:, :2]
+    gdofs = msh.geometry.dofmaps[0]
+    theta0 = math.radians(sm.theta0_deg)
+    R_s = state.params.geometry.R_s
+    xi = np.array([0.0, 0.5, 1.0])
+    nodes, X, B, sign, key = [], [], [], [], []
+    for cell, lf in pairs:
+        v0, v1 = facet_vertices[lf]
+        ref = ref_vertices[v0][None, :] + xi[:, None] * (ref_vertices[v1] - ref_vertices[v0])[None, :]
+        closure = layout.entity_closure_dofs(1, lf)  # the facet's vertex, vertex, edge dofs
+        cx = x_geom[gdofs[cell]]
+        Xf = geometry_element.tabulate(0, ref)[0, :, :, 0] @ cx
+        nodes.append(imap.local_to_global(V.dofmap.cell_dofs(cell)[closure].astype(np.int32)))
+        X.append(Xf)
+        B.append(scalar.tabulate(0, ref)[0, :, :, 0][:, closure])
+        sign.append(1.0 if np.dot(rot90(Xf[2] - Xf[0]), Xf[1] - cx.mean(axis=0)) > 0 else -1.0)
+        rim = c_to_f.links(cell)[lf] in rim_facets
+        key.append(theta0 - (np.hypot(*Xf[1]) - R_s) if rim else math.atan2(Xf[1, 0], Xf[1, 1]))
+    return nodes, X, B, sign, key
+
+
+def gather_surface(state: MechanicsState, facet_names: list[str], q: int, chord: bool, on_axis: set) -> Surface:
+    """The facets of the named surfaces, gathered on every rank, ordered and oriented along the surface.
+
+    ``q`` slave points per facet; ``chord``: straight facets; ``on_axis``: the nodes on the
+    symmetry axis (an end there is not free: the surface continues by symmetry)."""
+    comm = state.shell_mesh.comm
+
+    def gather(items, shape, dtype=float):
+        local = np.array(items, dtype=dtype).reshape(-1, *shape) if items else np.zeros((0, *shape), dtype)
+        return np.concatenate(comm.allgather(local))
+
+    nodes, X, B, sign, key = _local_facets(state, facet_names)
+    nodes, X, B = gather(nodes, (3,), np.int64), gather(X, (3, 2)), gather(B, (3, 3))
+    sign, key = gather(sign, ()), gather(key, ())
+    order = np.argsort(key, kind="stable")
+    nodes, X, B, sign = nodes[order], X[order], B[order], sign[order]
+    for k in range(len(nodes)):  # orient along the surface: the 2nd vertex of one is the 1st of the next
+        nxt = nodes[k + 1, :2] if k + 1 < len(nodes) else ()
+        prv = nodes[k - 1, :2] if k > 0 else ()
+        if nodes[k, 0] in nxt or nodes[k, 1] in prv:
+            nodes[k] = nodes[k, [1, 0, 2]]
+            X[k] = X[k, ::-1]
+            B[k] = B[k, ::-1][:, [1, 0, 2]]
+            sign[k] = -sign[k]
+    if chord:  # straight facets: the mid-point values become the vertex average
+        X[:, 1] = 0.5 * (X[:, 0] + X[:, 2])
+        B[:, 1] = 0.5 * (B[:, 0] + B[:, 2])
+    free_start = len(nodes) > 0 and int(nodes[0, 0]) not in on_axis
+    free_end = len(nodes) > 0 and int(nodes[-1, 1]) not in on_axis
+    return Surface(nodes, X, B, sign, free_start, free_end, q)
