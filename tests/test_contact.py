@@ -56,7 +56,8 @@ def test_contact_jacobian_matches_finite_differences(area, facet):
     u[~blastocyst] = 0.05 * X[~blastocyst] * [1.0, 0.7]
     u += 0.01 * rng.standard_normal(u.shape)
     itf.begin_step()
-    A = itf._matrix
+    sim.scheme.newton.couple(itf.coupled_node_pairs())
+    A = sim.scheme.newton.matrix
     A.zeroEntries()
     itf.add_jacobian(A, bcs)
     A.assemble()

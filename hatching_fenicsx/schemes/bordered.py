@@ -36,7 +36,7 @@ VOLUME_TOLERANCE = 1e-10
 
 
 class BorderedNewton:
-    """The Newton loop above on the implicit scheme's residual, Jacobian and linear solver (its SNES's KSP)."""
+    """The Newton loop above on the implicit scheme's residual, Jacobian and linear solver (its NewtonSolver's)."""
 
     def __init__(self, scheme):
         self.scheme = scheme
@@ -46,9 +46,10 @@ class BorderedNewton:
         self._load = fem.form(forms.pressure_work(u, 1.0))
         self._dvolume = fem.form(forms.cavity_volume_derivative(u))
         self._volume = fem.form(forms.cavity_volume(u))
-        x = scheme.problem.x
+        self.newton = scheme.newton
+        x = self.newton.x
         self.g, self.G, self.a, self.b = (x.duplicate() for _ in range(4))
-        self.ksp = scheme.snes.getKSP()
+        self.ksp = self.newton.ksp
 
     def _vector(self, form, vec) -> None:
         """Assemble a linear form at the current u, with zero rows on the axis condition."""
@@ -66,13 +67,13 @@ class BorderedNewton:
         """Newton from the current u and pressure p [E_i^a]: (reason, iterations, residual norms, p)."""
         s = self.scheme
         n = s.state.params.numerics
-        x, R, A = s.problem.x, s.problem.b, s.matrix
+        x, R = self.newton.x, self.newton.b
         dolfinx.fem.petsc.assign(s.state.u, x)
         residuals, step_norm, weight = [], math.inf, 0.0
         it = 0
         while True:
             s.forms.pressure.value = p
-            s._assemble_residual(s.snes, x, R)
+            self.newton.assemble_residual(x, R)
             force, C = R.norm(), self.volume_ratio() - v_target + c * p
             norm = math.hypot(force, weight * C)
             if not (math.isfinite(norm) and math.isfinite(C)):
@@ -88,7 +89,7 @@ class BorderedNewton:
                     return "CONVERGED_SNORM_RELATIVE", it, residuals, p
             if it == n.max_newton_iterations:
                 return "DIVERGED_MAX_IT", it, residuals, p
-            s._assemble_jacobian(s.snes, x, A, A)
+            A = self.newton.assemble_jacobian(x)
             with s.timings("assemble jacobian"):
                 self._vector(self._load, self.g)
                 self._vector(self._dvolume, self.G)

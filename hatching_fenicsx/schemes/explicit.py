@@ -40,6 +40,7 @@ import ufl
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from ..mechanics.contact.interface import ContactInterface
 from ..mechanics.forms import VirtualWork, axis_condition
 from ..mechanics.observables import Observables
 from ..mechanics.state import MechanicsState
@@ -60,8 +61,8 @@ class ExplicitScheme(TimeScheme):
     name = "explicit"
     history_interval = HISTORY_INTERVAL
 
-    def __init__(self, state: MechanicsState, forms: VirtualWork, observables: Observables, interface=None,
-                 timings: Timings | None = None):
+    def __init__(self, state: MechanicsState, forms: VirtualWork, observables: Observables,
+                 interface: ContactInterface | None = None, timings: Timings | None = None):
         super().__init__(state, forms, observables, interface, timings)
         p = state.params  # run.scheme = "explicit" is validated with rho > 0 and no prescribed volume
         self.rho, self.c = p.numerics.rho, p.medium.c

@@ -27,16 +27,15 @@ Jacobian and LU.
 from __future__ import annotations
 
 import logging
+
 import dolfinx.fem as fem
-import dolfinx.fem.petsc
 import numpy as np
-import ufl
 from mpi4py import MPI
-from petsc4py import PETSc
 
 from .bordered import BorderedNewton
+from .newton import NewtonSolver
+from ..mechanics.contact.interface import ContactInterface
 from ..mechanics.forms import VirtualWork, axis_condition, body_cells
-from . import solver_options
 from ..mechanics.observables import Observables
 from ..mechanics.state import MechanicsState
 from ..mechanics.stress_update import StressUpdate
@@ -44,9 +43,6 @@ from ..timing import Timings
 from .scheme import StepOutcome, TimeScheme
 
 log = logging.getLogger(__name__)
-
-SNES_REASONS = {getattr(PETSc.SNES.ConvergedReason, k): k for k in dir(PETSc.SNES.ConvergedReason)
-                if not k.startswith("_") and isinstance(getattr(PETSc.SNES.ConvergedReason, k), int)}
 
 #: a step converged on the update norm must also have its residual below this fraction of the first
 SMALL_UPDATE_RESIDUAL_DROP = 1e-6
@@ -56,8 +52,8 @@ class ImplicitScheme(TimeScheme):
     """One Newton (SNES) solve of the virtual-work equation per step (module docstring)."""
     name = "implicit"
 
-    def __init__(self, state: MechanicsState, forms: VirtualWork, observables: Observables, interface=None,
-                 timings: Timings | None = None):
+    def __init__(self, state: MechanicsState, forms: VirtualWork, observables: Observables,
+                 interface: ContactInterface | None = None, timings: Timings | None = None):
         super().__init__(state, forms, observables, interface, timings)
         p = state.params
         n = p.numerics
@@ -72,16 +68,10 @@ class ImplicitScheme(TimeScheme):
         if rates is not None:
             residual = residual + rates
         self.bcs = [axis_condition(state)]
-        self.problem = dolfinx.fem.petsc.NonlinearProblem(
-            residual, u, bcs=self.bcs, J=ufl.derivative(residual, u),
-            petsc_options_prefix=solver_options.PREFIX, petsc_options=solver_options.solver_options(p))
-        self.snes = self.problem.solver
-        self.snes.setConvergenceHistory(reset=True)
-        self.snes.setFunction(self._assemble_residual, self.problem.b)
+        self.newton = NewtonSolver(residual, u, self.bcs, p, self.timings)  #: owns the SNES, its callbacks, matrix
+        self.snes = self.newton.snes
         if interface is not None:
-            interface.create_matrix(self.problem, self._install_matrix)
-        else:
-            self._install_matrix(self.problem.A)
+            self.newton.add_contribution("contact", interface)
         n_owned = state.V.dofmap.index_map.size_local
         self._body_dofs = {}
         for b in forms.bodies:
@@ -92,30 +82,6 @@ class ImplicitScheme(TimeScheme):
         self.bordered = None if self.drive.prescribed_pressure else BorderedNewton(self)
         self.pressure_rate = 0.0  #: dp/dt of the last accepted step [E_i^a / t_i] (the pressure predictor)
         self._trial_pressure = 0.0
-
-    # ------------------------------------------------------- SNES callbacks
-    def _install_matrix(self, A) -> None:
-        self.matrix = A
-        self.snes.setJacobian(self._assemble_jacobian, A, None)
-
-    def _assemble_residual(self, snes, x, b):
-        with self.timings("assemble residual"):
-            dolfinx.fem.petsc.assemble_residual(snes, x, b, self.state.u, self.problem.F, self.problem.J, self.bcs)
-        if self.interface is not None:
-            with self.timings("contact residual"):
-                self.interface.add_residual(b, self.bcs)
-
-    def _assemble_jacobian(self, snes, x, A, P):
-        with self.timings("assemble jacobian"):
-            x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
-            dolfinx.fem.petsc.assign(x, self.state.u)
-            A.zeroEntries()
-        if self.interface is not None:
-            with self.timings("contact jacobian"):
-                self.interface.add_jacobian(A, self.bcs)
-        with self.timings("assemble jacobian"):
-            dolfinx.fem.petsc.assemble_matrix(A, self.problem.J, self.bcs, diag=1.0)
-            A.assemble()
 
     # ---------------------------------------------------------------- step
     def predict(self, dt: float) -> None:
@@ -134,15 +100,12 @@ class ImplicitScheme(TimeScheme):
         self.predict(dt)
         if self.interface is not None:
             self.interface.begin_step()
+            self.newton.couple(self.interface.coupled_node_pairs())
         with np.errstate(all="ignore"), self.timings("newton (all)"):
             if self.bordered is None:
                 pressure = self.drive.pressure(t_new)
                 self.forms.pressure.value = pressure
-                self.problem.solve()
-                reason = self.snes.getConvergedReason()
-                name, converged = SNES_REASONS.get(reason, str(reason)), reason > 0
-                its = self.snes.getIterationNumber()
-                residuals = list(self.snes.getConvergenceHistory()[0])
+                name, converged, its, residuals = self.newton.solve()
             else:
                 name, its, residuals, pressure = self.bordered.solve(
                     *self.drive.step_law(t_new, dt, self.observables.volume_ratio()),

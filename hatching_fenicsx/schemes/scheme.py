@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..mechanics.contact.interface import ContactInterface
 from ..mechanics.forms import VirtualWork
 from ..mechanics.loading import CavityDrive
 from ..mechanics.observables import Observables
@@ -45,8 +46,8 @@ class TimeScheme(abc.ABC):
     #: default spacing of the history rows [t_i] when ``run.history_interval`` = 0 (0: a row every step)
     history_interval: float = 0.0
 
-    def __init__(self, state: MechanicsState, forms: VirtualWork, observables: Observables, interface=None,
-                 timings: Timings | None = None):
+    def __init__(self, state: MechanicsState, forms: VirtualWork, observables: Observables,
+                 interface: ContactInterface | None = None, timings: Timings | None = None):
         self.state, self.forms, self.observables, self.interface = state, forms, observables, interface
         self.timings = timings if timings is not None else Timings()
         self.drive = CavityDrive(state.params.loading, state.params.units)

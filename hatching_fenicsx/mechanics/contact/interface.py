@@ -25,21 +25,16 @@ State and when it changes (the ONE place this is stated):
 
 from __future__ import annotations
 
-import logging
 from typing import Protocol, runtime_checkable
 
 import numpy as np
-from mpi4py import MPI
 from petsc4py import PETSc
 
 from ..state import MechanicsState
 from ...timing import Timings
-from .pattern import form_pairs, jacobian_matrix, owned_pair_keys
 from .penalty import point_terms, slave_weights
 from .projection import ClosestPoints, closest_points
 from .surface import InterfaceNodes, Surface, axis_nodes, gather_surface
-
-log = logging.getLogger(__name__)
 
 #: candidate facets on each side of a point's closest facet, fixed within a step
 WINDOW = 4
@@ -118,9 +113,6 @@ class PenaltyInterface:
         self.held: dict = {}  #: (slave, master) -> facet of each candidate point at its last evaluation
         self.pairing_escaped = False
         self._bc_dofs = None
-        self._pattern_key = None
-        self._matrix = None
-        self._install = None
 
     # ------------------------------------------------------- evaluation
     def interface_displacements(self) -> np.ndarray:
@@ -161,30 +153,6 @@ class PenaltyInterface:
             window = np.clip(centre[:, None] + np.arange(-WINDOW, WINDOW + 1)[None, :], 0, S - 1)
             self.candidates[(slave, master)] = (np.flatnonzero(near), window[near])
             self.held[(slave, master)] = cp.seg[near]
-        if self._install is not None:  # only a Newton solver needs the Jacobian's pattern
-            self._update_pattern()
-
-    def create_matrix(self, problem, install) -> None:
-        """Build the Jacobian matrix (form pattern + contact candidates); ``install(A)`` on every rebuild."""
-        self._form_pairs = form_pairs(problem.J)
-        self._lgmap = problem.A.getLGMap()
-        self._prefix = problem.A.getOptionsPrefix()
-        self._install = install
-        self.begin_step()
-
-    def _update_pattern(self) -> None:
-        contact = owned_pair_keys(self.coupled_node_pairs(), self.imap)
-        key = hash(contact.tobytes())
-        # the matrix is created collectively: rebuild on every rank when any rank's rows changed
-        if not self.comm.allreduce(key != self._pattern_key, MPI.LOR):
-            return
-        self._pattern_key = key
-        A = jacobian_matrix(self._form_pairs, contact, self.imap, self._lgmap, self._prefix)
-        old, self._matrix = self._matrix, A
-        self._install(A)
-        if old is not None:
-            old.destroy()
-        log.debug("contact pattern rebuilt: %d node pairs", len(contact))
 
     def coupled_node_pairs(self) -> np.ndarray:
         """(K, 2) global node pairs coupled by the step's candidates: each candidate point's facet nodes

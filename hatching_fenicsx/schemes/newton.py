@@ -1,0 +1,141 @@
+"""Newton's method (PETSc SNES, dolfinx's NonlinearProblem) on a residual form plus named contributions.
+
+The solver owns its callbacks, its Jacobian matrix and its status.  The residual and
+Jacobian at u are
+
+    b = assemble(F(u)) + sum_c c.add_residual,      A = sum_c c.add_jacobian + assemble(dF/du)
+
+over the contributions c (e.g. contact springs, which are not forms), with the Dirichlet
+conditions applied by the form assembly (rows and columns of the contributions at
+Dirichlet dofs are left out by the contributions themselves).  The matrix has the form's
+sparsity pattern; a contribution that couples other node pairs says so through
+:meth:`NewtonSolver.couple` and the solver rebuilds its matrix when they change.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Protocol
+
+import dolfinx.fem.petsc
+import numpy as np
+import ufl
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from ..mechanics.contact.pattern import form_pairs, jacobian_matrix, owned_pair_keys
+from ..timing import Timings
+from . import solver_options
+
+log = logging.getLogger(__name__)
+
+SNES_REASONS = {getattr(PETSc.SNES.ConvergedReason, k): k for k in dir(PETSc.SNES.ConvergedReason)
+                if not k.startswith("_") and isinstance(getattr(PETSc.SNES.ConvergedReason, k), int)}
+
+
+class Contribution(Protocol):
+    """Terms of the residual and Jacobian that are not forms (added on this rank's rows)."""
+
+    def add_residual(self, b: PETSc.Vec, bcs) -> None:
+        """Add to the residual vector b (before its ghost update, Dirichlet rows left alone)."""
+
+    def add_jacobian(self, A: PETSc.Mat, bcs) -> None:
+        """Add to the Jacobian A (ADD_VALUES, before the form's assembly; Dirichlet rows/columns left out)."""
+
+
+class NewtonSolver:
+    """Newton (SNES) on F(u) = 0 with contributions (module docstring); options from the run's parameters."""
+
+    def __init__(self, residual: ufl.Form, u: dolfinx.fem.Function, bcs: list, params,
+                 timings: Timings | None = None):
+        self.u, self.bcs = u, bcs
+        self.timings = timings if timings is not None else Timings()
+        self._problem = dolfinx.fem.petsc.NonlinearProblem(
+            residual, u, bcs=bcs, J=ufl.derivative(residual, u),
+            petsc_options_prefix=solver_options.PREFIX, petsc_options=solver_options.solver_options(params))
+        self.snes = self._problem.solver  #: the PETSc SNES (its tolerances may be set directly)
+        self.snes.setConvergenceHistory(reset=True)
+        self.snes.setFunction(self._residual_callback, self._problem.b)
+        self.contributions: list[tuple[str, Contribution]] = []  #: (name, contribution), added in this order
+        self.matrix: PETSc.Mat | None = None  #: the Jacobian matrix (replaced when the coupled pairs change)
+        self._form_keys = None
+        self._pattern_key = None
+        self._install(self._problem.A)
+
+    @property
+    def x(self) -> PETSc.Vec:
+        """The solver's work vector of the unknowns."""
+        return self._problem.x
+
+    @property
+    def b(self) -> PETSc.Vec:
+        """The solver's residual vector."""
+        return self._problem.b
+
+    @property
+    def ksp(self) -> PETSc.KSP:
+        """The linear solver of the Newton updates."""
+        return self.snes.getKSP()
+
+    def add_contribution(self, name: str, contribution: Contribution) -> None:
+        """Add ``contribution`` to every residual and Jacobian (timed as "<name> residual/jacobian")."""
+        self.contributions.append((name, contribution))
+
+    def couple(self, pairs: np.ndarray) -> None:
+        """Enlarge the form's pattern by the global node ``pairs`` (K, 2); the matrix is rebuilt (on every
+        rank: collective) when any rank's pairs changed since the last call."""
+        index_map = self.u.function_space.dofmap.index_map
+        if self._form_keys is None:
+            self._form_keys = form_pairs(self._problem.J)
+        keys = owned_pair_keys(pairs, index_map)
+        key = hash(keys.tobytes())
+        if not index_map.comm.allreduce(key != self._pattern_key, MPI.LOR):
+            return
+        self._pattern_key = key
+        A = jacobian_matrix(self._form_keys, keys, index_map, self._problem.A.getLGMap(),
+                            self._problem.A.getOptionsPrefix())
+        old = self.matrix
+        self._install(A)
+        if old is not None and old is not self._problem.A:
+            old.destroy()
+        log.debug("Jacobian pattern rebuilt: %d coupled node pairs", len(keys))
+
+    def _install(self, A: PETSc.Mat) -> None:
+        self.matrix = A
+        self.snes.setJacobian(self._jacobian_callback, A, None)
+
+    def _residual_callback(self, snes, x, b):
+        self.assemble_residual(x, b)
+
+    def _jacobian_callback(self, snes, x, A, P):
+        self.assemble_jacobian(x, A)
+
+    def assemble_residual(self, x: PETSc.Vec, b: PETSc.Vec) -> None:
+        """The residual at the unknowns x into b (u is set from x)."""
+        with self.timings("assemble residual"):
+            dolfinx.fem.petsc.assemble_residual(self.snes, x, b, self.u, self._problem.F, self._problem.J, self.bcs)
+        for name, contribution in self.contributions:
+            with self.timings(f"{name} residual"):
+                contribution.add_residual(b, self.bcs)
+
+    def assemble_jacobian(self, x: PETSc.Vec, A: PETSc.Mat | None = None) -> PETSc.Mat:
+        """The Jacobian at the unknowns x into A (default: the solver's matrix), which is returned."""
+        A = self.matrix if A is None else A
+        with self.timings("assemble jacobian"):
+            x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+            dolfinx.fem.petsc.assign(x, self.u)
+            A.zeroEntries()
+        for name, contribution in self.contributions:
+            with self.timings(f"{name} jacobian"):
+                contribution.add_jacobian(A, self.bcs)
+        with self.timings("assemble jacobian"):
+            dolfinx.fem.petsc.assemble_matrix(A, self._problem.J, self.bcs, diag=1.0)
+            A.assemble()
+        return A
+
+    def solve(self) -> tuple[str, bool, int, list[float]]:
+        """Newton from the current u: (SNES reason name, converged, iterations, residual norm per iteration)."""
+        self._problem.solve()
+        reason = self.snes.getConvergedReason()
+        residuals = list(self.snes.getConvergenceHistory()[0])
+        return SNES_REASONS.get(reason, str(reason)), reason > 0, self.snes.getIterationNumber(), residuals
