@@ -1,0 +1,131 @@
+"""The closest-point projection (pure NumPy) against closed forms: a circle represented by quadratic facets,
+a vertex approached from both sides, a straight surface's free end, the candidate window (docs/model.md §3)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from hatching_fenicsx.mechanics.contact.projection import (VERTEX_HYSTERESIS, MasterCurve, closest_points)
+
+R = 1.2  #: radius of the master circle (the interface radius R_s) [R_i]
+
+
+def circle_facets(n: int, span=(0.0, math.pi)) -> tuple[MasterCurve, np.ndarray]:
+    """A meridian circle r = R sin(theta), z = R cos(theta) as n quadratic facets through points on the circle,
+    ordered by theta (outward normal: radial, sign +1), both ends on the axis (not free); and the vertex angles."""
+    theta = np.linspace(*span, n + 1)
+    nodes = np.stack([theta[:-1], 0.5 * (theta[:-1] + theta[1:]), theta[1:]], axis=1)
+    facets = R * np.stack([np.sin(nodes), np.cos(nodes)], axis=-1)
+    return MasterCurve(facets, np.ones(n)), theta
+
+
+def interpolation_error(n: int) -> float:
+    """Bound on the distance between the circle and its quadratic interpolant on n facets over pi [R_i]:
+    |x - x_h| <= max|x'''| max|xi (xi - 1/2)(xi - 1)| / 3! with |x'''| = R h^3 (h the facets' angle)."""
+    h = math.pi / n
+    return R * h**3 * (1 / (12 * math.sqrt(3))) / 6
+
+
+@pytest.mark.parametrize("n", [12, 24])
+def test_gap_on_circle_is_the_distance_to_the_circle_within_the_facets_error(n):
+    """Points within 0.1 R_i inside and outside the circle: the gap equals |x| - R (the signed distance to the
+    circle) within the facets' geometric error, the normal is radial to O(h^2), and the chosen facet is the one
+    whose angular range holds the point (away from the vertices)."""
+    curve, theta = circle_facets(n)
+    rng = np.random.default_rng(11)
+    angle = rng.uniform(0.05, math.pi - 0.05, 400)
+    radius = R + rng.uniform(-0.1, 0.1, 400)
+    x = radius[:, None] * np.stack([np.sin(angle), np.cos(angle)], axis=1)
+    cp = closest_points(x, curve)
+    err = interpolation_error(n)
+    assert np.abs(cp.g - (radius - R)).max() <= err * (1 + 1e-9) + 1e-13
+    radial = x / np.linalg.norm(x, axis=1)[:, None]
+    assert np.abs(np.einsum("pc,pc->p", cp.n, radial) - 1).max() < (math.pi / n) ** 2
+    h = math.pi / n
+    inside = np.abs((angle / h) - np.round(angle / h)) > 0.05  # not within 5 % of a facet from a vertex
+    assert np.array_equal(cp.seg[inside], np.floor(angle[inside] / h).astype(int))
+    assert ((cp.xi >= -VERTEX_HYSTERESIS) & (cp.xi <= 1 + VERTEX_HYSTERESIS)).all()
+    np.testing.assert_array_equal(cp.active, radius < R)
+
+
+def test_gap_error_falls_with_the_third_power_of_the_facet_size():
+    """Halving the facets divides the largest gap error by 2^3 or more (quadratic interpolation, O(h^3))."""
+    rng = np.random.default_rng(5)
+    angle = rng.uniform(0.05, math.pi - 0.05, 600)
+    radius = R + rng.uniform(-0.05, 0.05, 600)
+    x = radius[:, None] * np.stack([np.sin(angle), np.cos(angle)], axis=1)
+    errors = [np.abs(closest_points(x, circle_facets(n)[0]).g - (radius - R)).max() for n in (8, 16, 32)]
+    assert errors[1] < errors[0] / 8 and errors[2] < errors[1] / 8, errors
+
+
+@pytest.mark.parametrize("depth", [-0.02, 0.02])
+def test_vertex_facet_is_unique_from_either_side(depth):
+    """A point moving across a vertex (penetrating, or outside) changes facet once, from the facet it comes from
+    to the next, whichever side it comes from; re-evaluating with its own facet held never flips it, and both
+    facets give the distance to the circle within the facets' error there."""
+    n = 12
+    curve, theta = circle_facets(n)
+    k = n // 2
+    err = interpolation_error(n)
+    for sweep, first in ((np.linspace(theta[k] - 0.02, theta[k] + 0.02, 81), k - 1),
+                         (np.linspace(theta[k] + 0.02, theta[k] - 0.02, 81), k)):
+        x = (R + depth) * np.stack([np.sin(sweep), np.cos(sweep)], axis=1)
+        held, facets = None, []
+        for point in x:
+            cp = closest_points(point[None], curve, held=held)
+            again = closest_points(point[None], curve, held=cp.seg)
+            assert again.seg[0] == cp.seg[0]  # a fixed point: no flip between the two facets
+            assert abs(cp.g[0] - depth) <= err * (1 + 1e-9) + 1e-13
+            held = cp.seg
+            facets.append(int(cp.seg[0]))
+        changes = np.flatnonzero(np.diff(facets))
+        assert facets[0] == first and facets[-1] == (k if first == k - 1 else k - 1)
+        assert len(changes) == 1, facets
+    at_vertex = (R + depth) * np.array([[math.sin(theta[k]), math.cos(theta[k])]])
+    from_left = closest_points(at_vertex, curve, held=np.array([k - 1]))
+    from_right = closest_points(at_vertex, curve, held=np.array([k]))
+    assert (from_left.seg[0], from_right.seg[0]) == (k - 1, k)
+    assert from_left.g[0] == pytest.approx(from_right.g[0], abs=2 * err)
+
+
+def straight_surface(n: int, end_rounding: float) -> MasterCurve:
+    """The segment 0 <= r <= 1 of z = 0 as n straight facets, body below (normal +z), free at r = 1."""
+    r = np.linspace(0.0, 1.0, n + 1)
+    nodes = np.stack([r[:-1], 0.5 * (r[:-1] + r[1:]), r[1:]], axis=1)
+    facets = np.stack([nodes, np.zeros_like(nodes)], axis=-1)
+    return MasterCurve(facets, np.ones(n), free_start=False, free_end=True, end_rounding=end_rounding)
+
+
+@pytest.mark.parametrize("rho", [1.0, 0.5, 0.0])
+def test_spring_fades_beyond_a_free_end_as_a_rounded_corner(rho):
+    """Beyond the free end the end facet continues straight: points at (1 + a, -d) have gap -d, xi = 1 + a/l on
+    the last facet (l its length) and the end factor phi = (1 - r^2)^2, r = a/(l rho), 0 from r = 1 on (rho = 0:
+    phi = 0 as soon as the point is beyond the end)."""
+    n, d = 10, 0.01
+    length = 1.0 / n
+    a = (np.arange(-10, 20) * 0.05 + 0.0123) * length  # on the last facet, then up to a facet beyond its end
+    x = np.stack([1.0 + a, -d * np.ones_like(a)], axis=1)
+    cp = closest_points(x, straight_surface(n, rho))
+    np.testing.assert_allclose(cp.g, -d, atol=1e-14)
+    assert (cp.seg == n - 1).all()
+    np.testing.assert_allclose(cp.xi, 1 + a / length, atol=1e-12)
+    if rho > 0:
+        r = np.maximum(a, 0.0) / (length * rho)
+        expected = np.where(r < 1, (1 - np.minimum(r, 1) ** 2) ** 2, 0.0)
+    else:
+        expected = (a <= 0).astype(float)
+    np.testing.assert_allclose(cp.phi, expected, atol=1e-12)
+    np.testing.assert_array_equal(cp.active, expected > 0)
+
+
+def test_pairing_that_leaves_its_window_is_reported():
+    """A penetrating point over facet 6 searched only in the window of facets 0-4 reports an escape; the same
+    point with a window holding facet 6, or a point not penetrating, does not."""
+    curve = straight_surface(10, 1.0)
+    x = np.array([[0.65, -0.01]])
+    window = np.arange(5)[None, :]
+    assert closest_points(x, curve, candidates=window).escaped
+    assert not closest_points(x, curve, candidates=window + 3).escaped
+    assert closest_points(x, curve, candidates=window + 3).seg[0] == 6
+    assert not closest_points(x * [1, -1], curve, candidates=window).escaped
