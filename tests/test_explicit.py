@@ -8,6 +8,7 @@ from conftest import shared_dir
 from mpi4py import MPI
 
 from hatching_fenicsx import parameters as P
+from hatching_fenicsx.mechanics.forms import body_cells
 from hatching_fenicsx.simulation.history import pressure_at_volumes
 from hatching_fenicsx.simulation.runner import run
 from hatching_fenicsx.simulation.simulation import Simulation
@@ -71,3 +72,56 @@ def test_explicit_step_is_one_residual_assembly(explicit_case2):
     s = explicit_case2.summary
     assert s["residual_assemblies"] == s["steps"] and s["newton_iterations"] == 0
     assert np.isfinite([r["volume_ratio"] for r in explicit_case2.history]).all()
+
+
+def test_explicit_step_recomputes_the_forces_when_a_contact_pairing_left_its_window():
+    """The blastocyst slides along the zona in increments of 0.0225 rad up to 0.45 rad (4.6 facets; its windows
+    hold four on each side), pressed up to 0.02 R_i into it, its candidates fixed at rest: some pairing leaves its
+    window on the way, and there the stale windows give other spring forces; the explicit step from that state
+    re-fixes the candidates and gives exactly the step taken with them fixed at that state."""
+    sim = Simulation(P.load("case2", ["mesh.n_meridian=32", *CASE2[1:], "run.scheme=explicit", "numerics.element=Q"]),
+                     MPI.COMM_WORLD)
+    state, itf, scheme = sim.state, sim.interface, sim.scheme
+    X = state.V.tabulate_dof_coordinates()[:, :2]
+    rho, theta = np.hypot(X[:, 0], X[:, 1]), np.arctan2(X[:, 0], X[:, 1])
+    blastocyst = np.zeros(len(X), dtype=bool)
+    blastocyst[state.V.dofmap.list[body_cells(state, "blastocyst")].ravel()] = True
+
+    def slid(fraction: float) -> np.ndarray:
+        angle = np.where(blastocyst, theta + fraction * 0.45 * np.sin(theta), theta)
+        radius = np.where(blastocyst, rho + 0.02 * fraction, rho)
+        return (radius[:, None] * np.stack([np.sin(angle), np.cos(angle)], axis=1) - X).ravel()
+
+    def forces(fraction: float) -> np.ndarray:
+        b = scheme.b.duplicate()
+        b.set(0.0)
+        state.u.x.array[:] = slid(fraction)
+        itf.add_residual(b, scheme.bcs)
+        return b.getArray().copy()
+
+    def slide_with_candidates_at_rest() -> tuple[float, np.ndarray]:
+        """(the first fraction of the slide at which a pairing has left its window, the forces there)."""
+        state.u.x.array[:] = 0.0
+        itf.begin_step()
+        for fraction in np.linspace(0.0, 1.0, 21)[1:]:
+            b = forces(fraction)
+            if itf.pairing_escaped:
+                return fraction, b
+        raise AssertionError("no pairing left its window")
+
+    def step(fraction: float) -> np.ndarray:
+        state.u_n.x.array[:] = slid(fraction)
+        dt = scheme.limit_dt(1.0)
+        assert scheme.solve_step(dt, dt).converged
+        return state.u.x.array.copy()
+
+    escape, stale = slide_with_candidates_at_rest()
+    assert escape > 0.5  # the windows held every pairing over the first half of the slide
+    state.u.x.array[:] = slid(escape)
+    itf.begin_step()
+    fresh = forces(escape)
+    assert not itf.pairing_escaped
+    assert np.linalg.norm(fresh - stale) > 0.01 * np.linalg.norm(fresh)
+    refixed_step = step(escape)
+    assert slide_with_candidates_at_rest()[0] == escape
+    np.testing.assert_array_equal(step(escape), refixed_step)

@@ -23,6 +23,13 @@ G . v_{n+1/2} = Q - L p with G = dV/du / V0 at u_n.  As v_{n+1/2} = w + p s
 unit pressure), p = (Q - G.w) / (G.s + L): implicit in p, so the pressure adds
 no stability limit.  A prescribed volume is refused (the implicit scheme does it).
 
+Contact follows the lifecycle of contact/interface.py: the candidate facets are
+fixed at u_n every ``RESTIMATE_EVERY`` steps (``begin_step``; within that many stable
+steps a point slides far less than its window of facets); should a pairing have
+left its window at a step's residual (``pairing_escaped``), the candidates are
+re-fixed at u_n and the step's residual recomputed (an explicit step cannot be
+rejected for accuracy, only recomputed); ``commit`` after every accepted step.
+
 Stable step: dt = safety * 2 / omega_max with omega_max^2 bounded by the
 Gershgorin row sums of M^{-1} K (K the current instantaneous tangent): safe
 for any element and lumping; re-estimated every ``RESTIMATE_EVERY`` steps.
@@ -158,18 +165,12 @@ class ExplicitScheme(TimeScheme):
         pumped = not self.drive.prescribed_pressure
         self.forms.pressure.value = 0.0 if pumped else self.drive.pressure(t_old)
         s.u.x.array[:] = s.u_n.x.array
-        with self.timings("assemble residual"):
-            with self.b.localForm() as local:
-                local.set(0.0)
-            dolfinx.fem.petsc.assemble_vector(self.b, self._residual)
-            self.b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-        if self.interface is not None:
-            with self.timings("contact residual"):
-                self.interface.add_residual(self.b, self.bcs)
-        self.b.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
-        with self.b.localForm() as local:
-            R = local.array.copy()
-        self.residual_assemblies += 1
+        R = self._static_residual()
+        if self.interface is not None and self.interface.pairing_escaped:
+            # a pairing left its candidate window: re-fix the candidates at u_n and recompute the forces
+            self.interface.begin_step()
+            R = self._static_residual()
+            log.debug("explicit step to t = %.6g: contact candidates re-fixed, residual recomputed", t_new)
         M, half_C = self.mass, 0.5 * dt * (self.c / self.rho) * self.mass
         v_old = s.v_n.x.array
         v_new = ((M - half_C) * v_old - dt * R) / (M + half_C)
@@ -193,6 +194,21 @@ class ExplicitScheme(TimeScheme):
         if not finite:
             return StepOutcome(False, "NAN_IN_SOLUTION", 0)
         return StepOutcome(True, "EXPLICIT", 0, error=0.0)
+
+    def _static_residual(self) -> np.ndarray:
+        """R(u, tau_n, p) at the current u as local values (owned and ghosts), with the contact springs."""
+        with self.timings("assemble residual"):
+            with self.b.localForm() as local:
+                local.set(0.0)
+            dolfinx.fem.petsc.assemble_vector(self.b, self._residual)
+            self.b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        if self.interface is not None:
+            with self.timings("contact residual"):
+                self.interface.add_residual(self.b, self.bcs)
+        self.b.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+        self.residual_assemblies += 1
+        with self.b.localForm() as local:
+            return local.array.copy()
 
     def _local_vector(self, form) -> np.ndarray:
         """A linear form at u_n as local values (owned and ghosts), zero on the axis condition."""
@@ -234,8 +250,10 @@ class ExplicitScheme(TimeScheme):
         self._steps += 1
         if self._steps % RESTIMATE_EVERY == 0:
             self._dt_stable = self._estimate_stable_dt()
-        if self.interface is not None and self._steps % RESTIMATE_EVERY == 0:
-            self.interface.begin_step()
+        if self.interface is not None:
+            self.interface.commit()
+            if self._steps % RESTIMATE_EVERY == 0:
+                self.interface.begin_step()
         return self._static_work + pressure_work
 
     def kinetic_energy(self) -> float:
