@@ -17,7 +17,10 @@ Time discretisation of the rates in the residual:
 The stress in the residual is the update tau_{n+1}(u) of material.py, so the
 Jacobian from ``ufl.derivative`` is the consistent tangent of the discrete
 update.  Nothing is committed inside the residual (the line search may
-evaluate trial states); ``commit`` runs after a step is accepted.
+evaluate trial states); ``commit`` runs after a step is accepted.  The one
+state a residual evaluation writes is the contact's facet hysteresis, reset at
+each step's ``begin_step`` (contact/interface.py states the contact lifecycle).
+The SNES, its callbacks and the Jacobian matrix belong to newton.py.
 
 Under ``loading.mode`` "volume" or "influx" the pressure is an unknown of the
 step too: the Newton loop of bordered.py replaces SNES's on the same residual,

@@ -25,7 +25,7 @@ State and when it changes (the ONE place this is stated):
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from typing import Protocol
 
 import numpy as np
 from petsc4py import PETSc
@@ -46,7 +46,6 @@ SEARCH_RADIUS = 0.1
 TOUCHING_GAP = 0.01
 
 
-@runtime_checkable
 class ContactInterface(Protocol):
     """What a time scheme needs of a contact between bodies (lifecycle and state: module docstring)."""
 
