@@ -104,7 +104,7 @@ def test_newton_stays_quadratic_while_sliding_and_coupling_matters(tmp_path):
     t, dt = history[-1]["time"], history[-1]["dt"]
     assert 0.0 < sim.interface.observables()["contact_fraction"] < 1.0  # part of the blastocyst is in the opening
     start = sim.state.snapshot()
-    sim.scheme.snes.setTolerances(rtol=1e-14, atol=1e-12, stol=0.0, max_it=40)
+    sim.scheme.newton.snes.setTolerances(rtol=1e-14, atol=1e-12, stol=0.0, max_it=40)
     full = sim.scheme.solve_step(t + dt, dt)
     assert full.converged
     r = [x for x in full.residuals if x > 1e-11]  # above the roundoff floor (~1e-12 here)

@@ -72,7 +72,6 @@ class ImplicitScheme(TimeScheme):
             residual = residual + rates
         self.bcs = [axis_condition(state)]
         self.newton = NewtonSolver(residual, u, self.bcs, p, self.timings)  #: owns the SNES, its callbacks, matrix
-        self.snes = self.newton.snes
         if interface is not None:
             self.newton.add_contribution("contact", interface)
         n_owned = state.V.dofmap.index_map.size_local
