@@ -8,7 +8,6 @@ from conftest import shared_dir
 from mpi4py import MPI
 
 from hatching_fenicsx import parameters as P
-from hatching_fenicsx.mechanics.forms import body_cells
 from hatching_fenicsx.simulation.history import pressure_at_volumes
 from hatching_fenicsx.simulation.runner import run
 from hatching_fenicsx.simulation.simulation import Simulation
@@ -85,7 +84,7 @@ def test_explicit_step_recomputes_the_forces_when_a_contact_pairing_left_its_win
     X = state.V.tabulate_dof_coordinates()[:, :2]
     rho, theta = np.hypot(X[:, 0], X[:, 1]), np.arctan2(X[:, 0], X[:, 1])
     blastocyst = np.zeros(len(X), dtype=bool)
-    blastocyst[state.V.dofmap.list[body_cells(state, "blastocyst")].ravel()] = True
+    blastocyst[state.V.dofmap.list[state.shell_mesh.cells("blastocyst")].ravel()] = True
 
     def slid(fraction: float) -> np.ndarray:
         angle = np.where(blastocyst, theta + fraction * 0.45 * np.sin(theta), theta)

@@ -17,7 +17,7 @@ from hatching_fenicsx.mechanics import mesh as M
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.simulation.events import detect
 from hatching_fenicsx.geometry.two_shells import CELL_TAGS
-from hatching_fenicsx.mechanics.observables import in_plane_principal
+from hatching_fenicsx.mechanics.stress_points import in_plane_principal
 from hatching_fenicsx.simulation.runner import run
 from hatching_fenicsx.mechanics.state import MechanicsState
 
@@ -109,8 +109,9 @@ def test_pressure_snapshots_are_hit_exactly_and_make_a_movie(tmp_path):
 def stress_point_field(state, f):
     """f(x) (UFL) at the stress points of ``state``, and its Q2 interpolant (numpy f) for comparison."""
     msh = state.shell_mesh.mesh
-    source = fem.Function(state.Q_scalar)
-    source.interpolate(fem.Expression(f(ufl.SpatialCoordinate(msh)), state.Q_scalar.element.interpolation_points))
+    Q = state.stress_points.Q_scalar
+    source = fem.Function(Q)
+    source.interpolate(fem.Expression(f(ufl.SpatialCoordinate(msh)), Q.element.interpolation_points))
     exact = fem.Function(fem.functionspace(msh, ("Lagrange", 2)))
     exact.interpolate(f)
     return source, exact
@@ -162,9 +163,9 @@ def test_written_tau1_agrees_with_the_stress_points(coarse, tmp_path, monkeypatc
         s, comm = self.state, MPI.COMM_WORLD
         msh = s.shell_mesh.mesh
         cells = np.arange(msh.topology.index_map(2).size_local, dtype=np.int32)
-        points = s.Q_scalar.element.interpolation_points
+        points = s.stress_points.Q_scalar.element.interpolation_points
         at_points = fem.Expression(self.tau1, points).eval(msh, cells).reshape(len(cells), -1)
-        tau = s.tau_n.x.array.reshape(-1, points.shape[0], 4)[cells]
+        tau = s.stress_points.tau_n.x.array.reshape(-1, points.shape[0], 4)[cells]
         deviation = at_points - in_plane_principal(tau).max(axis=-1)
         rms = np.sqrt(comm.allreduce(float((deviation**2).sum()), MPI.SUM) / comm.allreduce(deviation.size, MPI.SUM))
         nodal = self.tau1.x.array
@@ -220,7 +221,7 @@ def at_stress_points(state, f):
     """f(X) (numpy, on (2, n) coordinates) at the stress points of every local cell: (cells, points)."""
     msh = state.shell_mesh.mesh
     n = msh.topology.index_map(2).size_local + msh.topology.index_map(2).num_ghosts
-    X = fem.Expression(ufl.SpatialCoordinate(msh), state.Q_scalar.element.interpolation_points)
+    X = fem.Expression(ufl.SpatialCoordinate(msh), state.stress_points.Q_scalar.element.interpolation_points)
     points = X.eval(msh, np.arange(n, dtype=np.int32)).reshape(n, -1, 2)
     return f(np.moveaxis(points, -1, 0))
 
@@ -238,13 +239,13 @@ def test_fields_written_on_one_space_from_the_stress_points(tmp_path, monkeypatc
     state = rectangle_state()
     a = 0.2
     state.u_n.interpolate(lambda x: a * x[:2])
-    npts = state.Q_scalar.dofmap.dof_layout.num_dofs
+    npts = state.stress_points.Q_scalar.dofmap.dof_layout.num_dofs
     components = (lambda X: 1.0 + X[0], lambda X: 2.0 - X[1] + X[0] * X[1], lambda X: 0.5 + 0.2 * X[0],
                   lambda X: 0.1 * X[1])
-    tau = state.tau_n.x.array.reshape(-1, npts, 4)
+    tau = state.stress_points.tau_n.x.array.reshape(-1, npts, 4)
     for k, f in enumerate(components):
         tau[..., k] = at_stress_points(state, f)
-    state.stiff_n.x.array[:] = (at_stress_points(state, lambda X: X[0]) > 0.75).ravel()
+    state.stress_points.stiff_n.x.array[:] = (at_stress_points(state, lambda X: X[0]) > 0.75).ravel()
     path = shared_dir(tmp_path) / "fields.bp"
     fields = output._FieldOutput(state, path)
     fields.write(0.0)

@@ -8,80 +8,60 @@
 Sign: N is the outward normal of the blastocyst on rho = R_i (pointing into
 the cavity), so the pressure pushes the shell outwards.  The stress tau is
 either the update tau_{n+1}(u) (implicit: its derivative is the consistent
-tangent) or the committed tau_n (explicit).  Each measure has its Gauss rule
-set explicitly: stress work ``stress_points``^2, inertia and viscous force
-``mass_points``^2, pressure ``pressure_points`` per facet.
+tangent) or the committed tau_n (explicit), both from stress_points.py.  Each
+measure has its Gauss rule set explicitly: stress work ``stress_points``^2 (the
+rule of the stress points), inertia and viscous force ``mass_points``^2,
+pressure ``pressure_points`` per facet.
 """
 
 from __future__ import annotations
 
 import math
-from types import SimpleNamespace
 
 import dolfinx.fem as fem
 import numpy as np
 import ufl
 
 from . import kinematics as kin
-from ..geometry.two_shells import CELL_TAGS
-from .material import kinematic_increment, kirchhoff_update, shell_moduli, ufl_algebra
 from .state import MechanicsState
 
 
 class VirtualWork:
-    """UFL forms and the constants they depend on (dt, p, the moduli of each shell)."""
+    """UFL forms and the constants they depend on (dt, p); the stresses and their rule from ``state.stress_points``."""
 
     def __init__(self, state: MechanicsState):
         self.state = state
+        self.stress_points = state.stress_points
         p = state.params
         sm = state.shell_mesh
         msh = sm.mesh
         self.mesh = msh
-        self.bodies = sm.bodies()
-        self.dt = fem.Constant(msh, 1.0)
-        self.pressure = fem.Constant(msh, 0.0)
-        #: per body: rows (a, b), columns (2G, K, decay, phi)
-        self.moduli = {b: fem.Constant(msh, np.zeros((2, 4))) for b in self.bodies}
+        self.bodies = self.stress_points.bodies
+        self.dt = fem.Constant(msh, 1.0)  #: the step [t_i] of the rates
+        self.pressure = fem.Constant(msh, 0.0)  #: the cavity pressure p [E_i^a]
         self.w = kin.weight(msh)
         n = p.numerics
-        self.dx_stress = {b: sm.dx(b, n.stress_points) for b in self.bodies}
         self.dx_mass = sm.dx(None, n.mass_points)
         self.ds_pressure = sm.ds("pressure", n.pressure_points)
         self.du = ufl.TestFunction(state.V)
-        self.F_n = kin.deformation_gradient(state.u_n, msh)
-        self.tau_n = kin.stress_tensor(state.tau_n)
         self.set_time_step(n.dt_initial)
 
-    # ---------------------------------------------------------- constants
     def set_time_step(self, dt: float) -> None:
-        """Set dt and the step moduli of every shell (the relaxation factors depend on dt)."""
+        """Set dt [t_i] and the step moduli of the stress points (the relaxation factors depend on dt)."""
         self.dt.value = dt
-        for body in self.bodies:
-            shell = getattr(self.state.params, body)
-            rows = [shell_moduli(shell, dt, stiff) for stiff in (False, True)]
-            self.moduli[body].value[:] = [[m.two_G, m.K, m.decay, m.phi] for m in rows]
+        self.stress_points.set_time_step(dt)
 
-    def step_moduli(self, body: str):
-        """Moduli of the step at each stress point: the a or b row chosen by the lagged stiffening flag."""
-        c, s = self.moduli[body], self.state.stiff_n
-        two_G, K, decay, phi = (c[0, i] + s * (c[1, i] - c[0, i]) for i in range(4))
-        return SimpleNamespace(two_G=two_G, K=K, decay=decay, phi=phi)
-
-    # -------------------------------------------------------- expressions
     def F(self, u):
         """The deformation gradient of the displacement ``u`` (3x3, axisymmetric)."""
         return kin.deformation_gradient(u, self.mesh)
-
-    def updated_stress(self, body: str, u):
-        """tau_{n+1}(u) of one shell (3x3), from the committed F_n, tau_n [Eq. 9 integrated]."""
-        return kirchhoff_update(self.F_n, self.F(u), self.tau_n, self.step_moduli(body), ufl_algebra())
 
     # --------------------------------------------------------------- forms
     def stress_work(self, stresses: dict, u):
         """sum_b int tau_b : (dF F^{-1}) 2piR dA, with ``stresses[b]`` the Kirchhoff stress of body b."""
         dF = kin.gradient(self.du, self.mesh)
         Finv = ufl.inv(self.F(u))
-        return sum(ufl.inner(stresses[b], ufl.dot(dF, Finv)) * self.w * self.dx_stress[b] for b in self.bodies)
+        dx = self.stress_points.dx
+        return sum(ufl.inner(stresses[b], ufl.dot(dF, Finv)) * self.w * dx[b] for b in self.bodies)
 
     def pressure_work(self, u, pressure=None):
         """int p J F^{-T} N . du 2piR dS on rho = R_i (follower load); p the constant ``self.pressure``
@@ -116,12 +96,6 @@ class VirtualWork:
         """(1/2) int rho v.v 2piR dA [E_i^a R_i^3] of the velocity ``v``."""
         return 0.5 * rho * ufl.dot(v, v) * self.w * self.dx_mass
 
-    def stress_power_increment(self, stresses: dict, u):
-        """int (tau_n + tau_{n+1})/2 : D 2piR dA, the stress work of one step (D the midpoint strain increment)."""
-        D, _ = kinematic_increment(self.F_n, self.F(u), ufl_algebra())
-        return sum(ufl.inner(0.5 * (self.tau_n + stresses[b]), D) * self.w * self.dx_stress[b]
-                   for b in self.bodies)
-
     def reference_cavity_volume(self) -> float:
         """V0 = 4 pi R_i^3 / 3 [R_i^3], the cavity of the reference sphere."""
         return 4.0 * math.pi * self.state.params.geometry.R_i ** 3 / 3.0
@@ -136,7 +110,3 @@ def axis_condition(state: MechanicsState) -> fem.DirichletBC:
     dofs = fem.locate_dofs_topological((state.V.sub(0), V0), 1, facets)
     return fem.dirichletbc(zero, dofs, state.V.sub(0))
 
-
-def body_cells(state: MechanicsState, body: str) -> np.ndarray:
-    """Owned and ghost cells of a body."""
-    return state.shell_mesh.cell_tags.find(CELL_TAGS[body])

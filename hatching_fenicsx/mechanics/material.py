@@ -32,10 +32,9 @@ stretch lambda_max, so the switch is a threshold on ln lambda_max
     log:     ln lambda_max > eps_s
     green:   (lambda_max^2 - 1)/2 > eps_s <=>  ln lambda_max > ln(1 + 2 eps_s)/2
 
-The switch
-is *lagged*: the strain of the last converged step decides the moduli of the
-next step (stored per quadrature point as 0/1), which keeps the Newton
-Jacobian smooth.  The stress is continuous across the switch (only its rate changes).
+The switch is *lagged*: the strain of the last converged step decides the
+moduli of the next step (``PointDriver`` here; the stress points of the solver
+in stress_points.py).
 
 The update is written once, against a small algebra namespace, and runs on
 UFL expressions (the solver: the Jacobian is its exact derivative) or on NumPy

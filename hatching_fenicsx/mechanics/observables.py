@@ -1,4 +1,4 @@
-"""Observables shared by every scheme: cavity volume, principal stresses and strains, energies.
+"""Observables shared by every scheme: cavity volume, energies, tau_1 and strain extremes, the escaped fraction.
 
 All values are global (reduced over MPI ranks) and in normalised units.
 """
@@ -13,16 +13,8 @@ import ufl
 from mpi4py import MPI
 
 from . import kinematics as kin
-from .forms import VirtualWork, body_cells
-from .material import log_strain_threshold
+from .forms import VirtualWork
 from .state import MechanicsState
-
-
-def in_plane_principal(t: np.ndarray) -> np.ndarray:
-    """Principal values of stored (rr, zz, tt, rz) tensors, shape (..., 3): the in-plane pair and the hoop value."""
-    mean = 0.5 * (t[..., 0] + t[..., 1])
-    radius = np.hypot(0.5 * (t[..., 0] - t[..., 1]), t[..., 3])
-    return np.stack([mean - radius, mean + radius, t[..., 2]], axis=-1)
 
 
 @dataclass
@@ -39,6 +31,7 @@ class Observables:
     """Scalar results of a state (volume, energies, tau_1 and strain extremes, escaped fraction), alike on all ranks."""
     def __init__(self, state: MechanicsState, forms: VirtualWork):
         self.state, self.forms = state, forms
+        self.stress_points = sp = state.stress_points
         self.comm = state.shell_mesh.comm
         msh = state.shell_mesh.mesh
         self.V0 = forms.reference_cavity_volume()
@@ -46,20 +39,14 @@ class Observables:
         self._trial_volume = fem.form(forms.cavity_volume(state.u))
         p = state.params
         self._kinetic = fem.form(forms.kinetic_energy(max(p.numerics.rho, 0.0), state.v_n))
-        F = forms.F(state.u)
-        points = state.Q.element.interpolation_points
-        self._left_cauchy_green = fem.Expression(kin.stress_components(ufl.dot(F, F.T)), points)
-        self._points_X = fem.Expression(ufl.SpatialCoordinate(msh), points)
-        n_owned = msh.topology.index_map(2).size_local
-        self.cells = {b: body_cells(state, b) for b in forms.bodies}
-        self.owned_cells = {b: c[c < n_owned] for b, c in self.cells.items()}
-        self.npts = points.shape[0]
-        self.reference_points = {b: self._points_X.eval(msh, c).reshape(-1, self.npts, 2)
-                                 for b, c in self.owned_cells.items()}
-        self._points_x = fem.Expression(ufl.SpatialCoordinate(msh) + state.u, points)
-        self._volume_weights = fem.Expression(kin.weight(msh) * abs(ufl.JacobianDeterminant(msh)), points)
-        self.point_volumes = {b: self._volume_weights.eval(msh, c).reshape(-1, self.npts)
-                              for b, c in self.owned_cells.items()}  # 2 pi R |J|: weights up to the rule's
+        self._points_X = fem.Expression(ufl.SpatialCoordinate(msh), sp.points)
+        #: body -> (owned cells, points, 2) reference positions (R, Z) of the stress points [R_i]
+        self.reference_points = {b: self._points_X.eval(msh, c).reshape(-1, sp.npts, 2)
+                                 for b, c in sp.owned_cells.items()}
+        self._points_x = fem.Expression(ufl.SpatialCoordinate(msh) + state.u, sp.points)
+        self._volume_weights = fem.Expression(kin.weight(msh) * abs(ufl.JacobianDeterminant(msh)), sp.points)
+        self.point_volumes = {b: self._volume_weights.eval(msh, c).reshape(-1, sp.npts)
+                              for b, c in sp.owned_cells.items()}  # 2 pi R |J|: weights up to the rule's
 
     def _sum(self, form) -> float:
         return self.comm.allreduce(fem.assemble_scalar(form), MPI.SUM)
@@ -76,24 +63,11 @@ class Observables:
         """Kinetic energy of the trial state (1/2) int rho v.v 2piR dA [E_i^a R_i^3]."""
         return self._sum(self._kinetic)
 
-    def principal_log_strains(self, body: str) -> np.ndarray:
-        """(owned cells, points, 3) principal log strains of the trial state ``u``."""
-        msh = self.state.shell_mesh.mesh
-        b = self._left_cauchy_green.eval(msh, self.owned_cells[body]).reshape(-1, self.npts, 4)
-        return 0.5 * np.log(np.maximum(in_plane_principal(b), 1e-300))
-
-    def stiffening_flags(self, body: str, cells: np.ndarray) -> np.ndarray:
-        """0/1 per stress point of ``cells``: the max principal strain of ``u`` (in the body's
-        ``strain_measure``) above its eps_s [Eqs. 10, 11]."""
-        msh = self.state.shell_mesh.mesh
-        b = self._left_cauchy_green.eval(msh, cells).reshape(-1, self.npts, 4)
-        eps = 0.5 * np.log(np.maximum(in_plane_principal(b), 1e-300)).max(axis=-1)
-        return (eps > log_strain_threshold(getattr(self.state.params, body))).astype(float)
-
     def current_points(self, body: str) -> np.ndarray:
         """(owned cells, points, 2) current positions of the stress points of ``u``."""
         msh = self.state.shell_mesh.mesh
-        return self._points_x.eval(msh, self.owned_cells[body]).reshape(-1, self.npts, 2)
+        sp = self.stress_points
+        return self._points_x.eval(msh, sp.owned_cells[body]).reshape(-1, sp.npts, 2)
 
     def escaped_fraction(self) -> float:
         """Fraction of the blastocyst's material volume outside the zona's current outer sphere.
@@ -103,7 +77,7 @@ class Observables:
         reference distance from that centre, volume-weighted).  Material can only
         get there through the opening, so this is the part that has hatched.
         """
-        if "zona" not in self.owned_cells:
+        if "zona" not in self.stress_points.owned_cells:
             return float("nan")
         comm = self.comm
         xz, wz = self.current_points("zona"), self.point_volumes["zona"]
@@ -118,24 +92,21 @@ class Observables:
         return comm.allreduce(float(wb[outside].sum()), MPI.SUM) / comm.allreduce(float(wb.sum()), MPI.SUM)
 
     def extremes(self, body: str) -> BodyExtremes:
-        """Stress and strain extremes of a body in the committed state (after ``commit``: u == u_n)."""
-        shell = getattr(self.state.params, body)
-        cells = self.owned_cells[body]
-        tau = self.state.tau_n.x.array.reshape(-1, self.npts, 4)[cells]
-        stiff = self.state.stiff_n.x.array.reshape(-1, self.npts)[cells]
-        tau1 = in_plane_principal(tau).max(axis=-1)
-        E_point = shell.E_a + stiff * (shell.E_b - shell.E_a)
-        eps = self.principal_log_strains(body).max(axis=-1) if len(cells) else np.zeros((0, self.npts))
+        """Stress and strain extremes of a body in the committed state (tau_n, the flags, u_n)."""
+        sp = self.stress_points
+        cells = sp.owned_cells[body]
+        tau1 = sp.tau1(cells)
+        eps = sp.max_log_strain(cells)
         local_max = tau1.max() if tau1.size else -np.inf
         local_at = tuple(self.reference_points[body][np.unravel_index(tau1.argmax(), tau1.shape)]) \
             if tau1.size else (np.nan, np.nan)
         gathered = self.comm.allgather((local_max, local_at))
         best = max(gathered, key=lambda item: item[0])
-        count = self.comm.allreduce(stiff.size, MPI.SUM)
+        ratio = (tau1 / sp.young_modulus(body, cells)).max() if tau1.size else -np.inf
         return BodyExtremes(
             tau1=float(best[0]),
-            tau1_ratio=float(self.comm.allreduce((tau1 / E_point).max() if tau1.size else -np.inf, MPI.MAX)),
+            tau1_ratio=float(self.comm.allreduce(ratio, MPI.MAX)),
             tau1_at=(float(best[1][0]), float(best[1][1])),
             eps_max=float(self.comm.allreduce(eps.max() if eps.size else -np.inf, MPI.MAX)),
-            stiffened_fraction=self.comm.allreduce(float(stiff.sum()), MPI.SUM) / max(count, 1),
+            stiffened_fraction=sp.stiffened_fraction(body),
         )

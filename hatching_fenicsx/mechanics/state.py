@@ -1,9 +1,8 @@
 """Function spaces and fields of the mechanics: the unknown and the committed state.
 
-* ``u``: displacement being solved for (trial state of the step)
-* ``u_n, v_n, a_n``: displacement, velocity, acceleration of the last accepted step
-* ``tau_n``: Kirchhoff stress (rr, zz, theta-theta, rz) at the stress quadrature points
-* ``stiff_n``: 1 where the stiffened moduli apply (Eqs. 10-11), else 0, same points
+* ``u``: displacement being solved for (trial state of the step) [R_i]
+* ``u_n, v_n, a_n``: displacement, velocity, acceleration of the last accepted step [R_i, R_i/t_i, R_i/t_i^2]
+* ``stress_points``: the state at the stress points (``tau_n``, the stiffening flags; stress_points.py)
 
 The committed fields change only when a step is accepted (``commit``), so a
 rejected step needs nothing but ``u`` restored.
@@ -11,11 +10,11 @@ rejected step needs nothing but ``u`` restored.
 
 from __future__ import annotations
 
-import basix.ufl
 import dolfinx.fem as fem
 import numpy as np
 
 from .mesh import ShellMesh
+from .stress_points import StressPoints
 from ..parameters import Parameters
 
 
@@ -27,23 +26,16 @@ class MechanicsState:
         self.params = params
         family = "S" if params.numerics.element == "S" else "Lagrange"
         self.V = fem.functionspace(msh, (family, 2, (2,)))
-        self.stress_degree = 2 * params.numerics.stress_points - 1
-        cell = msh.basix_cell()
-        self.Q = fem.functionspace(msh, basix.ufl.quadrature_element(
-            cell, value_shape=(4,), scheme="default", degree=self.stress_degree))
-        self.Q_scalar = fem.functionspace(msh, basix.ufl.quadrature_element(
-            cell, value_shape=(), scheme="default", degree=self.stress_degree))
         self.u = fem.Function(self.V, name="displacement")
         self.u_n = fem.Function(self.V, name="u_n")
         self.v_n = fem.Function(self.V, name="velocity")
         self.a_n = fem.Function(self.V, name="acceleration")
-        self.tau_n = fem.Function(self.Q, name="kirchhoff_stress")
-        self.stiff_n = fem.Function(self.Q_scalar, name="stiffened")
+        self.stress_points = StressPoints(shell_mesh, params, self.u, self.u_n)
 
     @property
     def committed(self) -> list[fem.Function]:
         """The committed fields (u_n, v_n, a_n, tau_n, stiffening flags), in checkpoint order."""
-        return [self.u_n, self.v_n, self.a_n, self.tau_n, self.stiff_n]
+        return [self.u_n, self.v_n, self.a_n, *self.stress_points.committed]
 
     def snapshot(self) -> list[np.ndarray]:
         """Copies of every field's local values (the unknown first)."""
@@ -61,8 +53,3 @@ class MechanicsState:
         """Global number of displacement unknowns."""
         imap = self.V.dofmap.index_map
         return imap.size_global * self.V.dofmap.index_map_bs
-
-    def quadrature_cells(self, cells: np.ndarray) -> np.ndarray:
-        """Indices into a stress-point array (cells x points) for the given cells."""
-        npts = self.Q.dofmap.dof_layout.num_dofs
-        return (cells[:, None] * npts + np.arange(npts)[None, :]).ravel()

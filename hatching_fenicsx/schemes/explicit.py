@@ -51,7 +51,6 @@ from ..mechanics.contact.interface import ContactInterface
 from ..mechanics.forms import VirtualWork, axis_condition
 from ..mechanics.observables import Observables
 from ..mechanics.state import MechanicsState
-from ..mechanics.stress_update import StressUpdate
 from ..timing import Timings
 from .scheme import StepOutcome, TimeScheme
 
@@ -74,7 +73,7 @@ class ExplicitScheme(TimeScheme):
         p = state.params  # run.scheme = "explicit" is validated with rho > 0 and no prescribed volume
         self.rho, self.c = p.numerics.rho, p.medium.c
         u = state.u
-        committed = {b: forms.tau_n for b in forms.bodies}
+        committed = {b: state.stress_points.committed_stress for b in forms.bodies}
         self._residual = fem.form(forms.stress_work(committed, u) + forms.pressure_work(u))
         self._volume = fem.form(forms.cavity_volume(u))
         self._load = fem.form(forms.pressure_work(u, 1.0))
@@ -83,8 +82,7 @@ class ExplicitScheme(TimeScheme):
         self._bc_dofs = self.bcs[0].dof_indices()[0]
         self.b = dolfinx.fem.petsc.create_vector(state.V)
         self.mass = self._lumped_mass()
-        self.stress_update = StressUpdate(state, forms, observables)
-        static = forms.stress_work(self.stress_update.stresses, u) + forms.pressure_work(u)
+        static = forms.stress_work(state.stress_points.trial_stress, u) + forms.pressure_work(u)
         self._tangent = fem.form(ufl.derivative(static, u))
         self._dt_stable = self._estimate_stable_dt()
         self._steps = 0
@@ -245,7 +243,7 @@ class ExplicitScheme(TimeScheme):
         self.dissipated += self._dissipation
         s.a_n.x.array[:] = (self._v_new - s.v_n.x.array) / dt
         s.v_n.x.array[:] = self._v_new
-        self.stress_update.commit()
+        s.stress_points.commit()
         s.u_n.x.array[:] = s.u.x.array
         self._steps += 1
         if self._steps % RESTIMATE_EVERY == 0:

@@ -38,10 +38,9 @@ from mpi4py import MPI
 from .bordered import BorderedNewton
 from .newton import NewtonSolver
 from ..mechanics.contact.interface import ContactInterface
-from ..mechanics.forms import VirtualWork, axis_condition, body_cells
+from ..mechanics.forms import VirtualWork, axis_condition
 from ..mechanics.observables import Observables
 from ..mechanics.state import MechanicsState
-from ..mechanics.stress_update import StressUpdate
 from ..timing import Timings
 from .scheme import StepOutcome, TimeScheme
 
@@ -65,8 +64,7 @@ class ImplicitScheme(TimeScheme):
         u, dt = state.u, forms.dt
         v, a = self.rates(u, state.u_n, state.v_n, state.a_n, dt)
         c = p.medium.c if (p.medium.c > 0 or self.dynamic) else n.drag_regularisation
-        self.stress_update = StressUpdate(state, forms, observables)
-        residual = forms.stress_work(self.stress_update.stresses, u) + forms.pressure_work(u)
+        residual = forms.stress_work(state.stress_points.trial_stress, u) + forms.pressure_work(u)
         rates = forms.medium_and_inertia_work(c, n.rho, v, a)
         if rates is not None:
             residual = residual + rates
@@ -77,7 +75,7 @@ class ImplicitScheme(TimeScheme):
         n_owned = state.V.dofmap.index_map.size_local
         self._body_dofs = {}
         for b in forms.bodies:
-            cells = body_cells(state, b)
+            cells = state.shell_mesh.cells(b)
             nodes = np.unique(state.V.dofmap.list[cells]) if len(cells) else np.zeros(0, np.int32)
             self._body_dofs[b] = nodes[nodes < n_owned]
         self._predictor = fem.Function(state.V)
@@ -180,14 +178,14 @@ class ImplicitScheme(TimeScheme):
     def commit(self, dt: float) -> float:
         """Accept the trial state: rates, stress, stiffening flags, then u_n <- u; returns the step's stress
         work int (tau_n + tau_{n+1})/2 : D 2piR dA [E_i^a R_i^3]."""
-        work = self.stress_update.work_increment()
+        work = self.state.stress_points.work_increment()
         s = self.state
         u, u_n, v_n, a_n = s.u.x.array, s.u_n.x.array, s.v_n.x.array, s.a_n.x.array
         v_new, a_new = self.rates(u, u_n, v_n, a_n, dt)
         if a_new is not None:
             a_n[:] = a_new
         v_n[:] = v_new
-        self.stress_update.commit()
+        s.stress_points.commit()
         u_n[:] = u
         self.pressure_rate = (self._trial_pressure - self.cavity_pressure) / dt
         self.cavity_pressure = self._trial_pressure

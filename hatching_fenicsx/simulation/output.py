@@ -38,12 +38,10 @@ import numpy as np
 import ufl
 from petsc4py import PETSc
 
-from ..mechanics import kinematics as kin
 from .. import parameters as P
 from ..files import write_atomic
 from .history import HISTORY_COLUMNS, format_row, read_rows
 from ..mechanics.mesh import ShellMesh
-from ..mechanics.observables import in_plane_principal
 from ..mechanics.state import MechanicsState
 
 def _read_rows(path: Path, count: int) -> list[dict]:
@@ -321,29 +319,22 @@ class _FieldOutput:
                           self.contact_pressure]
         assert tuple(f.name for f in self.functions) == FIELD_NAMES
         projected = [*self.stress, self.tau1, self.eps1, self.stiffened]
-        self._points = [fem.Function(state.Q_scalar) for _ in projected]
+        self._points = [fem.Function(state.stress_points.Q_scalar) for _ in projected]
         self._project = StressPointProjection(state.shell_mesh, self._points, projected,
                                               state.params.numerics.stress_points)
-        self._npts = state.Q_scalar.dofmap.dof_layout.num_dofs
-        F = kin.deformation_gradient(state.u_n, msh)
-        self._left_cauchy_green = fem.Expression(kin.stress_components(ufl.dot(F, F.T)),
-                                                 state.Q_scalar.element.interpolation_points)
-        topology = msh.topology.index_map(msh.topology.dim)
-        self._cells = np.arange(topology.size_local + topology.num_ghosts, dtype=np.int32)
         self._writer = dolfinx.io.VTXWriter(msh.comm, str(path), self.functions, engine="BP4",
                                             mesh_policy=dolfinx.io.VTXMeshPolicy.reuse)
 
     def update(self) -> None:
         """Every field from the committed state (``write`` calls it)."""
-        s = self.state
+        s, sp = self.state, self.state.stress_points
         self.displacement.interpolate(s.u_n)
-        tau = s.tau_n.x.array.reshape(-1, self._npts, 4)
+        tau = sp.stress_values()
         for k in range(4):
             self._points[k].x.array[:] = tau[..., k].ravel()
-        self._points[4].x.array[:] = in_plane_principal(tau).max(axis=-1).ravel()
-        b = self._left_cauchy_green.eval(s.shell_mesh.mesh, self._cells).reshape(-1, self._npts, 4)
-        self._points[5].x.array[:] = 0.5 * np.log(np.maximum(in_plane_principal(b), 1e-300)).max(axis=-1).ravel()
-        self._points[6].x.array[:] = s.stiff_n.x.array
+        self._points[4].x.array[:] = sp.tau1().ravel()
+        self._points[5].x.array[:] = sp.max_log_strain().ravel()
+        self._points[6].x.array[:] = sp.stiff_n.x.array
         self._project()
         np.clip(self.stiffened.x.array, 0.0, 1.0, out=self.stiffened.x.array)
         if self._pressure_nodes:

@@ -15,7 +15,6 @@ import dolfinx.fem as fem
 import numpy as np
 
 from ..mechanics import mesh as M
-from ..mechanics.observables import in_plane_principal
 from .pictures import snapshot_picture
 
 log = logging.getLogger(__name__)
@@ -50,11 +49,10 @@ class SnapshotRenderer:
         self.u2.interpolate(sim.state.u_n)
         displacement = self.u2.x.array.reshape(-1, 2)[self.node_to_dof]
         current = M.cell_outlines(sim.shell_mesh, displacement)
-        npts = sim.observables.npts
-        tau = sim.state.tau_n.x.array.reshape(-1, npts, 4)
+        stress_points = sim.state.stress_points
         values = {}
-        for body, cells in sim.observables.owned_cells.items():
-            local = in_plane_principal(tau[cells]).max(axis=-1).mean(axis=1) if len(cells) else np.zeros(0)
+        for body, cells in stress_points.owned_cells.items():
+            local = stress_points.tau1(cells).mean(axis=1) if len(cells) else np.zeros(0)
             gathered = sim.shell_mesh.comm.gather(local, root=0)
             values[body] = np.concatenate(gathered) / sim.params.blastocyst.E_a if gathered is not None else None
         for body in current:
