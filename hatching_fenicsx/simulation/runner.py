@@ -1,4 +1,5 @@
-"""One run from parameters to a results folder: mesh, scheme, adaptive time loop, stopping, outputs.
+"""One run from parameters to a results folder: the time loop around a Simulation (history rows, fields, snapshots,
+checkpoints, interruption, summary and picture) and its termination.
 
 Termination reasons (``summary.json`` ``termination``) and whether they are
 physical stops (``status`` "finished") or numerical failures ("failed"):
@@ -168,10 +169,7 @@ class _Run:
             previous_rows = meta["history_rows"]
         self.recorder = Recorder(out_dir, params, sim.state, resume_rows=previous_rows, first_step=sim.steps,
                                  interface=sim.interface)
-        self.targets = [t for t in (drive.time_at_pressure(r.p_end),) if t is not None and math.isfinite(r.p_end)]
-        self.targets += [r.t_end] if math.isfinite(r.t_end) else []
-        self.display = Progress(comm, self.title, options.progress, min(self.targets + [drive.end_time()]))
-        self.targets += drive.must_hit_times()
+        self.display = Progress(comm, self.title, options.progress, sim.end_time)
         self.history_interval = r.history_interval or sim.scheme.history_interval
         self.row = self._first_row()
         self.renderer = None
@@ -225,7 +223,7 @@ class _Run:
                 return "interrupted", "interrupted"
             output_times = [loop.next_output] if r.output_interval > 0 else []
             try:
-                step = sim.step(self.targets + output_times + loop.pending_snapshot_times)
+                step = sim.step(output_times + loop.pending_snapshot_times)
             except StepFailure as failure:
                 loop.rejected_here += failure.rejected
                 return "failed", str(failure)

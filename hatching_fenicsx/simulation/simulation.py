@@ -82,15 +82,23 @@ class Simulation:
         self.steps = 0  #: accepted steps
         self.stress_work = 0.0  #: stress work of the accepted steps [E_i^a R_i^3]
         self.volume_landing: float | None = None  #: end time [t_i] of a step redone to land on run.volume_end
+        r = params.run
+        p_end_time = self.drive.time_at_pressure(r.p_end) if math.isfinite(r.p_end) else None
+        #: times [t_i] the steps land on: the end time and pressure (when prescribed), the drive's own
+        self.landing_times = ([p_end_time] if p_end_time is not None else []) + \
+            ([r.t_end] if math.isfinite(r.t_end) else []) + self.drive.must_hit_times()
+        #: when the run ends at the latest [t_i] (inf: only an observed criterion ends it)
+        self.end_time = min([t for t in (p_end_time, r.t_end) if t is not None] + [self.drive.end_time()])
 
     # ------------------------------------------------------------ stepping
     def step(self, must_hit: list[float] = ()) -> AcceptedStep:
-        """Advance the committed state by one accepted step, landing on the next of the times ``must_hit``
-        [t_i] that it would pass; StepFailure once the step size would fall below ``numerics.dt_min``."""
+        """Advance the committed state by one accepted step, landing on the next of ``landing_times`` and of
+        the times ``must_hit`` [t_i] that it would pass; StepFailure once the step size would fall below
+        ``numerics.dt_min``."""
         rejected = 0
         while True:
             landing = [self.volume_landing] if self.volume_landing is not None else []
-            dt = self.scheme.limit_dt(self.controller.step_to(self.t, list(must_hit) + landing))
+            dt = self.scheme.limit_dt(self.controller.step_to(self.t, self.landing_times + list(must_hit) + landing))
             with self.timings("solve"):
                 outcome = self.scheme.solve_step(self.t + dt, dt)
             if not outcome.converged or outcome.error > 1.0:
