@@ -167,3 +167,16 @@ def test_stiffening_reduces_the_escape_volume_of_case_3_as_published_only_in_nom
         volume[case, measure] = result.history[-1]["volume_ratio"]
     assert volume["case3", "nominal"] < 0.75 * volume["case1", "nominal"], volume
     assert volume["case3", "log"] > 0.97 * volume["case1", "nominal"], volume
+
+
+def test_stepping_a_simulation_alone_lands_on_the_end_pressure():
+    """Simulation.step() without the runner, as in the README: the prescribed pressure p = pdot t reaches
+    run.p_end exactly (the last step is shortened onto t = p_end / pdot), and then stop_reason says so."""
+    params = P.load("free-blastocyst", [*COARSE, "run.p_end=0.004"])
+    sim = Simulation(params)
+    while sim.stop_reason(row := sim.observe()) is None:
+        sim.step()
+    assert sim.stop_reason(row) == "end pressure reached"
+    assert sim.t == pytest.approx(0.004 / params.loading.pdot, rel=1e-12)
+    assert row["pressure"] == pytest.approx(0.004, rel=1e-12)
+    assert row["volume_ratio"] > 1.0
