@@ -10,7 +10,9 @@ import dolfinx.fem as fem
 import dolfinx.fem.petsc
 import dolfinx.mesh
 
+from hatching_fenicsx import parameters as P
 from hatching_fenicsx.mechanics.contact.pattern import form_pairs, jacobian_matrix, owned_pair_keys
+from hatching_fenicsx.schemes.newton import NewtonSolver
 
 
 def matrix_entries(A) -> set:
@@ -50,3 +52,45 @@ def test_matrix_holds_the_form_pattern_and_every_coupled_node_pair():
     missing = next((r, c) for r in rows for c in range(2 * N) if (r, c) not in entries)
     with pytest.raises(PETSc.Error):
         A.setValue(*missing, 1.0, addv=True)
+
+
+def symbolic_factorisations() -> int:
+    """How many LU symbolic factorisations (MUMPS analyses) PETSc has logged in this process."""
+    return PETSc.Log.Event("MatLUFactorSym").getPerfInfo()["count"]
+
+
+def holds(A, pairs) -> bool:
+    """Whether A stores the (2 i, 2 j) entry of every node pair (i, j) whose row this rank owns (all ranks)."""
+    entries, (start, end) = matrix_entries(A), A.getOwnershipRange()
+    mine = all((2 * i, 2 * j) in entries for i, j in pairs if start <= 2 * i < end)
+    return A.getComm().tompi4py().allreduce(mine, MPI.LAND)
+
+
+@pytest.mark.mpi
+def test_matrix_and_its_symbolic_factorisation_kept_while_the_pairs_fit_the_pattern():
+    """NewtonSolver.couple on a Poisson-type vector problem: the matrix is rebuilt with the reserve, then kept
+    (the same Mat, Newton solves with no new LU analysis) for pairs of the reserve it holds, and rebuilt on
+    every rank (one new analysis) for a pair its stored entries lack, which the new matrix then holds."""
+    PETSc.Log.begin()
+    msh = dolfinx.mesh.create_unit_square(MPI.COMM_WORLD, 4, 4, dolfinx.mesh.CellType.quadrilateral)
+    V = fem.functionspace(msh, ("Lagrange", 2, (2,)))
+    u, v = fem.Function(V), ufl.TestFunction(V)
+    F = ufl.inner(ufl.grad(u), ufl.grad(v)) * ufl.dx - ufl.inner(ufl.as_vector([1.0, 2.0]), v) * ufl.dx
+    msh.topology.create_connectivity(1, 2)
+    boundary = dolfinx.mesh.locate_entities_boundary(msh, 1, lambda x: np.full(x.shape[1], True))
+    bc = fem.dirichletbc(np.zeros(2), fem.locate_dofs_topological(V, 1, boundary), V)
+    newton = NewtonSolver(F, u, [bc], P.load("case1"))
+    N = V.dofmap.index_map.size_global
+    rng = np.random.default_rng(5)
+    first, reserve = rng.integers(0, N, size=(20, 2)), rng.integers(0, N, size=(20, 2))
+    assert newton.couple(first, lambda: np.concatenate([first, reserve]))
+    A, analyses = newton.matrix, symbolic_factorisations()
+    assert holds(A, first) and holds(A, reserve)
+    assert newton.solve()[1] and symbolic_factorisations() == analyses + 1
+    for pairs in (reserve, first[:5]):  # pairs the pattern holds: no rebuild, no new analysis
+        assert not newton.couple(pairs) and newton.matrix is A
+        assert newton.solve()[1] and symbolic_factorisations() == analyses + 1
+    outside = next(q for q in rng.integers(0, N, size=(200, 1, 2)) if not holds(A, q))
+    assert newton.couple(np.concatenate([reserve, outside])) and newton.matrix is not A
+    assert holds(newton.matrix, outside) and holds(newton.matrix, reserve)
+    assert newton.solve()[1] and symbolic_factorisations() == analyses + 2

@@ -37,7 +37,7 @@ from mpi4py import MPI
 
 from .bordered import BorderedNewton
 from .newton import NewtonSolver
-from ..mechanics.contact.interface import ContactInterface
+from ..mechanics.contact.interface import PATTERN_MARGIN, ContactInterface
 from ..mechanics.forms import VirtualWork, axis_condition
 from ..mechanics.observables import Observables
 from ..mechanics.state import MechanicsState
@@ -100,7 +100,8 @@ class ImplicitScheme(TimeScheme):
         self.predict(dt)
         if self.interface is not None:
             self.interface.begin_step()
-            self.newton.couple(self.interface.coupled_node_pairs())
+            self.newton.couple(self.interface.coupled_node_pairs(),
+                               lambda: self.interface.coupled_node_pairs(PATTERN_MARGIN))
         with np.errstate(all="ignore"), self.timings("newton (all)"):
             if self.bordered is None:
                 pressure = self.drive.pressure(t_new)

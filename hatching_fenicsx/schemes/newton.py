@@ -9,13 +9,15 @@ over the contributions c (e.g. contact springs, which are not forms), with the D
 conditions applied by the form assembly (rows and columns of the contributions at
 Dirichlet dofs are left out by the contributions themselves).  The matrix has the form's
 sparsity pattern; a contribution that couples other node pairs says so through
-:meth:`NewtonSolver.couple` and the solver rebuilds its matrix when they change.
+:meth:`NewtonSolver.couple`, and the solver rebuilds its matrix only when they do not fit its
+pattern (then with the contribution's reserve, so that the new one lasts): a kept matrix keeps
+the LU's symbolic factorisation.
 """
 
 from __future__ import annotations
 
 import logging
-from typing import Protocol
+from typing import Callable, Protocol
 
 import dolfinx.fem.petsc
 import numpy as np
@@ -23,7 +25,7 @@ import ufl
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from ..mechanics.contact.pattern import form_pairs, jacobian_matrix, owned_pair_keys
+from ..mechanics.contact.pattern import contains, form_pairs, jacobian_matrix, owned_pair_keys
 from ..timing import Timings
 from . import solver_options
 
@@ -57,9 +59,10 @@ class NewtonSolver:
         self.snes.setConvergenceHistory(reset=True)
         self.snes.setFunction(self._residual_callback, self._problem.b)
         self.contributions: list[tuple[str, Contribution]] = []  #: (name, contribution), added in this order
-        self.matrix: PETSc.Mat | None = None  #: the Jacobian matrix (replaced when the coupled pairs change)
-        self._form_keys = None
-        self._pattern_key = None
+        self.matrix: PETSc.Mat | None = None  #: the Jacobian matrix (replaced when coupled pairs fall outside its pattern)
+        self._form_keys = None  #: keys of the form's node pairs (this rank's rows; pattern.py), at the first couple
+        self._pattern_keys = None  #: ... and of the matrix's
+        self.pattern_rebuilds = 0  #: how often :meth:`couple` built a new matrix
         self._install(self._problem.A)
 
     @property
@@ -81,24 +84,32 @@ class NewtonSolver:
         """Add ``contribution`` to every residual and Jacobian (timed as "<name> residual/jacobian")."""
         self.contributions.append((name, contribution))
 
-    def couple(self, pairs: np.ndarray) -> None:
-        """Enlarge the form's pattern by the global node ``pairs`` (K, 2); the matrix is rebuilt (on every
-        rank: collective) when any rank's pairs changed since the last call."""
+    def couple(self, pairs: np.ndarray, reserve: Callable[[], np.ndarray] | None = None) -> bool:
+        """Make the matrix's pattern hold the form's plus the global node ``pairs`` (K, 2); collective.
+
+        The matrix is kept while its pattern already holds them on every rank: the same Mat with
+        the same nonzero state, so PETSc's LU redoes only the numeric factorisation (MUMPS's
+        analysis, the symbolic part, is reused).  Otherwise it is rebuilt from ``reserve()``
+        (default: ``pairs``), a superset that makes the new pattern last for more steps.
+        Returns whether the matrix was rebuilt."""
         index_map = self.u.function_space.dofmap.index_map
         if self._form_keys is None:
-            self._form_keys = form_pairs(self._problem.J)
+            self._form_keys = self._pattern_keys = form_pairs(self._problem.J)
         keys = owned_pair_keys(pairs, index_map)
-        key = hash(keys.tobytes())
-        if not index_map.comm.allreduce(key != self._pattern_key, MPI.LOR):
-            return
-        self._pattern_key = key
+        if index_map.comm.allreduce(contains(self._pattern_keys, keys), MPI.LAND):
+            return False
+        if reserve is not None:
+            keys = np.union1d(keys, owned_pair_keys(reserve(), index_map))
+        self._pattern_keys = np.union1d(self._form_keys, keys)
         A = jacobian_matrix(self._form_keys, keys, index_map, self._problem.A.getLGMap(),
                             self._problem.A.getOptionsPrefix())
         old = self.matrix
         self._install(A)
         if old is not None and old is not self._problem.A:
             old.destroy()
+        self.pattern_rebuilds += 1
         log.debug("Jacobian pattern rebuilt: %d coupled node pairs", len(keys))
+        return True
 
     def _install(self, A: PETSc.Mat) -> None:
         self.matrix = A

@@ -4,7 +4,8 @@ Lifecycle (both schemes, every step)::
 
     begin_step()            candidates fixed from the trial (predicted) state: each slave point's window of
                             ``WINDOW`` master facets on each side of its closest facet; pairing_escaped <- False
-    coupled_node_pairs()    the node pairs those candidates couple (the Jacobian's extra pattern)
+    coupled_node_pairs()    the node pairs those candidates couple (the Jacobian's extra pattern; with a
+                            margin, those of windows ``PATTERN_MARGIN`` facets wider: the pattern's reserve)
     add_residual(b, bcs)    \\  any number of times while the step's state is iterated (Newton, line search);
     add_jacobian(A, bcs)    /   each evaluation re-projects every point onto its candidate facets
     pairing_escaped         whether an active point's closest facet left its window: the step must be redone
@@ -38,6 +39,11 @@ from .surface import InterfaceNodes, Surface, axis_nodes, gather_surface
 
 #: candidate facets on each side of a point's closest facet, fixed within a step
 WINDOW = 4
+#: facets by which the Jacobian's pattern widens each window on each side (not projected on): the matrix,
+#: and with it MUMPS's analysis, is kept while the windows of later steps stay inside (newton.py couple).
+#: Measured (case 1, published mesh, 60 steps): matrices built 65 / 9 / 9 / 3 / 1 times with margins
+#: 0 / 2 / 4 / 8 / 16, while the explicit zeros make each numeric LU dearer (16: the run 25 % slower than 2)
+PATTERN_MARGIN = 2
 #: a point is a candidate when closer than this to the master surface at the step start [R_i]
 SEARCH_RADIUS = 0.1
 #: a zona point counts as touching the blastocyst while its gap is below this [R_i] (5 % of the zona's
@@ -54,8 +60,9 @@ class ContactInterface(Protocol):
     def begin_step(self) -> None:
         """Fix the candidates from the current (trial/predicted) state."""
 
-    def coupled_node_pairs(self) -> np.ndarray:
-        """(K, 2) global node pairs (row, column) the contact couples in the Jacobian for this step."""
+    def coupled_node_pairs(self, margin: int = 0) -> np.ndarray:
+        """(K, 2) global node pairs (row, column) the contact couples in the Jacobian for this step
+        (``margin`` > 0: as if every candidate window were that many facets wider on each side)."""
 
     def add_residual(self, b: PETSc.Vec, bcs) -> None:
         """Add the contact forces at the current state to this rank's rows of b (Dirichlet rows left alone)."""
@@ -153,16 +160,20 @@ class PenaltyInterface:
             self.candidates[(slave, master)] = (np.flatnonzero(near), window[near])
             self.held[(slave, master)] = cp.seg[near]
 
-    def coupled_node_pairs(self) -> np.ndarray:
+    def coupled_node_pairs(self, margin: int = 0) -> np.ndarray:
         """(K, 2) global node pairs coupled by the step's candidates: each candidate point's facet nodes
-        with those of every facet of its window, both ways."""
+        with those of every facet of its window, both ways.  With ``margin`` the windows are widened by
+        that many facets on each side (a reserve for the Jacobian's pattern, ``PATTERN_MARGIN``; the
+        facets projected on stay the window's)."""
         N = self.imap.size_global
         keys = [np.zeros(0, dtype=np.int64)]
         for slave, master, _ in self.passes:
             idx, cand = self.candidates[(slave, master)]
             s, m = self.surfaces[slave], self.surfaces[master]
-            for j in range(cand.shape[1]):
-                nodes = np.concatenate([s.point_nodes[idx], m.seg_nodes[cand[:, j]]], axis=1)
+            wide = np.arange(-margin, cand.shape[1] + margin)
+            facets = np.clip(cand[:, :1] + wide[None, :], 0, len(m.seg_nodes) - 1)
+            for j in range(facets.shape[1]):
+                nodes = np.concatenate([s.point_nodes[idx], m.seg_nodes[facets[:, j]]], axis=1)
                 keys.append((nodes[:, :, None] * N + nodes[:, None, :]).ravel())
         keys = np.unique(np.concatenate(keys))
         return np.stack([keys // N, keys % N], axis=1)

@@ -31,6 +31,12 @@ def owned_pair_keys(pairs: np.ndarray, index_map) -> np.ndarray:
     return keys[(keys // N >= n0) & (keys // N < n1)]
 
 
+def contains(pattern_keys: np.ndarray, keys: np.ndarray) -> bool:
+    """Whether the sorted keys ``pattern_keys`` hold every key of ``keys``."""
+    at = np.minimum(np.searchsorted(pattern_keys, keys), len(pattern_keys) - 1)
+    return bool(np.all(pattern_keys[at] == keys)) if len(pattern_keys) else not len(keys)
+
+
 def jacobian_matrix(form_keys: np.ndarray, coupled_keys: np.ndarray, index_map, lgmap, prefix: str) -> PETSc.Mat:
     """The blocked (2 x 2 per node pair) AIJ matrix whose pattern is the union of the form's pairs and the
     coupled pairs (keys of this rank's rows); adding outside the pattern is an error.  Collective."""
