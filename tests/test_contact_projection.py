@@ -121,11 +121,36 @@ def test_spring_fades_beyond_a_free_end_as_a_rounded_corner(rho):
 
 def test_pairing_that_leaves_its_window_is_reported():
     """A penetrating point over facet 6 searched only in the window of facets 0-4 reports an escape; the same
-    point with a window holding facet 6, or a point not penetrating, does not."""
+    point with a window holding facet 6 does not, nor does a point not penetrating within half a facet beyond
+    the window (its gap on the continued facet 4 is its distance, xi = 1.2); beyond that half facet (the search
+    limit, here over facet 6) its gap is unknown and it is reported whatever its side."""
     curve = straight_surface(10, 1.0)
     x = np.array([[0.65, -0.01]])
     window = np.arange(5)[None, :]
     assert closest_points(x, curve, candidates=window).escaped
     assert not closest_points(x, curve, candidates=window + 3).escaped
     assert closest_points(x, curve, candidates=window + 3).seg[0] == 6
-    assert not closest_points(x * [1, -1], curve, candidates=window).escaped
+    outside = closest_points(np.array([[0.52, 0.01]]), curve, candidates=window)
+    assert not outside.escaped and outside.xi[0] == pytest.approx(1.2) and outside.g[0] == pytest.approx(0.01)
+    assert closest_points(x * [1, -1], curve, candidates=window).escaped
+
+
+@pytest.mark.parametrize("sign", [1, -1])
+def test_point_that_moved_on_by_several_facets_is_projected_or_reported(sign):
+    """A penetrating point held on facet k (its previous evaluation) that has moved on by 2.5 to 4.5 facets within
+    one evaluation (the master convex, sign +1, or concave, -1): searched in a window holding its facet it is
+    projected there, with the gap the signed distance to the circle; in a window that ends short of it the
+    escape is reported - never the held facet kept with the spring on the wrong facet or dropped."""
+    n, k, depth = 24, 10, 0.01
+    curve, theta = circle_facets(n)
+    curve = MasterCurve(curve.facets, sign * np.ones(n))
+    h = math.pi / n
+    err = interpolation_error(n)
+    for jump in (2.5, 3.0, 3.5, 4.5):
+        angle = (k + 0.5 + jump) * h + 1e-3 * h  # just off a vertex at the half-facet jumps
+        x = (R - sign * depth) * np.array([[math.sin(angle), math.cos(angle)]])
+        held = np.array([k])
+        wide = closest_points(x, curve, candidates=np.arange(k - 4, k + 9)[None, :], held=held)
+        assert not wide.escaped and wide.seg[0] == math.floor(angle / h)
+        assert abs(wide.g[0] + depth) <= err * (1 + 1e-9) + 1e-13
+        assert closest_points(x, curve, candidates=np.arange(k - 4, k + 3)[None, :], held=held).escaped

@@ -8,7 +8,8 @@ Lifecycle (both schemes, every step)::
                             margin, those of windows ``PATTERN_MARGIN`` facets wider: the pattern's reserve)
     add_residual(b, bcs)    \\  any number of times while the step's state is iterated (Newton, line search);
     add_jacobian(A, bcs)    /   each evaluation re-projects every point onto its candidate facets
-    pairing_escaped         whether an active point's closest facet left its window: the step must be redone
+    pairing_escaped         whether an active point's closest facet left its window (or any point's projection
+                            ran off the window's end, projection.py): the step must be redone
     commit()                the step is accepted
     observables(), contact_pressures()   of the current state; they change no state
 
@@ -55,7 +56,7 @@ TOUCHING_GAP = 0.01
 class ContactInterface(Protocol):
     """What a time scheme needs of a contact between bodies (lifecycle and state: module docstring)."""
 
-    pairing_escaped: bool  #: an active pairing left its candidate window since ``begin_step``
+    pairing_escaped: bool  #: a pairing left its candidate window since ``begin_step`` (projection.py)
 
     def begin_step(self) -> None:
         """Fix the candidates from the current (trial/predicted) state."""

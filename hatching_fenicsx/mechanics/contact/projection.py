@@ -11,12 +11,17 @@ with n = sign rot90(x_m') / |x_m'| the unit normal pointing out of the master bo
 (g < 0: interpenetration).  Invariants the callers rely on:
 
 * Newton's method on f, Gauss-Newton where 1/2 |x_s - x_m|^2 is not convex in xi;
-  inner facets are searched within -1/2 <= xi <= 3/2 (beyond, a neighbour is closer).
+  inner facets are searched within -1/2 <= xi <= 3/2 (beyond, a neighbour is closer):
+  a projection stopped at that limit has no closest point on its facet.
 * The closest facet wins; at a tie (a vertex) a facet whose projection lies inside it.
 * Hysteresis (``held``): a point keeps its previous facet while its xi stays within
   ``VERTEX_HYSTERESIS`` beyond the facet's ends, and inside a kink (no other facet
-  contains the projection) within ``KINK_HYSTERESIS``.  Without it a point at a vertex
-  flips between the two facets' normals from one Newton iterate to the next.
+  contains the projection) within ``KINK_HYSTERESIS`` - short of the search limit: a
+  point that moved on by more than a facet leaves its held facet.  Without it a point
+  at a vertex flips between the two facets' normals from one Newton iterate to the next.
+* With a candidate window, ``escaped`` reports an active point whose closest point lies
+  beyond the window, and any point whose projection stopped at the search limit of the
+  window's outer facet (its gap there means nothing: the step must be redone).
 * Beyond a free end of the surface the end facet continues as its tangent line (C1),
   and the spring fades with the end factor phi = (1 - r^2)^2, r = overshoot / rho
   (``end_rounding`` rho, in facet lengths): a rounded corner.
@@ -38,6 +43,8 @@ PROJECTION_ITERATIONS = 10
 VERTEX_HYSTERESIS = 1e-3
 #: ... and within [-h, 1 + h] with this h while no other facet contains its projection (inside a kink)
 KINK_HYSTERESIS = 0.5
+#: inner facets are searched within [-r, 1 + r] (beyond, a neighbour is closer)
+INNER_REACH = 0.5
 
 _SECOND_DERIVATIVE = np.array([4.0, -8.0, 4.0])
 
@@ -101,7 +108,7 @@ class ClosestPoints:
     dphi: np.ndarray  #: (P,) d phi / d xi
     d2phi: np.ndarray  #: (P,) d2 phi / d xi^2
     basis: tuple  #: (L, dL, d2L), (P, 3) each: the facet basis at xi
-    escaped: bool = False  #: an active point's closest facet lies beyond its candidate window
+    escaped: bool = False  #: a point's closest facet lies beyond its candidate window (closest_points)
 
     @property
     def active(self) -> np.ndarray:
@@ -109,14 +116,26 @@ class ClosestPoints:
         return (self.g < 0) & (self.phi > 0)
 
 
+def search_range(curve: MasterCurve, seg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) bounds of xi searched on facets seg: [-INNER_REACH, 1 + INNER_REACH] on inner facets,
+    as far as the fading continuation reaches beyond a free end."""
+    reach = 1.0 + max(curve.end_rounding, 0.0)
+    low = np.where(curve.free_start & (seg == 0), -reach, -INNER_REACH)
+    high = np.where(curve.free_end & (seg == len(curve.facets) - 1), 1.0 + reach, 1.0 + INNER_REACH)
+    return low, high
+
+
+def at_search_limit(curve: MasterCurve, seg: np.ndarray, xi: np.ndarray) -> np.ndarray:
+    """Where a projection onto facets seg stopped at its search range's bound (the closest point lies farther on)."""
+    low, high = search_range(curve, seg)
+    return (xi <= low) | (xi >= high)
+
+
 def project(curve: MasterCurve, x_s, Y, seg, xi, iterations: int):
     """Newton's method for the closest point xi of x_s (..., 2) on the facet curves Y (..., 3, 2) of facets seg.
 
-    Inner facets are searched within [-1/2, 3/2] (beyond, a neighbour is closer), facets at
-    a free end as far as their fading continuation reaches."""
-    reach = 1.0 + max(curve.end_rounding, 0.0)
-    low = np.where(curve.free_start & (seg == 0), -reach, -0.5)
-    high = np.where(curve.free_end & (seg == len(curve.facets) - 1), 1.0 + reach, 1.5)
+    The search is bounded by :func:`search_range`."""
+    low, high = search_range(curve, seg)
     for _ in range(iterations):
         L, dL, d2L = facet_basis(xi, curve.continued(seg, xi))
         r = x_s - np.einsum("...j,...jc->...c", L, Y)
@@ -191,7 +210,8 @@ def _select(curve: MasterCurve, x_s, cand, held):
         # in the overlap of two facets' continuations (a point inside a kink) no facet
         # contains the projection: keep the held one until another one does
         contained_elsewhere = (in_range & (dist < dist_held[:, None])).any(axis=1)
-        in_kink = (np.abs(xi_held - 0.5) <= 0.5 + KINK_HYSTERESIS) & ~contained_elsewhere
+        in_kink = ((np.abs(xi_held - 0.5) <= 0.5 + KINK_HYSTERESIS) & ~contained_elsewhere
+                   & ~at_search_limit(curve, sub[:, j], xi_held))
         best = np.where(is_held.any(axis=1) & (near_vertex | in_kink), j, best)
     return sub[rows, best], xi[rows, best], dist[rows, best], cols[rows, best]
 
@@ -203,7 +223,8 @@ def closest_points(points: np.ndarray, curve: MasterCurve, candidates: np.ndarra
     ``candidates``: (P, C) facets to search per point, a window of consecutive facets
     (default: all facets); ``held``: (P,) each point's facet at its previous evaluation
     (the hysteresis; None: none).  With a window, ``escaped`` tells whether an active
-    point's closest point lies beyond the window's outer facets.
+    point's closest point lies beyond the window's outer facets, or any point's projection
+    stopped at an outer facet's search limit.
     """
     y, S = curve.facets, len(curve.facets)
     cand = np.broadcast_to(np.arange(S), (len(points), S)) if candidates is None else candidates
@@ -222,7 +243,7 @@ def closest_points(points: np.ndarray, curve: MasterCurve, candidates: np.ndarra
     if candidates is not None:  # the closest facet may lie beyond the window: the step must be redone
         beyond = (((column == 0) & (xi < 0) & (seg > 0))
                   | ((column == cand.shape[1] - 1) & (xi > 1) & (seg < S - 1)))
-        escaped = bool(np.any((g < 0) & (phi > 0) & beyond))
+        escaped = bool(np.any(beyond & (((g < 0) & (phi > 0)) | at_search_limit(curve, seg, xi))))
     return ClosestPoints(seg=seg, xi=xi, g=g, n=n, tau=tau, l2=l2, curvature=curv,
                          kappa=np.einsum("pc,pc->p", n, curv), dist=dist, phi=phi, dphi=dphi, d2phi=d2phi,
                          basis=(L, dL, d2L), escaped=escaped)
