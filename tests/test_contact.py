@@ -207,3 +207,33 @@ def test_patch_non_matching_one_pass(tmp_path):
 def test_contact_history_parallel_equals_serial(tmp_path):
     params = P.load("closed", [*COARSE, "run.volume_end=1.1"])
     assert_parallel_equals_serial(params, tmp_path, ("time", "volume_ratio", "max_penetration", "contact_force", "tau1_max"))
+
+
+@pytest.mark.parametrize("area", ["reference", "current"])
+def test_stiffness_row_sums_bound_the_assembled_spring_jacobian(area):
+    """The explicit scheme's stable step counts the springs through ``stiffness_row_sums``: against the assembled
+    spring Jacobian (closed zona, the blastocyst pushed 1e-4 R_i into it) it is a bound of every row's sum |K_ij|
+    over the free columns, and not more than twice the largest one (the stable step cut by at most sqrt 2)."""
+    params = P.load("closed", ["mesh.n_meridian=16", "mesh.n_thickness=2", "numerics.element=Q", f"contact.area={area}"])
+    sim = Simulation(params)
+    itf, state, bcs = sim.interface, sim.state, sim.scheme.bcs
+    X = state.V.tabulate_dof_coordinates()[:, :2]
+    rho = np.hypot(X[:, 0], X[:, 1])
+    u = state.u.x.array.reshape(-1, 2)
+    blastocyst = rho < 1.2 + 1e-9
+    u[blastocyst] = 1e-4 * (X / rho[:, None])[blastocyst]
+    itf.begin_step()
+    sim.scheme.newton.couple(itf.coupled_node_pairs())
+    A = sim.scheme.newton.matrix
+    A.zeroEntries()
+    itf.add_jacobian(A, bcs)
+    A.assemble()
+    assert itf.observables()["contact_fraction"] > 0.9
+    free, start = itf.free_dofs(bcs), A.getOwnershipRange()[0]
+    rows = [A.getRow(start + i) for i in range(2 * state.V.dofmap.index_map.size_local)]
+    assembled = np.array([np.abs(values[free[cols]]).sum() for cols, values in rows])
+    bound = itf.stiffness_row_sums(bcs)
+    touched = assembled > 0
+    assert touched.sum() > 10
+    assert (assembled[touched] <= bound[touched] * (1 + 1e-12)).all()
+    assert bound.max() <= 2 * assembled.max()

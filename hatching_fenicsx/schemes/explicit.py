@@ -31,7 +31,8 @@ re-fixed at u_n and the step's residual recomputed (an explicit step cannot be
 rejected for accuracy, only recomputed); ``commit`` after every accepted step.
 
 Stable step: dt = safety * 2 / omega_max with omega_max^2 bounded by the
-Gershgorin row sums of M^{-1} K (K the current instantaneous tangent): safe
+Gershgorin row sums of M^{-1} K (K the current instantaneous tangent and the
+contact springs' normal stiffness): safe
 for any element and lumping; re-estimated every ``RESTIMATE_EVERY`` steps.
 """
 
@@ -118,8 +119,11 @@ class ExplicitScheme(TimeScheme):
         """safety * 2 / omega_max, omega_max^2 bounded by the Gershgorin row sums of M^{-1} K.
 
         K is the tangent of the static residual at the current state (the stress
-        update's instantaneous, elastic stiffness); the bound holds for any element
-        and lumping, and covers the stiffened moduli once a point has stiffened.
+        update's instantaneous, elastic stiffness) plus the contact springs' normal
+        stiffness with every slave point taken in contact; the bound holds for any
+        element and lumping, and covers the stiffened moduli once a point has stiffened.
+        Measured (case 2, t = 0): the springs raise the bound on omega^2 by 0.9 % (24 x 2
+        mesh) and 1.4 % (published mesh) at the default penalty, 88 x at 10^4 times it.
         """
         self.forms.set_time_step(1e-12)
         K = dolfinx.fem.petsc.assemble_matrix(self._tangent, bcs=self.bcs, diag=1.0)
@@ -129,6 +133,8 @@ class ExplicitScheme(TimeScheme):
         start = K.getOwnershipRange()[0]
         row_sums = np.array([np.abs(K.getRow(start + i)[1]).sum() for i in range(n)])
         K.destroy()
+        if self.interface is not None:  # the springs' stiffness, every slave point taken in contact
+            row_sums += self.interface.stiffness_row_sums(self.bcs)
         del rows
         free = np.ones(n, dtype=bool)
         free[self._bc_dofs[self._bc_dofs < n]] = False

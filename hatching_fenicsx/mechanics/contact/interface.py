@@ -34,7 +34,7 @@ from petsc4py import PETSc
 
 from ..state import MechanicsState
 from ...timing import Timings
-from .penalty import point_terms, slave_weights
+from .penalty import normal_stiffness_rows, point_terms, slave_weights
 from .projection import ClosestPoints, closest_points
 from .surface import InterfaceNodes, Surface, axis_nodes, gather_surface
 
@@ -73,6 +73,9 @@ class ContactInterface(Protocol):
 
     def commit(self) -> None:
         """The step is accepted."""
+
+    def stiffness_row_sums(self, bcs) -> np.ndarray:
+        """(2 x owned nodes,) a bound of the row sums of |contact stiffness| on this rank's rows [E_i^a R_i]."""
 
     def observables(self) -> dict:
         """History values of the current state (names and units: the implementation's docstring)."""
@@ -211,6 +214,23 @@ class PenaltyInterface:
             rows = np.where(owned & free, dofs, -1).astype(PETSc.IntType)  # PETSc skips negative indices
             cols = np.where(free, dofs, -1).astype(PETSc.IntType)
             A.setValuesRCV(rows, cols, K, addv=PETSc.InsertMode.ADD_VALUES)
+
+    def stiffness_row_sums(self, bcs) -> np.ndarray:
+        """(2 x owned nodes,) a bound [E_i^a R_i] of the Gershgorin row sums of the springs' Jacobian on this
+        rank's free rows: the normal stiffness of every slave point on its closest facet, as if all were in
+        contact (penalty.normal_stiffness_rows), so that it holds while contact spreads.  Changes no state."""
+        sums = np.zeros(2 * self.n_owned)
+        u_nodes = self.interface_displacements()
+        for slave, master, weight in self.passes:
+            s, m = self.surfaces[slave], self.surfaces[master]
+            x_s = s.current_points(u_nodes, np.arange(len(s.points_X)))
+            cp = closest_points(x_s, m.current_curve(u_nodes, self.end_rounding))
+            nodes, rows = normal_stiffness_rows(s, m, cp, x_s, np.arange(len(x_s)), u_nodes, self.penalty * weight,
+                                                self.current_area)
+            dofs, owned, free = self._dof_masks(nodes, bcs)
+            keep = owned & free
+            np.add.at(sums, dofs[keep] - 2 * self.n0, rows[keep])
+        return sums
 
     def commit(self) -> None:
         """Nothing to store: the pairings come from the current configuration at each step."""

@@ -131,3 +131,19 @@ def _stiffness(cp: ClosestPoints, act, kw, c, a, b, dxi, mm):
     return (kw * phi)[:, None, None] * (_outer(c, c) + g[:, None, None] * hess) \
         + (kw * g * dphi)[:, None, None] * (_outer(c, dxi) + _outer(dxi, c)) \
         + (0.5 * kw * g**2 * d2phi)[:, None, None] * _outer(dxi, dxi)
+
+
+def normal_stiffness_rows(s: Surface, m: Surface, cp: ClosestPoints, x_s: np.ndarray, points: np.ndarray, u_nodes,
+                          k: float, current_area: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(nodes (P, 6), row sums (P, 12)) of |k w c c^T|, the springs' normal stiffness, of every point as if it
+    were in contact [E_i^a R_i]: sum_j |k w c_i c_j| = k w |c_i| sum_j |c_j|, c = (N n, -M n).
+
+    Summed over the points sharing a dof it bounds the Gershgorin row sums of the springs' Jacobian near
+    contact (where g k Hess g, the phi terms and the area's derivative are small against it).
+    """
+    area, _ = slave_weights(s, x_s, u_nodes, points, current_area)
+    M = np.einsum("aj,ajb->ab", cp.basis[0], m.seg_basis[cp.seg])
+    c = np.abs((np.concatenate([s.point_basis[points], -M], axis=1)[:, :, None] * cp.n[:, None, :])
+               .reshape(len(points), 12))
+    nodes = np.concatenate([s.point_nodes[points], m.seg_nodes[cp.seg]], axis=1)
+    return nodes, (k * area)[:, None] * c * c.sum(axis=1)[:, None]
