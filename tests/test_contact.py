@@ -39,6 +39,18 @@ def test_closed_zona_matches_sphere_with_penalty_springs(tmp_path, area):
         assert row["contact_fraction"] == 1.0 and row["zona_contact_fraction"] == 1.0
 
 
+def assembled_spring_jacobian(sim):
+    """The springs' Jacobian alone at the current u (candidates fixed there), in the Newton solver's matrix."""
+    itf = sim.interface
+    itf.begin_step()
+    sim.scheme.newton.couple(itf.coupled_node_pairs())
+    A = sim.scheme.newton.matrix
+    A.zeroEntries()
+    itf.add_jacobian(A, sim.scheme.bcs)
+    A.assemble()
+    return A
+
+
 @pytest.mark.parametrize("area, facet", [("current", "quadratic"), ("reference", "quadratic"), ("current", "segment")])
 def test_contact_jacobian_matches_finite_differences(area, facet):
     """The assembled spring Jacobian against central differences of the spring residual, at a state with the
@@ -55,12 +67,7 @@ def test_contact_jacobian_matches_finite_differences(area, facet):
     u[blastocyst] = 0.15 * (X / rho[:, None])[blastocyst] * (1 + 0.3 * np.cos(3 * theta[blastocyst]))[:, None]
     u[~blastocyst] = 0.05 * X[~blastocyst] * [1.0, 0.7]
     u += 0.01 * rng.standard_normal(u.shape)
-    itf.begin_step()
-    sim.scheme.newton.couple(itf.coupled_node_pairs())
-    A = sim.scheme.newton.matrix
-    A.zeroEntries()
-    itf.add_jacobian(A, bcs)
-    A.assemble()
+    A = assembled_spring_jacobian(sim)
 
     def residual():
         b = A.createVecLeft()
@@ -222,12 +229,7 @@ def test_stiffness_row_sums_bound_the_assembled_spring_jacobian(area):
     u = state.u.x.array.reshape(-1, 2)
     blastocyst = rho < 1.2 + 1e-9
     u[blastocyst] = 1e-4 * (X / rho[:, None])[blastocyst]
-    itf.begin_step()
-    sim.scheme.newton.couple(itf.coupled_node_pairs())
-    A = sim.scheme.newton.matrix
-    A.zeroEntries()
-    itf.add_jacobian(A, bcs)
-    A.assemble()
+    A = assembled_spring_jacobian(sim)
     assert itf.observables()["contact_fraction"] > 0.9
     free, start = itf.free_dofs(bcs), A.getOwnershipRange()[0]
     rows = [A.getRow(start + i) for i in range(2 * state.V.dofmap.index_map.size_local)]
