@@ -55,9 +55,13 @@ class Observables:
         """V/V0 of the cavity, committed state."""
         return self._sum(self._volume) / self.V0
 
+    def trial_volume(self) -> float:
+        """V of the cavity in the trial state ``u`` (before a step is committed) [R_i^3]."""
+        return self._sum(self._trial_volume)
+
     def trial_volume_ratio(self) -> float:
         """V/V0 of the cavity in the trial state ``u`` (before a step is committed)."""
-        return self._sum(self._trial_volume) / self.V0
+        return self.trial_volume() / self.V0
 
     def kinetic_energy(self) -> float:
         """Kinetic energy of the trial state (1/2) int rho v.v 2piR dA [E_i^a R_i^3]."""

@@ -26,10 +26,9 @@ from __future__ import annotations
 
 import math
 
-import dolfinx.fem as fem
 import dolfinx.fem.petsc
-from mpi4py import MPI
-from petsc4py import PETSc
+
+from .cavity_terms import CavityTerms
 
 #: the volume law must hold to this (|C|, in units of V0) for a step to converge
 VOLUME_TOLERANCE = 1e-10
@@ -40,28 +39,13 @@ class BorderedNewton:
 
     def __init__(self, scheme):
         self.scheme = scheme
-        forms, u = scheme.forms, scheme.state.u
-        self.comm = scheme.state.shell_mesh.comm
+        forms = scheme.forms
         self.V0 = forms.reference_cavity_volume()
-        self._load = fem.form(forms.pressure_work(u, 1.0))
-        self._dvolume = fem.form(forms.cavity_volume_derivative(u))
-        self._volume = fem.form(forms.cavity_volume(u))
+        self.cavity = CavityTerms(forms, scheme.bcs)
         self.newton = scheme.newton
         x = self.newton.x
         self.g, self.G, self.a, self.b = (x.duplicate() for _ in range(4))
         self.ksp = self.newton.ksp
-
-    def _vector(self, form, vec) -> None:
-        """Assemble a linear form at the current u, with zero rows on the axis condition."""
-        with vec.localForm() as local:
-            local.set(0.0)
-        dolfinx.fem.petsc.assemble_vector(vec, form)
-        vec.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-        dolfinx.fem.petsc.set_bc(vec, self.scheme.bcs)
-
-    def volume_ratio(self) -> float:
-        """V(u)/V0 of the current u."""
-        return self.comm.allreduce(fem.assemble_scalar(self._volume), MPI.SUM) / self.V0
 
     def solve(self, v_target: float, c: float, p: float) -> tuple[str, int, list[float], float]:
         """Newton from the current u and pressure p [E_i^a]: (reason, iterations, residual norms, p)."""
@@ -74,7 +58,7 @@ class BorderedNewton:
         while True:
             s.forms.pressure.value = p
             self.newton.assemble_residual(x, R)
-            force, C = R.norm(), self.volume_ratio() - v_target + c * p
+            force, C = R.norm(), s.observables.trial_volume_ratio() - v_target + c * p
             norm = math.hypot(force, weight * C)
             if not (math.isfinite(norm) and math.isfinite(C)):
                 return "DIVERGED_FNORM_NAN", it, residuals + [norm], p
@@ -91,8 +75,8 @@ class BorderedNewton:
                 return "DIVERGED_MAX_IT", it, residuals, p
             A = self.newton.assemble_jacobian(x)
             with s.timings("assemble jacobian"):
-                self._vector(self._load, self.g)
-                self._vector(self._dvolume, self.G)
+                self.cavity.load(self.g)
+                self.cavity.volume_derivative(self.G)
                 self.G.scale(1.0 / self.V0)
             with s.timings("linear solves"):
                 self.ksp.setOperators(A, A)

@@ -53,6 +53,7 @@ from ..mechanics.forms import VirtualWork, axis_condition
 from ..mechanics.observables import Observables
 from ..mechanics.state import MechanicsState
 from ..timing import Timings
+from .cavity_terms import CavityTerms
 from .scheme import StepOutcome, TimeScheme
 
 log = logging.getLogger(__name__)
@@ -76,12 +77,11 @@ class ExplicitScheme(TimeScheme):
         u = state.u
         committed = {b: state.stress_points.committed_stress for b in forms.bodies}
         self._residual = fem.form(forms.stress_work(committed, u) + forms.pressure_work(u))
-        self._volume = fem.form(forms.cavity_volume(u))
-        self._load = fem.form(forms.pressure_work(u, 1.0))
-        self._dvolume = fem.form(forms.cavity_volume_derivative(u))
         self.bcs = [axis_condition(state)]
         self._bc_dofs = self.bcs[0].dof_indices()[0]
         self.b = dolfinx.fem.petsc.create_vector(state.V)
+        self.cavity = CavityTerms(forms, self.bcs)
+        self._cavity_vector = dolfinx.fem.petsc.create_vector(state.V)
         self.mass = self._lumped_mass()
         static = forms.stress_work(state.stress_points.trial_stress, u) + forms.pressure_work(u)
         self._tangent = fem.form(ufl.derivative(static, u))
@@ -91,7 +91,7 @@ class ExplicitScheme(TimeScheme):
         self.dissipated = 0.0  #: work of the medium's drag
         self.static_work = 0.0  #: sum of R . du: the discrete balance is kinetic + dissipated + static_work = 0
         self._v_new = np.zeros_like(state.u.x.array)
-        self._last_volume = self._cavity_volume()
+        self._last_volume = self.observables.trial_volume()
         if interface is not None:
             interface.begin_step()
         log.info("explicit scheme: stable dt = %.3g t_i (safety %.2f)", self._dt_stable, SAFETY)
@@ -179,7 +179,7 @@ class ExplicitScheme(TimeScheme):
         v_old = s.v_n.x.array
         v_new = ((M - half_C) * v_old - dt * R) / (M + half_C)
         if pumped:
-            g = self._local_vector(self._load)
+            g = self._local_values(self.cavity.load)
             step = -dt * g / (M + half_C)
             pressure = self._influx_pressure(v_new, step)
             v_new += pressure * step
@@ -214,33 +214,25 @@ class ExplicitScheme(TimeScheme):
         with self.b.localForm() as local:
             return local.array.copy()
 
-    def _local_vector(self, form) -> np.ndarray:
-        """A linear form at u_n as local values (owned and ghosts), zero on the axis condition."""
-        vec = dolfinx.fem.petsc.assemble_vector(form)
-        vec.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-        vec.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
-        with vec.localForm() as local:
-            values = local.array.copy()
-        vec.destroy()
-        values[self._bc_dofs] = 0.0
-        return values
+    def _local_values(self, assemble) -> np.ndarray:
+        """The vector ``assemble`` gives at the current u (= u_n) as local values (owned and ghosts)."""
+        assemble(self._cavity_vector)
+        with self._cavity_vector.localForm() as local:
+            return local.array.copy()
 
     def _influx_pressure(self, w: np.ndarray, step: np.ndarray) -> float:
         """p with G . (w + p step) = Q - L p (module docstring) [E_i^a]."""
         n = 2 * self.state.V.dofmap.index_map.size_local
-        G = self._local_vector(self._dvolume)[:n] / self.forms.reference_cavity_volume()
+        G = self._local_values(self.cavity.volume_derivative)[:n] / self.forms.reference_cavity_volume()
         comm = self.state.shell_mesh.comm
         Gw, Gs = (comm.allreduce(float(G @ a[:n]), MPI.SUM) for a in (w, step))
         return self.drive.influx_pressure(Gw, Gs)
-
-    def _cavity_volume(self) -> float:
-        return self.state.shell_mesh.comm.allreduce(fem.assemble_scalar(self._volume), MPI.SUM)
 
     def commit(self, dt: float) -> float:
         """Accept u_{n+1}: half-step velocity, acceleration, stress, stiffening flags, energies; returns the
         work of the stress and the springs over the step, R . du + p dV [E_i^a R_i^3]."""
         s = self.state
-        volume = self._cavity_volume()
+        volume = self.observables.trial_volume()
         pressure_work = float(self.forms.pressure.value) * (volume - self._last_volume)
         self._last_volume = volume
         self.external_work += pressure_work

@@ -28,6 +28,7 @@ from pathlib import Path
 from mpi4py import MPI
 
 from .. import parameters as P
+from ..errors import EXIT_INTERRUPTED, EXIT_NUMERICAL_FAILURE
 from ..mechanics import mesh as M
 from . import checkpoint
 from .events import detect
@@ -42,7 +43,7 @@ log = logging.getLogger(__name__)
 #: a meshed opening angle further than this from the requested one is warned about [degrees]
 THETA0_TOLERANCE = 0.1
 #: exit status of the command line for each status of a run (a physical stop is a success)
-EXIT_STATUS = {"finished": 0, "failed": 3, "interrupted": 4}
+EXIT_STATUS = {"finished": 0, "failed": EXIT_NUMERICAL_FAILURE, "interrupted": EXIT_INTERRUPTED}
 
 
 @dataclass
