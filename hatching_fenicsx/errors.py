@@ -10,15 +10,19 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
+import time
 import traceback
 
-from .parameters import ParameterError
+from .parameters import CollectiveParameterError, ParameterError
 
 EXIT_BAD_INPUT = 2
 EXIT_NUMERICAL_FAILURE = 3
 EXIT_INTERRUPTED = 4
 #: modules of the solver stack: without them only presets and plot work
 SOLVER_MODULES = ("dolfinx", "dolfinx_solver", "petsc4py", "mpi4py", "ufl", "basix", "ffcx")
+#: seconds a failing rank waits after printing its message before MPI_Abort: the launcher forwards a
+#: process's output asynchronously and may drop what is still in flight when the abort ends the job
+ABORT_DRAIN_SECONDS = 1.0
 
 
 def exit_status(exc: BaseException, command: str = "run") -> tuple[int, str] | None:
@@ -43,16 +47,18 @@ def exit_status(exc: BaseException, command: str = "run") -> tuple[int, str] | N
 def every_rank_ends_on_error(comm):
     """Under MPI, an error on one rank ends every rank (MPI_Abort with the exit status the error maps to),
     instead of leaving the others waiting in a collective call; the failing rank prints the one-line message.
-    Serial: the error goes on to the caller as usual."""
+    Serial, and for an error every rank raised together (CollectiveParameterError): the error goes on to
+    the caller as usual."""
     try:
         yield
     except (Exception, KeyboardInterrupt) as exc:
-        if comm.size == 1:
+        if comm.size == 1 or isinstance(exc, CollectiveParameterError):
             raise
         status = exit_status(exc)
         if status is None:  # a bug: its traceback, then every rank ends
             traceback.print_exc()
             status = (1, f"{type(exc).__name__}: {exc}")
         print(f"hatching: error on MPI rank {comm.rank} of {comm.size}: {status[1]}", file=sys.stderr, flush=True)
+        time.sleep(ABORT_DRAIN_SECONDS)
         comm.Abort(status[0])
         os._exit(status[0])  # MPI_Abort may return before the launcher ends this process

@@ -38,6 +38,11 @@ class ParameterError(ValueError):
     """Bad user input: the message names the parameter, its value and the valid range."""
 
 
+class CollectiveParameterError(ParameterError):
+    """Bad input that every MPI rank found together (through a collective call) and raises itself:
+    the ranks end normally with the message said once, no rank aborts the others."""
+
+
 @dataclass(frozen=True)
 class Geometry:
     """Reference geometry of the two shells (docs/model.md §1); lengths in units of R_i."""

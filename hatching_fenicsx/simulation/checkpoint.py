@@ -93,7 +93,7 @@ def load(out_dir: Path, comm, state) -> dict:
     Every rank raises the same error (decided together), so that none waits for the others."""
     meta = read_meta(out_dir)
     if meta["ranks"] != comm.size:
-        raise P.ParameterError(f"--resume {out_dir}: the checkpoint was written on {meta['ranks']} MPI ranks, "
+        raise P.CollectiveParameterError(f"--resume {out_dir}: the checkpoint was written on {meta['ranks']} MPI ranks, "
                                f"this run has {comm.size}: resume with mpiexec -n {meta['ranks']}")
     problem = None
     try:
@@ -103,7 +103,7 @@ def load(out_dir: Path, comm, state) -> dict:
         problem = f"{_rank_file(out_dir, comm).name}: {exc}"
     problems = [p for p in comm.allgather(problem) if p]
     if problems:
-        raise P.ParameterError(f"--resume {out_dir}: the checkpoint is damaged ({problems[0]})")
+        raise P.CollectiveParameterError(f"--resume {out_dir}: the checkpoint is damaged ({problems[0]})")
     return meta
 
 
