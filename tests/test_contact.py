@@ -104,7 +104,10 @@ def test_stiff_penalty_approaches_bonded_hencky_integral(tmp_path):
 
 def test_newton_stays_quadratic_while_sliding_and_coupling_matters(tmp_path):
     """One step of case 1 (coarse) while the blastocyst slides along the zona and bulges through the opening,
-    from the same state with and without the Jacobian blocks that couple the shells."""
+    from the same state with and without the Jacobian blocks that couple the shells: with them the Jacobian
+    is the derivative of the residual (central differences, error ~ eps^2) and Newton converges
+    superlinearly (each contraction factor r_{k+1}/r_k at least 10x below the one before); without them
+    Newton is linear and slower."""
     params = P.load("case1", ["mesh.n_meridian=24", "mesh.n_thickness=2", "run.t_end=12"])
     sim = Simulation(params)
     history = run(params, shared_dir(tmp_path), progress=False, sim=sim).history
@@ -115,12 +118,39 @@ def test_newton_stays_quadratic_while_sliding_and_coupling_matters(tmp_path):
     full = sim.scheme.solve_step(t + dt, dt)
     assert full.converged
     r = [x for x in full.residuals if x > 1e-11]  # above the roundoff floor (~1e-12 here)
-    orders = [np.log(r[k + 1] / r[k]) / np.log(r[k] / r[k - 1]) for k in range(1, len(r) - 1)]
-    assert max(orders[-2:]) > 1.8, (r, orders)
+    contraction = [b / a for a, b in zip(r, r[1:])]
+    assert len(contraction) >= 2 and all(c1 < 0.1 * c0 for c0, c1 in zip(contraction, contraction[1:])), r
+    errors = [_jacobian_difference_error(sim.scheme.newton, eps) for eps in (1e-5, 1e-6)]
+    assert errors[1] < errors[0] / 50 and errors[1] < 1e-6, errors
     sim.state.restore(start)
     sim.interface.coupling = False
     uncoupled = sim.scheme.solve_step(t + dt, dt)
     assert uncoupled.newton_iterations > full.newton_iterations + 2, (full.residuals, uncoupled.residuals)
+
+
+def _jacobian_difference_error(newton, eps):
+    """|J d - (R(u + eps d) - R(u - eps d)) / (2 eps)| / |J d| at the solver's u, d random and zero at the
+    Dirichlet dofs (all ranks); leaves u at the last perturbed state."""
+    x = newton.x.duplicate()
+    newton.u.x.petsc_vec.copy(x)
+    d = x.duplicate()
+    values = np.random.default_rng(3 + d.comm.rank).standard_normal(d.getLocalSize())
+    for bc in newton.bcs:
+        dofs = bc.dof_indices()[0]
+        values[dofs[dofs < len(values)]] = 0.0
+    d.setArray(values)
+    J_d = x.duplicate()
+    newton.assemble_jacobian(x).mult(d, J_d)
+    residuals = []
+    for sign in (1.0, -1.0):
+        y, b = x.copy(), x.duplicate()
+        y.axpy(sign * eps, d)
+        newton.assemble_residual(y, b)
+        residuals.append(b)
+    difference = residuals[0] - residuals[1]
+    difference.scale(1.0 / (2 * eps))
+    difference.axpy(-1.0, J_d)
+    return difference.norm() / J_d.norm()
 
 
 def test_closest_point_on_distorted_facets_matches_brute_force():
