@@ -22,7 +22,11 @@
 # agreement validates the implicit solver, the ratios say what it buys.  Each
 # case's `compare.png` overlays the p-V curves.  The explicit scheme needs
 # ~3e-5 t_i steps on the published mesh (~1 h to V/V0 = 1.1), so the default
-# stops early.
+# stops early; `--full` runs both schemes to the physical stop (tau_1 reaching
+# E: hours for the explicit one) and compares the whole p-V curve.  A full
+# comparison continues where it was: interrupt it (Ctrl-C, or the end of a
+# batch job: a checkpoint is written) and start the same command again; a
+# scheme that finished is read back, not run again.
 #
 # Run it as a script (the flags override the parameters below), or open it as a
 # notebook (Jupyter with jupytext: each `# %%` is a cell) and edit the
@@ -32,6 +36,7 @@
 #     .venv/bin/python demos/demo_implicit_vs_explicit.py                        # cases 1 and 4, published mesh
 #     .venv/bin/python demos/demo_implicit_vs_explicit.py --cases case4 --until-volume 1.05
 #     .venv/bin/python demos/demo_implicit_vs_explicit.py --quick                # coarse, fast loading (the tests)
+#     .venv/bin/python demos/demo_implicit_vs_explicit.py --full --cases case1   # to the physical stop (hours)
 #     .venv/bin/mpiexec -n 2 .venv/bin/python demos/demo_implicit_vs_explicit.py --quick
 
 # %%
@@ -54,13 +59,14 @@ from hatching_fenicsx.studies.compare import compare
 QUICK = os.environ.get("HATCHING_DEMO_QUICK", "") not in ("", "0")
 CASES = ["case1", "case4"]  # presets or TOML files
 UNTIL_VOLUME = 1.1  # V/V0 at which both schemes stop
+FULL = False  # True: both schemes to the physical stop instead (UNTIL_VOLUME unused), continued where they were
 OUT = Path("results/demo_implicit_vs_explicit")  # a folder per case: implicit/, explicit/, compare.json, compare.png
 
 QUICK_CASES = ["case2"]
 QUICK_OVERRIDES = ("mesh.n_meridian=16", "mesh.n_thickness=1", "loading.pdot=3e-3")
 
 # %% [markdown]
-# Run as a script, the command line overrides them (`--cases`, `--until-volume`,
+# Run as a script, the command line overrides them (`--cases`, `--until-volume`, `--full`,
 # `--quick`, `--out DIR`); a notebook's kernel runs this cell too, and its own
 # arguments (`-f kernel.json`) are ignored.
 
@@ -71,11 +77,13 @@ if __name__ == "__main__":
     parser.add_argument("--cases", nargs="+", default=CASES, help="presets or TOML files")
     parser.add_argument("--until-volume", type=float, default=UNTIL_VOLUME,
                         help=f"V/V0 at which both stop (default {UNTIL_VOLUME})")
+    parser.add_argument("--full", action="store_true", default=FULL,
+                        help="both schemes to the physical stop, continuing an interrupted comparison")
     parser.add_argument("--quick", action="store_true", default=QUICK,
                         help="case 2, coarse mesh, fast loading (the tests)")
     parser.add_argument("--out", type=Path, default=OUT)
     args, _ = parser.parse_known_args()
-    QUICK, CASES, UNTIL_VOLUME, OUT = args.quick, args.cases, args.until_volume, args.out
+    QUICK, CASES, UNTIL_VOLUME, OUT, FULL = args.quick, args.cases, args.until_volume, args.out, args.full
 
 # %% [markdown]
 # ## The models
@@ -84,7 +92,7 @@ if __name__ == "__main__":
 
 # %%
 cases, overrides = (QUICK_CASES, list(QUICK_OVERRIDES)) if QUICK else (CASES, [])
-models = [P.load(case, [*overrides, f"run.volume_end={UNTIL_VOLUME}"]) for case in cases]
+models = [P.load(case, overrides if FULL else [*overrides, f"run.volume_end={UNTIL_VOLUME}"]) for case in cases]
 
 # %% [markdown]
 # ## Both schemes on each case, and the table of each case
@@ -94,9 +102,9 @@ comm = MPI.COMM_WORLD
 REPORT = {}
 for params in models:
     out = OUT / params.name
-    report = REPORT[params.name] = compare(params, out, comm, progress=False if QUICK else None)
+    report = REPORT[params.name] = compare(params, out, comm, progress=False if QUICK else None, resume=FULL)
     if comm.rank == 0:
-        print(f"{params.name} to V/V0 = {params.run.volume_end}:")
+        print(f"{params.name} to " + ("the physical stop:" if FULL else f"V/V0 = {params.run.volume_end}:"))
         print(f"{'scheme':9s} {'wall s':>9s} {'steps':>9s} {'residuals':>10s}  termination")
         for scheme, r in report["schemes"].items():
             print(f"{scheme:9s} {r['wall_seconds']:9.1f} {r['steps']:9d} {r['residual_assemblies']:10d}  "
@@ -106,5 +114,10 @@ for params in models:
               f"residual assemblies {ratios['residual_assemblies']:.1f}x")
         print("relative pressure difference at equal V/V0: "
               + ", ".join(f"{v}: {d:.2e}" for v, d in report["relative_pressure_difference"].items()))
+        whole = report["whole_curve"]
+        if whole["max_relative_pressure_difference"] is not None:
+            print(f"largest over the whole common curve (V/V0 {whole['volume_ratio_range'][0]:g} to "
+                  f"{whole['volume_ratio_range'][1]:.3g}): {whole['max_relative_pressure_difference']:.2e} "
+                  f"at V/V0 = {whole['at_volume_ratio']:.3g}")
         print(f"wrote {out}/compare.json, compare.png", flush=True)
     comm.Barrier()  # the other ranks go on once rank 0 has written the pictures

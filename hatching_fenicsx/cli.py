@@ -311,8 +311,9 @@ def cmd_plot(args) -> int:
 
 def cmd_validate(args) -> int:
     """``hatching validate``: the published cases against the publication's statements, validation.md/json."""
+    from .simulation.folder import holds_finished_run
     from .studies.sweep import check_jobs, under_mpi_launcher
-    from .studies.validate import RUNS, is_finished, parameters_of, run_all, sensitivity, sensitivity_variants, write_report
+    from .studies.validate import RUNS, parameters_of, run_all, sensitivity, sensitivity_variants, write_report
 
     if under_mpi_launcher():
         raise P.ParameterError("validate runs each case as a process of its own: start it without mpiexec "
@@ -329,7 +330,7 @@ def cmd_validate(args) -> int:
             if r.label in variant_runs:
                 parameters_of(r, (*args.set, *overrides))
     runs = run_all(args.out, args.jobs, tuple(args.set), args.rerun, labels, not args.report_only)
-    missing = [label for label, folder in runs.items() if not is_finished(folder)]
+    missing = [label for label, folder in runs.items() if not holds_finished_run(folder)]
     for label in missing:
         print(f"hatching: {label} did not finish (see {runs[label] / 'run.log'}): left out of the report",
               file=sys.stderr)

@@ -1,4 +1,5 @@
-"""Sweeps in parallel processes and the mesh-refinement study (convergence order against a closed form)."""
+"""Studies of many runs: sweeps in parallel processes, the mesh-refinement study (convergence order against a
+closed form), implicit against explicit continued after an interruption."""
 
 import json
 
@@ -71,3 +72,44 @@ def test_refinement_refuses_levels_with_different_meshed_openings(tmp_path):
         refinement_study("case1", ["mesh.n_meridian=6", "mesh.n_thickness=1"], [1, 2, 4], tmp_path)
     assert not any(tmp_path.iterdir())
     check_same_opening("case1", ["mesh.n_meridian=23"], [1, 2, 4])
+
+
+def test_an_interrupted_comparison_continues_where_it_was(tmp_path, monkeypatch):
+    """compare(resume=True) with the explicit run interrupted (SIGINT at its third recorded row): called again,
+    it reads the finished implicit run back (not run again) and continues the explicit one from its checkpoint
+    to the same history as a comparison run straight through; the whole common curve is compared."""
+    import os
+    import signal
+
+    import hatching_fenicsx.studies.compare as C
+    from hatching_fenicsx.simulation.history import history_rows
+
+    params = P.load("case2", ["mesh.n_meridian=16", "mesh.n_thickness=1", "loading.pdot=3e-3", "run.volume_end=1.03"])
+    straight = C.compare(params, tmp_path / "straight")
+    run_through = C.run
+
+    def interrupted(p, folder, comm, **options):
+        rows = []
+
+        def stop_at_the_third_row(sim, row):
+            rows.append(row)
+            if len(rows) == 3:
+                os.kill(os.getpid(), signal.SIGINT)
+        return run_through(p, folder, comm, **options, on_step=stop_at_the_third_row if p.run.scheme == "explicit" else None)
+
+    monkeypatch.setattr(C, "run", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        C.compare(params, tmp_path / "continued", resume=True)
+    monkeypatch.undo()
+    implicit_summary = tmp_path / "continued" / "implicit" / "summary.json"
+    written = implicit_summary.stat().st_mtime_ns
+    continued = C.compare(params, tmp_path / "continued", resume=True)
+    assert implicit_summary.stat().st_mtime_ns == written
+    assert continued["schemes"]["explicit"]["steps"] == straight["schemes"]["explicit"]["steps"]
+    ours, theirs = (history_rows(tmp_path / name / "explicit") for name in ("continued", "straight"))
+    assert len(ours) == len(theirs) and all(a["pressure"] == pytest.approx(b["pressure"], rel=1e-12)
+                                            and a["volume_ratio"] == pytest.approx(b["volume_ratio"], rel=1e-12)
+                                            for a, b in zip(ours, theirs))
+    whole = continued["whole_curve"]
+    assert whole["volume_ratio_range"][1] >= 1.03 and whole["max_relative_pressure_difference"] >= max(
+        continued["relative_pressure_difference"].values()) * (1 - 1e-12)

@@ -88,6 +88,15 @@ def stored_parameters(out_dir: Path, meta: dict) -> P.Parameters:
     return P.loads(text, f"the checkpoint of {out_dir}")
 
 
+def holds_checkpoint_of(out_dir: Path, params: P.Parameters) -> bool:
+    """``out_dir`` holds a checkpoint of a run of exactly these parameters (``run --resume`` continues it)."""
+    try:
+        meta = read_meta(out_dir)
+        return stored_parameters(out_dir, meta) == params
+    except P.ParameterError:
+        return False
+
+
 def load(out_dir: Path, comm, state) -> dict:
     """Restore the fields and return the metadata; clear errors when the checkpoint does not fit.
     Every rank raises the same error (decided together), so that none waits for the others."""

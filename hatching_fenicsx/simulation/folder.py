@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import fcntl
+import json
 import shutil
 from pathlib import Path
 from typing import IO
 
+from .. import parameters as P
 from ..parameters import ParameterError
 
 #: what a run writes into its folder (cleared by an overwrite)
@@ -32,3 +34,19 @@ def claim(out: Path, overwrite: bool, resume: bool) -> IO:
     for path in found if not resume else ():
         shutil.rmtree(path) if path.is_dir() else path.unlink()
     return lock
+
+
+def holds_finished_run(out: Path) -> bool:
+    """``out`` holds a run that ended at one of its end criteria or physical stops."""
+    try:
+        return json.loads((Path(out) / "summary.json").read_text())["status"] == "finished"
+    except (OSError, ValueError, KeyError):
+        return False
+
+
+def holds_finished_run_of(out: Path, params: P.Parameters) -> bool:
+    """``out`` holds a finished run of exactly these parameters (it need not be run again)."""
+    try:
+        return holds_finished_run(out) and P.load(str(Path(out) / "config.toml")) == params
+    except (OSError, ValueError):
+        return False

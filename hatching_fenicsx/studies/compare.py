@@ -6,25 +6,37 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 from mpi4py import MPI
 
 from .. import parameters as P
 from ..files import write_atomic
-from ..simulation.history import pressure_at_volumes
+from ..simulation import checkpoint
+from ..simulation.folder import holds_finished_run_of
+from ..simulation.history import VOLUME_LEVELS, history_rows, pressure_at_volumes
 from ..simulation.runner import run
 
-def compare(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, progress=None) -> dict:
-    """Run both schemes into out_dir/implicit and out_dir/explicit; write compare.json and compare.png."""
+
+#: V/V0 points per decade at which the whole common p-V curve is compared (besides VOLUME_LEVELS)
+CURVE_POINTS_PER_DECADE = 200
+
+
+def compare(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, progress=None,
+            resume: bool = False) -> dict:
+    """Run both schemes into out_dir/implicit and out_dir/explicit; write compare.json and compare.png.
+
+    ``resume``: a scheme's folder that holds a finished run of the same parameters is read, not run again,
+    and one that holds a checkpoint of them is continued (``hatching run --resume``); so a comparison that
+    takes hours can be interrupted (SIGINT/SIGTERM: KeyboardInterrupt after the checkpoint) and called again."""
     out_dir = Path(out_dir)
-    results, curves = {}, {}
+    results, histories = {}, {}
     for scheme in ("implicit", "explicit"):
-        result = run(replace(params, run=replace(params.run, scheme=scheme)), out_dir / scheme, comm,
-                     progress=progress)
-        s = result.summary
-        results[scheme] = {k: s[k] for k in ("wall_seconds", "steps", "newton_iterations", "residual_assemblies",
-                                            "termination", "status")}
-        results[scheme]["pressure_at_volume"] = pressure_at_volumes(result.history)
-        curves[scheme] = ([r["pressure"] for r in result.history], [r["volume_ratio"] for r in result.history])
+        scheme_params = replace(params, run=replace(params.run, scheme=scheme))
+        summary, histories[scheme] = _run_or_read(scheme_params, out_dir / scheme, comm, progress, resume)
+        results[scheme] = {k: summary[k] for k in ("wall_seconds", "steps", "newton_iterations",
+                                                  "residual_assemblies", "termination", "status")}
+        results[scheme]["pressure_at_volume"] = pressure_at_volumes(histories[scheme])
+    curves = {scheme: ([r["pressure"] for r in h], [r["volume_ratio"] for r in h]) for scheme, h in histories.items()}
     common = sorted(set(results["implicit"]["pressure_at_volume"]) & set(results["explicit"]["pressure_at_volume"]),
                     key=float)
     differences = {v: abs(results["implicit"]["pressure_at_volume"][v] / results["explicit"]["pressure_at_volume"][v]
@@ -40,11 +52,39 @@ def compare(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD
         },
         "relative_pressure_difference": differences,
         "max_relative_pressure_difference": max(differences.values()) if differences else None,
+        "whole_curve": _largest_difference(histories),
     }
     if comm.rank == 0:
         write_atomic(out_dir / "compare.json", json.dumps(report, indent=2) + "\n")
         _picture(params, curves, results, out_dir / "compare.png")
     return report
+
+
+def _run_or_read(params: P.Parameters, folder: Path, comm: MPI.Comm, progress, resume: bool):
+    """(summary, history rows) of the run of ``params`` in ``folder``: read if finished there (``resume``),
+    else run, continuing its checkpoint if there is one (``resume``)."""
+    if resume and holds_finished_run_of(folder, params):
+        return json.loads((folder / "summary.json").read_text()), history_rows(folder)
+    result = run(params, folder, comm, progress=progress,
+                 resume=resume and checkpoint.holds_checkpoint_of(folder, params))
+    if result.status == "interrupted":
+        raise KeyboardInterrupt
+    return result.summary, result.history
+
+
+def _largest_difference(histories: dict[str, list[dict]]) -> dict:
+    """The largest |p_implicit / p_explicit - 1| at equal V/V0 over the common range of the two curves
+    (CURVE_POINTS_PER_DECADE log-spaced levels from V/V0 = 1.02), and where it is."""
+    top = min(max(r["volume_ratio"] for r in h) for h in histories.values())
+    if top <= VOLUME_LEVELS[0]:
+        return {"max_relative_pressure_difference": None, "at_volume_ratio": None, "volume_ratio_range": None}
+    levels = np.geomspace(VOLUME_LEVELS[0], top, max(2, int(CURVE_POINTS_PER_DECADE * np.log10(top / VOLUME_LEVELS[0]))))
+    p = {scheme: pressure_at_volumes(h, levels) for scheme, h in histories.items()}
+    common = [v for v in p["implicit"] if v in p["explicit"]]
+    differences = {v: abs(p["implicit"][v] / p["explicit"][v] - 1) for v in common}
+    worst = max(differences, key=differences.get)
+    return {"max_relative_pressure_difference": differences[worst], "at_volume_ratio": float(worst),
+            "volume_ratio_range": [VOLUME_LEVELS[0], float(top)]}
 
 
 def _picture(params, curves, results, path: Path) -> None:

@@ -30,6 +30,7 @@ import numpy as np
 from .. import parameters as P
 from ..mechanics.closed_forms import membrane_pressure
 from ..simulation.events import detect
+from ..simulation.folder import holds_finished_run, holds_finished_run_of
 from ..simulation.history import first_crossing, read_history
 from .report import run_curve
 from .sweep import Case, run_cases
@@ -63,22 +64,6 @@ RUNS = (
 def parameters_of(run: ValidationRun, extra: tuple[str, ...] = ()) -> P.Parameters:
     """The run's preset with the common and the given overrides, validated."""
     return P.load(run.label, [*COMMON_OVERRIDES, *extra])
-
-
-def is_finished(out: Path) -> bool:
-    """``out`` holds a run that ended at one of its end criteria or physical stops."""
-    try:
-        return json.loads((out / "summary.json").read_text())["status"] == "finished"
-    except (OSError, ValueError, KeyError):
-        return False
-
-
-def _is_done(out: Path, params: P.Parameters) -> bool:
-    """A finished run of exactly these parameters is in ``out``."""
-    try:
-        return is_finished(out) and P.load(str(out / "config.toml")) == params
-    except (OSError, ValueError):
-        return False
 
 
 #: the runs of the sensitivity study (those whose statements the choices below move)
@@ -127,7 +112,7 @@ def pending(out: Path, extra: tuple[str, ...] = (), rerun: bool = False,
     for r in sorted(chosen, key=lambda r: -r.minutes):
         params = parameters_of(r, extra)  # every input checked before anything runs
         folder = out / r.label
-        if not run or not rerun and _is_done(folder, params):
+        if not run or not rerun and holds_finished_run_of(folder, params):
             log.info("%s: reusing the finished run in %s", r.label, folder)
             continue
         if folder.exists():
@@ -162,7 +147,7 @@ def sensitivity(out: Path, baseline: dict[str, Path], jobs: int = 1, rerun: bool
                   jobs=jobs)
     tables = {"defaults": statements({k: f for k, f in baseline.items() if k in sensitivity_runs()})}
     for name, folders in variants.items():
-        done = {k: f for k, f in folders.items() if is_finished(f)}
+        done = {k: f for k, f in folders.items() if holds_finished_run(f)}
         unfinished = sorted(set(folders) - set(done))
         tables[f"{name} ({', '.join(unfinished)} did not finish)" if unfinished else name] = \
             statements(done) if done else None
