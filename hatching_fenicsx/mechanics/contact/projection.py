@@ -63,12 +63,15 @@ def lagrange(xi):
 
 
 def facet_basis(xi, linear):
-    """Basis of a facet curve at xi and its first and second xi-derivatives, (..., 3) each.
+    """Basis of a facet curve at xi and its first and second xi-derivatives, (..., 3) each (read only).
 
     The quadratic Lagrange basis, except where ``linear``: there the facet is continued
     beyond its nearer end by its tangent line at that end (C1; used beyond a free end).
     """
     xi = np.asarray(xi, dtype=float)
+    if not np.any(linear):  # no point on a continuation (the common case): the quadratic basis alone
+        L, dL = lagrange(xi)
+        return L, dL, np.broadcast_to(_SECOND_DERIVATIVE, L.shape)
     end = np.minimum(np.maximum(xi, 0.0), 1.0)  # (np.clip is several times slower on small arrays)
     L, dL = lagrange(np.where(linear, end, xi))
     lin = np.asarray(linear)[..., None]
