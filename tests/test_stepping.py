@@ -35,7 +35,8 @@ def test_a_growing_error_coefficient_is_followed_without_rejections():
     """C(t) rising a hundredfold along the run (a stiffening problem): the proportional part anticipates it."""
     controller = S.StepController(P.Numerics(dt_initial=0.01, dt_max=1e3))
     errors, rejected = drive(controller, lambda t, dt: (1 + t) ** 2 * dt ** S.ERROR_ORDER, t_end=100.0)
-    assert rejected == 0 and max(errors) <= 1.0 and min(errors[10:-2]) > 0.3  # after the start-up, before the landing on t_end
+    # the smallest error after the start-up and before the landing on t_end
+    assert rejected == 0 and max(errors) <= 1.0 and min(errors[10:-2]) > 0.3
 
 
 def test_rejections_are_counted_by_reason_and_the_memory_survives_a_checkpoint():

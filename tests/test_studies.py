@@ -95,7 +95,8 @@ def test_an_interrupted_comparison_continues_where_it_was(tmp_path, monkeypatch)
             rows.append(row)
             if len(rows) == 3:
                 os.kill(os.getpid(), signal.SIGINT)
-        return run_through(p, folder, comm, **options, on_step=stop_at_the_third_row if p.run.scheme == "explicit" else None)
+        on_step = stop_at_the_third_row if p.run.scheme == "explicit" else None
+        return run_through(p, folder, comm, **options, on_step=on_step)
 
     monkeypatch.setattr(C, "run", interrupted)
     with pytest.raises(KeyboardInterrupt):

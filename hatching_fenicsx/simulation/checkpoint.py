@@ -102,8 +102,8 @@ def load(out_dir: Path, comm, state) -> dict:
     Every rank raises the same error (decided together), so that none waits for the others."""
     meta = read_meta(out_dir)
     if meta["ranks"] != comm.size:
-        raise P.CollectiveParameterError(f"--resume {out_dir}: the checkpoint was written on {meta['ranks']} MPI ranks, "
-                               f"this run has {comm.size}: resume with mpiexec -n {meta['ranks']}")
+        raise P.CollectiveParameterError(f"--resume {out_dir}: the checkpoint was written on {meta['ranks']} MPI "
+                                         f"ranks, this run has {comm.size}: resume with mpiexec -n {meta['ranks']}")
     problem = None
     try:
         with np.load(_rank_file(out_dir, comm)) as data:

@@ -9,7 +9,6 @@ from pathlib import Path
 from typing import IO
 
 from .. import parameters as P
-from ..parameters import ParameterError
 
 #: what a run writes into its folder (cleared by an overwrite)
 RUN_FILES = ("history.csv", "summary.json", "config.toml", "pv.png", "movie.gif", "checkpoint", "fields*.bp",
@@ -25,11 +24,11 @@ def claim(out: Path, overwrite: bool, resume: bool) -> IO:
         fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
         lock.close()
-        raise ParameterError(f"{out}: another run is writing into this folder") from None
+        raise P.ParameterError(f"{out}: another run is writing into this folder") from None
     found = [path for pattern in RUN_FILES for path in out.glob(pattern)]
     if found and not resume and not overwrite:
         lock.close()
-        raise ParameterError(f"--out {out} holds a run ({found[0].name}, ...): give another --out, "
+        raise P.ParameterError(f"--out {out} holds a run ({found[0].name}, ...): give another --out, "
                              "--overwrite to replace it, or --resume to continue it")
     for path in found if not resume else ():
         shutil.rmtree(path) if path.is_dir() else path.unlink()

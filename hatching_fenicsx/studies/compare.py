@@ -78,7 +78,8 @@ def _largest_difference(histories: dict[str, list[dict]]) -> dict:
     top = min(max(r["volume_ratio"] for r in h) for h in histories.values())
     if top <= VOLUME_LEVELS[0]:
         return {"max_relative_pressure_difference": None, "at_volume_ratio": None, "volume_ratio_range": None}
-    levels = np.geomspace(VOLUME_LEVELS[0], top, max(2, int(CURVE_POINTS_PER_DECADE * np.log10(top / VOLUME_LEVELS[0]))))
+    count = max(2, int(CURVE_POINTS_PER_DECADE * np.log10(top / VOLUME_LEVELS[0])))
+    levels = np.geomspace(VOLUME_LEVELS[0], top, count)
     p = {scheme: pressure_at_volumes(h, levels) for scheme, h in histories.items()}
     common = [v for v in p["implicit"] if v in p["explicit"]]
     differences = {v: abs(p["implicit"][v] / p["explicit"][v] - 1) for v in common}
