@@ -102,7 +102,12 @@ comm = MPI.COMM_WORLD
 REPORT = {}
 for params in models:
     out = OUT / params.name
-    report = REPORT[params.name] = compare(params, out, comm, progress=False if QUICK else None, resume=FULL)
+    try:
+        report = REPORT[params.name] = compare(params, out, comm, progress=False if QUICK else None, resume=FULL)
+    except KeyboardInterrupt:  # SIGINT/SIGTERM: the running scheme wrote its checkpoint
+        if comm.rank == 0:
+            print(f"{params.name}: interrupted; the same command continues it" if FULL else f"{params.name}: interrupted")
+        raise SystemExit(4) from None
     if comm.rank == 0:
         print(f"{params.name} to " + ("the physical stop:" if FULL else f"V/V0 = {params.run.volume_end}:"))
         print(f"{'scheme':9s} {'wall s':>9s} {'steps':>9s} {'residuals':>10s}  termination")
