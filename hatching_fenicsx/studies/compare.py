@@ -37,10 +37,8 @@ def compare(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD
                                                   "residual_assemblies", "termination", "status")}
         results[scheme]["pressure_at_volume"] = pressure_at_volumes(histories[scheme])
     curves = {scheme: ([r["pressure"] for r in h], [r["volume_ratio"] for r in h]) for scheme, h in histories.items()}
-    common = sorted(set(results["implicit"]["pressure_at_volume"]) & set(results["explicit"]["pressure_at_volume"]),
-                    key=float)
-    differences = {v: abs(results["implicit"]["pressure_at_volume"][v] / results["explicit"]["pressure_at_volume"][v]
-                          - 1) for v in common}
+    differences = _relative_differences(results["implicit"]["pressure_at_volume"],
+                                        results["explicit"]["pressure_at_volume"])
     report = {
         "case": params.name,
         "schemes": results,
@@ -72,6 +70,11 @@ def _run_or_read(params: P.Parameters, folder: Path, comm: MPI.Comm, progress, r
     return result.summary, result.history
 
 
+def _relative_differences(implicit: dict[str, float], explicit: dict[str, float]) -> dict[str, float]:
+    """|p_implicit / p_explicit - 1| at each V/V0 level both reached, in increasing V/V0."""
+    return {v: abs(implicit[v] / explicit[v] - 1) for v in sorted(set(implicit) & set(explicit), key=float)}
+
+
 def _largest_difference(histories: dict[str, list[dict]]) -> dict:
     """The largest |p_implicit / p_explicit - 1| at equal V/V0 over the common range of the two curves
     (CURVE_POINTS_PER_DECADE log-spaced levels from V/V0 = 1.02), and where it is."""
@@ -80,9 +83,8 @@ def _largest_difference(histories: dict[str, list[dict]]) -> dict:
         return {"max_relative_pressure_difference": None, "at_volume_ratio": None, "volume_ratio_range": None}
     count = max(2, int(CURVE_POINTS_PER_DECADE * np.log10(top / VOLUME_LEVELS[0])))
     levels = np.geomspace(VOLUME_LEVELS[0], top, count)
-    p = {scheme: pressure_at_volumes(h, levels) for scheme, h in histories.items()}
-    common = [v for v in p["implicit"] if v in p["explicit"]]
-    differences = {v: abs(p["implicit"][v] / p["explicit"][v] - 1) for v in common}
+    implicit, explicit = (pressure_at_volumes(histories[scheme], levels) for scheme in ("implicit", "explicit"))
+    differences = _relative_differences(implicit, explicit)
     worst = max(differences, key=differences.get)
     return {"max_relative_pressure_difference": differences[worst], "at_volume_ratio": float(worst),
             "volume_ratio_range": [VOLUME_LEVELS[0], float(top)]}

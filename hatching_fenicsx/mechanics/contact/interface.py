@@ -201,9 +201,7 @@ class PenaltyInterface:
         """Add the spring forces to this rank's rows of the residual (Dirichlet rows left alone)."""
         array = b.getArray()
         for nodes, residual, _ in self._pass_terms(want_matrix=False):
-            dofs, owned, free = self._dof_masks(nodes, bcs)
-            keep = owned & free
-            np.add.at(array, dofs[keep] - 2 * self.n0, residual[keep])
+            self._add_to_rows(array, nodes, residual, bcs)
 
     def add_jacobian(self, A: PETSc.Mat, bcs) -> None:
         """Add the spring stiffness to this rank's rows (Dirichlet rows and columns left out)."""
@@ -222,15 +220,18 @@ class PenaltyInterface:
         sums = np.zeros(2 * self.n_owned)
         u_nodes = self.interface_displacements()
         for slave, master, weight in self.passes:
-            s, m = self.surfaces[slave], self.surfaces[master]
-            x_s = s.current_points(u_nodes, np.arange(len(s.points_X)))
-            cp = closest_points(x_s, m.current_curve(u_nodes, self.end_rounding))
-            nodes, rows = normal_stiffness_rows(s, m, cp, x_s, np.arange(len(x_s)), u_nodes, self.penalty * weight,
-                                                self.current_area)
-            dofs, owned, free = self._dof_masks(nodes, bcs)
-            keep = owned & free
-            np.add.at(sums, dofs[keep] - 2 * self.n0, rows[keep])
+            pts, x_s, cp = self.evaluate(slave, master, u_nodes)
+            nodes, rows = normal_stiffness_rows(self.surfaces[slave], self.surfaces[master], cp, x_s, pts, u_nodes,
+                                                self.penalty * weight, self.current_area)
+            self._add_to_rows(sums, nodes, rows, bcs)
         return sums
+
+    def _add_to_rows(self, array: np.ndarray, nodes: np.ndarray, values: np.ndarray, bcs) -> None:
+        """Add per-point dof values (P, 12) of the points' ``nodes`` (P, 6) into this rank's owned rows of
+        ``array``, leaving the Dirichlet rows alone."""
+        dofs, owned, free = self._dof_masks(nodes, bcs)
+        keep = owned & free
+        np.add.at(array, dofs[keep] - 2 * self.n0, values[keep])
 
     def commit(self) -> None:
         """Nothing to store: the pairings come from the current configuration at each step."""
