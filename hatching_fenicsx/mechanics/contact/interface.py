@@ -7,7 +7,8 @@ Lifecycle (both schemes, every step)::
     coupled_node_pairs()    the node pairs those candidates couple (the Jacobian's extra pattern; with a
                             margin, those of windows ``PATTERN_MARGIN`` facets wider: the pattern's reserve)
     add_residual(b, bcs)    \\  any number of times while the step's state is iterated (Newton, line search);
-    add_jacobian(A, bcs)    /   each evaluation re-projects every point onto its candidate facets
+    add_jacobian(A, bcs)    /   each evaluation at a new state re-projects every point onto its candidate
+                            facets (a Jacobian at the state of the last residual reuses its projections)
     pairing_escaped         whether an active point's closest facet left its window (or any point's projection
                             ran off the window's end, projection.py): the step must be redone
     commit()                the step is accepted
@@ -17,7 +18,7 @@ State and when it changes (the ONE place this is stated):
 
 * the candidate windows and the coupled node pairs change only at ``begin_step``;
 * inside a step (between ``begin_step`` and the next ``begin_step``) only two things change,
-  both at every ``add_residual``/``add_jacobian``: the ``held`` facet of each candidate point
+  both at every ``add_residual``/``add_jacobian`` at a new state: the ``held`` facet of each candidate point
   (the hysteresis at vertices and kinks, projection.py: a point keeps the facet of its
   previous evaluation while it stays near that facet's ends) and ``pairing_escaped``
   (only ever set, never cleared, within a step);
@@ -122,6 +123,7 @@ class PenaltyInterface:
         self.candidates: dict = {}  #: (slave, master) -> (points, (P, 2 WINDOW + 1) facets), fixed at begin_step
         self.held: dict = {}  #: (slave, master) -> facet of each candidate point at its last evaluation
         self.pairing_escaped = False
+        self._evaluated = None  #: (interface displacements, closest points per pass) of the last evaluation
         self._bc_dofs = None
 
     # ------------------------------------------------------- evaluation
@@ -141,12 +143,21 @@ class PenaltyInterface:
         return idx, x_s, cp
 
     def _pass_terms(self, want_matrix: bool):
-        """Per pass: (nodes, residual, Jacobian) of its active points; updates ``held`` (the hysteresis)."""
+        """Per pass: (nodes, residual, Jacobian) of its active points; updates ``held`` (the hysteresis).
+
+        The closest points of an evaluation are kept with the interface displacements they were found at:
+        the Jacobian that follows a residual at the same state (every Newton iteration) reuses them."""
         u_nodes = self.interface_displacements()
+        if self._evaluated is None or not np.array_equal(self._evaluated[0], u_nodes):
+            projections = {}
+            for slave, master, _ in self.passes:
+                idx, cand = self.candidates[(slave, master)]
+                projections[(slave, master)] = self.evaluate(slave, master, u_nodes, idx, cand,
+                                                             self.held[(slave, master)])
+                self.held[(slave, master)] = projections[(slave, master)][2].seg
+            self._evaluated = (u_nodes, projections)
         for slave, master, weight in self.passes:
-            idx, cand = self.candidates[(slave, master)]
-            pts, x_s, cp = self.evaluate(slave, master, u_nodes, idx, cand, self.held[(slave, master)])
-            self.held[(slave, master)] = cp.seg
+            pts, x_s, cp = self._evaluated[1][(slave, master)]
             yield point_terms(self.surfaces[slave], self.surfaces[master], cp, x_s, pts, u_nodes,
                               self.penalty * weight, self.current_area, self.coupling, want_matrix)
 
@@ -154,6 +165,7 @@ class PenaltyInterface:
     def begin_step(self) -> None:
         """Fix each point's candidate facets from the current trial state (the predictor)."""
         self.pairing_escaped = False
+        self._evaluated = None
         u_nodes = self.interface_displacements()
         for slave, master, _ in self.passes:
             _, _, cp = self.evaluate(slave, master, u_nodes)
