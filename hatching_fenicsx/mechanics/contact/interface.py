@@ -186,11 +186,13 @@ class PenaltyInterface:
         for slave, master, _ in self.passes:
             idx, cand = self.candidates[(slave, master)]
             s, m = self.surfaces[slave], self.surfaces[master]
+            S = len(m.seg_nodes)
             wide = np.arange(-margin, cand.shape[1] + margin)
-            facets = np.clip(cand[:, :1] + wide[None, :], 0, len(m.seg_nodes) - 1)
-            for j in range(facets.shape[1]):
-                nodes = np.concatenate([s.point_nodes[idx], m.seg_nodes[facets[:, j]]], axis=1)
-                keys.append((nodes[:, :, None] * N + nodes[:, None, :]).ravel())
+            facets = np.clip(cand[:, :1] + wide[None, :], 0, S - 1)
+            # the points of one slave facet share its nodes: each (slave facet, master facet) pair once
+            pairs = np.unique((s.point_facet[idx][:, None] * S + facets).ravel())
+            nodes = np.concatenate([s.seg_nodes[pairs // S], m.seg_nodes[pairs % S]], axis=1)
+            keys.append((nodes[:, :, None] * N + nodes[:, None, :]).ravel())
         keys = np.unique(np.concatenate(keys))
         return np.stack([keys // N, keys % N], axis=1)
 

@@ -37,7 +37,8 @@ class Surface:
         L, dL = lagrange(s[:, 0])
         S = len(seg_nodes)
         self.points_X = np.einsum("qj,sjc->sqc", L, seg_X).reshape(-1, 2)  #: (P, 2) Gauss points at rest [R_i]
-        self.point_nodes = np.repeat(seg_nodes, len(w), axis=0)  #: (P, 3) nodes of each point's facet
+        self.point_facet = np.repeat(np.arange(S), len(w))  #: (P,) the facet of each point
+        self.point_nodes = seg_nodes[self.point_facet]  #: (P, 3) nodes of each point's facet
         self.point_basis = np.einsum("qj,sjb->sqb", L, seg_basis).reshape(-1, 3)  #: (P, 3) basis values
         self.point_dbasis = np.einsum("qj,sjb->sqb", dL, seg_basis).reshape(-1, 3)  #: (P, 3) their d/dxi
         self.points_dX = np.einsum("qj,sjc->sqc", dL, seg_X).reshape(-1, 2)  #: (P, 2) dX/dxi at rest [R_i]
