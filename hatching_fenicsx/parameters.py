@@ -181,7 +181,7 @@ class Numerics:
     dt_max: float = 2.0  #: largest allowed time step [t_i]
     error_tolerance: float = 1e-3  #: local error tolerance on the displacement increment [R_i]
     max_newton_iterations: int = 12  #: Newton iterations before a step is cut
-    newton_rtol: float = 1e-8  #: Newton: residual norm relative to the step's first residual
+    newton_rtol: float = 1e-5  #: Newton: residual norm relative to the step's first residual
     newton_atol: float = 1e-10  #: Newton: absolute residual norm
     newton_stol: float = 1e-10  #: Newton: update norm relative to the solution norm (roundoff floor at tiny dt)
     tau1_limit: float = 1.0  #: stop when tau_1 in a shell exceeds this times its current E
