@@ -187,7 +187,7 @@ class Numerics:
     tau1_limit: float = 1.0  #: stop when tau_1 in a shell exceeds this times its current E
     #: a run has stalled (and ends, "failed") when this many accepted steps advance the time by less than stall_time
     stall_steps: int = 1000
-    stall_time: float = 0.01  #: see stall_steps [t_i]
+    stall_time: float = 0.01  #: see stall_steps [t_i] (implicit; the explicit scheme: schemes/explicit.py)
 
     def check(self) -> None:
         """ParameterError for a density, element, rule, Newmark pair, step, tolerance or limit out of range."""

@@ -124,3 +124,18 @@ def test_explicit_step_recomputes_the_forces_when_a_contact_pairing_left_its_win
     refixed_step = step(escape)
     assert slide_with_candidates_at_rest()[0] == escape
     np.testing.assert_array_equal(step(escape), refixed_step)
+
+
+def test_explicit_stall_is_a_collapse_of_the_stable_step(tmp_path, monkeypatch):
+    """The explicit step is the stable step, which shrinks as the mesh deforms: 10 steps advancing t by
+    less than numerics.stall_time = 0.01 t_i are no stall there.  The run stalls only once the stable
+    step is below STALLED_STABLE_FRACTION of the reference mesh's (set above 1 here to see it end)."""
+    from hatching_fenicsx.schemes import explicit
+
+    params = P.load("case2", [*CASE2, "run.scheme=explicit", "numerics.stall_steps=10", "run.max_steps=25"])
+    assert 10 * Simulation(params).scheme.reference_stable_dt < params.numerics.stall_time
+    assert run(params, tmp_path / "shrinking", progress=False).termination == "step limit reached"
+    monkeypatch.setattr(explicit, "STALLED_STABLE_FRACTION", 2.0)
+    result = run(params, tmp_path / "collapsed", progress=False)
+    assert result.status == "failed" and result.termination.startswith("stalled (10 steps")
+    assert "stable step" in result.termination

@@ -60,6 +60,10 @@ log = logging.getLogger(__name__)
 
 SAFETY = 0.5
 RESTIMATE_EVERY = 200
+#: the run has stalled once its stable step has fallen below this fraction of the reference mesh's (the
+#: mesh has degenerated); a shrinking stable step is no stall by itself (case 1: 2.5e-5 t_i at rest,
+#: ~1e-5 near the tau1 stop, as the blastocyst's wall thins)
+STALLED_STABLE_FRACTION = 0.01
 #: default spacing of history rows [t_i] when run.history_interval = 0
 HISTORY_INTERVAL = 0.05
 
@@ -86,6 +90,7 @@ class ExplicitScheme(TimeScheme):
         static = forms.stress_work(state.stress_points.trial_stress, u) + forms.pressure_work(u)
         self._tangent = fem.form(ufl.derivative(static, u))
         self._dt_stable = self._estimate_stable_dt()
+        self.reference_stable_dt = self._dt_stable  #: the stable step of the reference mesh [t_i]
         self._steps = 0
         self.external_work = 0.0  #: int p dV of the cavity
         self.dissipated = 0.0  #: work of the medium's drag
@@ -160,6 +165,14 @@ class ExplicitScheme(TimeScheme):
     def limit_dt(self, dt: float) -> float:
         """The step actually taken: never above the stable step."""
         return min(dt, self._dt_stable)
+
+    def stall_threshold(self, numerics) -> tuple[float, str]:
+        """Stalled once the stable step is below ``STALLED_STABLE_FRACTION`` of the reference mesh's
+        (``numerics.stall_time`` = 0 still turns the check off)."""
+        if numerics.stall_time == 0:
+            return 0.0, "numerics.stall_time"
+        return (numerics.stall_steps * STALLED_STABLE_FRACTION * self.reference_stable_dt,
+                f"{STALLED_STABLE_FRACTION:g} of the reference mesh's stable step per step")
 
     def solve_step(self, t_new: float, dt: float) -> StepOutcome:
         """Advance u_n -> u_{n+1} (into ``u``) with the forces at t_n; the committed state is untouched."""

@@ -82,3 +82,8 @@ class TimeScheme(abc.ABC):
     def energies(self) -> dict:
         """History columns of the scheme's energy account (none unless the scheme keeps one)."""
         return {}
+
+    def stall_threshold(self, numerics) -> tuple[float, str]:
+        """(time [t_i], what it is): a run has stalled when ``numerics.stall_steps`` accepted steps advance
+        the time by less (0: never).  Here ``numerics.stall_time``: adaptive steps that no longer grow."""
+        return numerics.stall_time, "numerics.stall_time"

@@ -8,8 +8,9 @@ physical stops (``status`` "finished") or numerical failures ("failed"):
   "step limit reached", "tau1 limit in <body>" (tau_1 above ``tau1_limit`` x the
   shell's current E, where the publication's calculations failed)
 * failed: "time step below dt_min (<last reason>)", "stalled (...)" (``numerics.stall_steps`` steps advanced
-  the time by less than ``numerics.stall_time``), "output error: ..." (the folder removed, the disk nearly
-  full, a write refused; what was computed is kept where it can still be written)
+  the time by less than the scheme's threshold: ``numerics.stall_time`` for the implicit scheme, 1 % of the
+  reference mesh's stable step per step for the explicit one), "output error: ..." (the folder removed, the
+  disk nearly full, a write refused; what was computed is kept where it can still be written)
 * interrupted: "interrupted" (SIGINT or SIGTERM; a checkpoint is written, ``--resume`` continues)
 """
 
@@ -76,14 +77,15 @@ class LoopState:
 
 def _stalled(numerics: P.Numerics, loop: LoopState, sim: Simulation) -> str | None:
     """The stall detector: a failure reason once ``stall_steps`` accepted steps advanced the time by less
-    than ``stall_time`` (checked once per window of steps), else None."""
+    than the scheme's ``stall_threshold`` (checked once per window of steps), else None."""
     step0, t0 = loop.stall_window
     if sim.steps - step0 < numerics.stall_steps:
         return None
     loop.stall_window = (sim.steps, sim.t)
-    if sim.t - t0 < numerics.stall_time:
+    threshold, rule = sim.scheme.stall_threshold(numerics)
+    if sim.t - t0 < threshold:
         return (f"stalled ({sim.steps - step0} steps advanced t by {sim.t - t0:.3g} t_i, less than "
-                f"numerics.stall_time = {numerics.stall_time:g})")
+                f"{threshold:.3g} t_i: {rule})")
     return None
 
 
