@@ -61,7 +61,7 @@ log = logging.getLogger(__name__)
 SAFETY = 0.5
 RESTIMATE_EVERY = 200
 #: the run has stalled once its stable step has fallen below this fraction of the reference mesh's (the
-#: mesh has degenerated); a shrinking stable step is no stall by itself (case 1: 2.5e-5 t_i at rest,
+#: mesh has degenerated); a shrinking stable step is no stall by itself (case 1: 2.6e-5 t_i at rest,
 #: ~1e-5 near the tau1 stop, as the blastocyst's wall thins)
 STALLED_STABLE_FRACTION = 0.01
 #: default spacing of history rows [t_i] when run.history_interval = 0

@@ -77,8 +77,7 @@ SENSITIVITY = (
     ("K/delta_n x 1/2", ("contact.penalty=1.5",)),
     ("K/delta_n x 2", ("contact.penalty=6.0",)),
     ("springs on the reference area", ("contact.area=reference",)),
-    # case 4 already uses straight facets (with quadratic ones it crawled at dt ~ 3e-5 t_i, see the preset)
-    ("straight master facets", ("contact.facet=segment",), ("case1",)),
+    ("straight master facets", ("contact.facet=segment",)),
     ("rim face in the contact surface", ("contact.rim=true",)),
     ("end rounding 0.5 facet", ("contact.end_rounding=0.5",)),
     ("Newmark gamma = 1/2 (no damping)", ("numerics.newmark_gamma=0.5", "numerics.newmark_beta=0.25")),
