@@ -189,6 +189,31 @@ def test_closest_point_on_distorted_facets_matches_brute_force():
     np.testing.assert_allclose(found[inside], brute[inside], atol=1e-7)
 
 
+@pytest.mark.parametrize("end_facet", ["segment", "quadratic"])
+def test_continuation_beyond_the_free_end_ignores_the_end_facets_mid_node_only_when_straight(end_facet):
+    """Beyond the zona's free end (the rim corner) a spring's gap is measured to the end facet's tangent line.
+    On the default straight end facet that line runs through the facet's two vertices, so moving its mid-side
+    node by 0.02 R_i changes no gap there; on a quadratic end facet the end tangent x'(0) = 4 y1 - 3 y0 - y2
+    turns with the mid-side node, and the gap of a point at xi < 0 beyond the end changes by about
+    4 |xi| |delta y1| (docs/model.md §8.5: the crushed rim corner of case 6)."""
+    params = P.load("case1", ["mesh.n_meridian=24", "mesh.n_thickness=2", f"contact.end_facet={end_facet}"])
+    itf = Simulation(params).interface
+    zona, u = itf.surfaces["zona"], itf.state.u.x.array.reshape(-1, 2)  # serial: local node = global node
+    assert zona.free_start and not zona.free_end  # facet 0 ends at the rim corner, the last one on the axis
+    _, _, rest = itf.evaluate("blastocyst", "zona", itf.interface_displacements())
+    beyond = (rest.seg == 0) & (rest.xi < 0) & (rest.phi > 0)
+    assert beyond.sum() >= 2
+    mid = zona.seg_nodes[0, 2]
+    u[mid] = 0.02 * zona.seg_X[0, 1] / np.linalg.norm(zona.seg_X[0, 1])  # the mid-side node moved outward
+    _, _, moved = itf.evaluate("blastocyst", "zona", itf.interface_displacements())
+    change = np.abs(moved.g[beyond] - rest.g[beyond])
+    if end_facet == "segment":
+        assert change.max() < 1e-12
+    else:
+        lever = 4 * -rest.xi[beyond] * 0.02
+        assert np.all(change > 0.3 * lever), (change, lever)
+
+
 def test_large_sliding_keeps_contact_without_penetration_spikes(tmp_path):
     """Case 1 (32x2) to V/V0 = 2.5: blastocyst points stay in contact while their closest zona facet moves on
     by five facets or more; the contact force never vanishes and the largest penetration stays below

@@ -111,9 +111,10 @@ class PenaltyInterface:
         on_axis = axis_nodes(state)
         zona_facets = ["interface_zona"] + (["opening_rim"] if p.contact.rim else [])
         q, chord = p.contact.points_per_facet, p.contact.facet == "segment"
+        end_chord = chord or p.contact.end_facet == "segment"
         self.surfaces: dict[str, Surface] = {
-            "blastocyst": gather_surface(state, ["interface_blastocyst"], q, chord, on_axis),
-            "zona": gather_surface(state, zona_facets, q, chord, on_axis),
+            "blastocyst": gather_surface(state, ["interface_blastocyst"], q, chord, end_chord, on_axis),
+            "zona": gather_surface(state, zona_facets, q, chord, end_chord, on_axis),
         }
         if p.contact.two_pass:
             self.passes = [("blastocyst", "zona", 0.5), ("zona", "blastocyst", 0.5)]

@@ -4,7 +4,10 @@ Each facet is a quadratic curve in its parameter xi (0 at its first vertex, 1 at
 its second), given by its values at xi = 0, 1/2, 1: the reference position and the
 values of the basis functions of its 3 nodes (vertex, vertex, edge).  With
 ``contact.facet = "segment"`` the mid-point values become the vertex average (the
-chord; the mid-side node carries no spring force).  The facets are ordered along the
+chord; the mid-side node carries no spring force), and so they do on the facet at a
+free end with ``contact.end_facet = "segment"`` (the default): beyond a free end the
+facet continues along its end tangent, which on a quadratic facet turns with its
+mid-side node (docs/model.md §8.5).  The facets are ordered along the
 surface (by polar angle; the opening rim's face after the zona's interface, by
 radius) and oriented so that the second vertex of one is the first of the next.
 The data are identical on every rank (a few hundred facets), so that the projection
@@ -134,11 +137,13 @@ def _local_facets(state: MechanicsState, facet_names: list[str]):
     return nodes, X, B, sign, key
 
 
-def gather_surface(state: MechanicsState, facet_names: list[str], q: int, chord: bool, on_axis: set) -> Surface:
+def gather_surface(state: MechanicsState, facet_names: list[str], q: int, chord: bool, end_chord: bool,
+                   on_axis: set) -> Surface:
     """The facets of the named surfaces, gathered on every rank, ordered and oriented along the surface.
 
-    ``q`` slave points per facet; ``chord``: straight facets; ``on_axis``: the nodes on the
-    symmetry axis (an end there is not free: the surface continues by symmetry)."""
+    ``q`` slave points per facet; ``chord``: straight facets; ``end_chord``: a straight facet at
+    each free end; ``on_axis``: the nodes on the symmetry axis (an end there is not free: the
+    surface continues by symmetry)."""
     comm = state.shell_mesh.comm
 
     def gather(items, shape, dtype=float):
@@ -158,9 +163,13 @@ def gather_surface(state: MechanicsState, facet_names: list[str], q: int, chord:
             X[k] = X[k, ::-1]
             B[k] = B[k, ::-1][:, [1, 0, 2]]
             sign[k] = -sign[k]
-    if chord:  # straight facets: the mid-point values become the vertex average
-        X[:, 1] = 0.5 * (X[:, 0] + X[:, 2])
-        B[:, 1] = 0.5 * (B[:, 0] + B[:, 2])
     free_start = len(nodes) > 0 and int(nodes[0, 0]) not in on_axis
     free_end = len(nodes) > 0 and int(nodes[-1, 1]) not in on_axis
+    straight = np.full(len(nodes), chord)
+    if end_chord and len(nodes):
+        straight[0] |= free_start
+        straight[-1] |= free_end
+    # straight facets: the mid-point values become the vertex average
+    X[straight, 1] = 0.5 * (X[straight, 0] + X[straight, 2])
+    B[straight, 1] = 0.5 * (B[straight, 0] + B[straight, 2])
     return Surface(nodes, X, B, sign, free_start, free_end, q)
