@@ -132,8 +132,9 @@ class Contact:
     coupling: bool = True  #: keep the Jacobian blocks coupling the shells (False only to compare)
     end_rounding: float = 1.0  #: springs fade out over this many facet lengths beyond the rim corner (0: at once)
     facet: str = "quadratic"  #: master facet: "quadratic" (the element's) or "segment" (straight, publication)
-    #: the facet at a surface's free end (the zona's rim corner): "segment" (straight) or "quadratic" (as ``facet``)
-    end_facet: str = "segment"
+    #: the quadratic facet at a surface's free end (the zona's rim corner): "vertices" (its rest shape carried
+    #: by its two vertices; the mid-side node carries no spring force) or "quadratic" (as the others)
+    end_facet: str = "vertices"
     #: slave surface the springs are integrated over: "current" (deformed, as Eq. 4) or "reference"
     area: str = "current"
 
@@ -141,8 +142,8 @@ class Contact:
         """ParameterError for a penalty, facet kind, area, rounding or rule out of range."""
         _check("contact.penalty", self.penalty, _finite(self.penalty) and self.penalty > 0, "a finite number > 0")
         _check("contact.facet", self.facet, self.facet in ("quadratic", "segment"), '"quadratic" or "segment"')
-        _check("contact.end_facet", self.end_facet, self.end_facet in ("quadratic", "segment"),
-               '"quadratic" or "segment"')
+        _check("contact.end_facet", self.end_facet, self.end_facet in ("vertices", "quadratic"),
+               '"vertices" or "quadratic"')
         _check("contact.area", self.area, self.area in ("current", "reference"), '"current" or "reference"')
         _check("contact.end_rounding", self.end_rounding,
                _finite(self.end_rounding) and 0 <= self.end_rounding <= 5, "0 to 5 facet lengths")

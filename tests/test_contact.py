@@ -189,13 +189,14 @@ def test_closest_point_on_distorted_facets_matches_brute_force():
     np.testing.assert_allclose(found[inside], brute[inside], atol=1e-7)
 
 
-@pytest.mark.parametrize("end_facet", ["segment", "quadratic"])
-def test_continuation_beyond_the_free_end_ignores_the_end_facets_mid_node_only_when_straight(end_facet):
+@pytest.mark.parametrize("end_facet", ["vertices", "quadratic"])
+def test_continuation_beyond_the_free_end_ignores_the_end_facets_mid_node_only_when_moved_by_its_vertices(
+        end_facet):
     """Beyond the zona's free end (the rim corner) a spring's gap is measured to the end facet's tangent line.
-    On the default straight end facet that line runs through the facet's two vertices, so moving its mid-side
-    node by 0.02 R_i changes no gap there; on a quadratic end facet the end tangent x'(0) = 4 y1 - 3 y0 - y2
-    turns with the mid-side node, and the gap of a point at xi < 0 beyond the end changes by about
-    4 |xi| |delta y1| (docs/model.md §8.5: the crushed rim corner of case 6)."""
+    On the default end facet, moved by its two vertices only, moving its mid-side node by 0.02 R_i changes no
+    gap there; on a quadratic end facet the end tangent x'(0) = 4 y1 - 3 y0 - y2 turns with the mid-side
+    node, and the gap of a point at xi < 0 beyond the end changes by about 4 |xi| |delta y1|
+    (docs/model.md §8.5: the crushed rim corner of case 6)."""
     params = P.load("case1", ["mesh.n_meridian=24", "mesh.n_thickness=2", f"contact.end_facet={end_facet}"])
     itf = Simulation(params).interface
     zona, u = itf.surfaces["zona"], itf.state.u.x.array.reshape(-1, 2)  # serial: local node = global node
@@ -207,7 +208,7 @@ def test_continuation_beyond_the_free_end_ignores_the_end_facets_mid_node_only_w
     u[mid] = 0.02 * zona.seg_X[0, 1] / np.linalg.norm(zona.seg_X[0, 1])  # the mid-side node moved outward
     _, _, moved = itf.evaluate("blastocyst", "zona", itf.interface_displacements())
     change = np.abs(moved.g[beyond] - rest.g[beyond])
-    if end_facet == "segment":
+    if end_facet == "vertices":
         assert change.max() < 1e-12
     else:
         lever = 4 * -rest.xi[beyond] * 0.02
@@ -216,9 +217,9 @@ def test_continuation_beyond_the_free_end_ignores_the_end_facets_mid_node_only_w
 
 def test_large_sliding_keeps_contact_without_penetration_spikes(tmp_path):
     """Case 1 (32x2) to V/V0 = 2.5: blastocyst points stay in contact while their closest zona facet moves on
-    by five facets or more; the contact force never vanishes and the largest penetration stays below
-    4 p/(K/delta_n) (the spring pressure is a few times the cavity pressure at the rim corner; a point
-    snagging on a vertex would spike far above)."""
+    by five facets or more; the contact force never vanishes and the largest spring compression phi |g|
+    stays below 4 p/(K/delta_n) (the spring pressure is a few times the cavity pressure at the rim corner;
+    a point snagging on a vertex would spike far above)."""
     params = P.load("case1", ["mesh.n_meridian=32", "mesh.n_thickness=2", "run.volume_end=2.5"])
     sim = Simulation(params)
     facets, in_contact, penetration_ratio, force = [], [], [], []

@@ -89,7 +89,7 @@ BAD = [
     ("mesh.refine=true", "mesh.refine", "whole number"),
     ("mesh.refine=1000", "mesh.refine", "would need about"),
     ("medium.c=-1", "medium.c", ">= 0"),
-    ("contact.end_facet=cubic", "contact.end_facet", '"quadratic" or "segment"'),
+    ("contact.end_facet=cubic", "contact.end_facet", '"vertices" or "quadratic"'),
     ("numerics.element=P", "numerics.element", '"S"'),
     ("numerics.dt_min=0", "numerics.dt_min", "> 0"),
     ("loading.pdot=abc", "loading.pdot", "expected a number"),

@@ -78,6 +78,7 @@ SENSITIVITY = (
     ("K/delta_n x 2", ("contact.penalty=6.0",)),
     ("springs on the reference area", ("contact.area=reference",)),
     ("straight master facets", ("contact.facet=segment",)),
+    ("quadratic facet at the rim corner", ("contact.end_facet=quadratic",)),
     ("rim face in the contact surface", ("contact.rim=true",)),
     ("end rounding 0.5 facet", ("contact.end_rounding=0.5",)),
     ("Newmark gamma = 1/2 (no damping)", ("numerics.newmark_gamma=0.5", "numerics.newmark_beta=0.25")),

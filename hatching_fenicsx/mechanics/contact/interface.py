@@ -111,10 +111,10 @@ class PenaltyInterface:
         on_axis = axis_nodes(state)
         zona_facets = ["interface_zona"] + (["opening_rim"] if p.contact.rim else [])
         q, chord = p.contact.points_per_facet, p.contact.facet == "segment"
-        end_chord = chord or p.contact.end_facet == "segment"
+        end_by_vertices = p.contact.end_facet == "vertices"
         self.surfaces: dict[str, Surface] = {
-            "blastocyst": gather_surface(state, ["interface_blastocyst"], q, chord, end_chord, on_axis),
-            "zona": gather_surface(state, zona_facets, q, chord, end_chord, on_axis),
+            "blastocyst": gather_surface(state, ["interface_blastocyst"], q, chord, end_by_vertices, on_axis),
+            "zona": gather_surface(state, zona_facets, q, chord, end_by_vertices, on_axis),
         }
         if p.contact.two_pass:
             self.passes = [("blastocyst", "zona", 0.5), ("zona", "blastocyst", 0.5)]
@@ -272,8 +272,9 @@ class PenaltyInterface:
         """contact_fraction (of the blastocyst's reference interface area with active springs),
         zona_contact_fraction (of the zona's interface area touching the blastocyst, gap below
         ``TOUCHING_GAP``: it falls when the blastocyst separates from the zona),
-        max_penetration [R_i], contact_force (the springs' total force [E_i^a R_i^2], on the area
-        of ``contact.area``)."""
+        max_penetration (the largest spring compression phi |g| [R_i]: the overlap of the surfaces, which
+        beyond the zona's free end fades with the springs, since no zona is there), contact_force (the
+        springs' total normal force K/delta_n phi |g| [E_i^a R_i^2], on the area of ``contact.area``)."""
         u_nodes = self.interface_displacements()
         fraction, penetration, force = {}, 0.0, 0.0
         for slave, master, weight in self.passes:
@@ -282,10 +283,10 @@ class PenaltyInterface:
             act = cp.active
             fraction[slave] = float(s.weights[act if slave == "blastocyst" else self._touching(cp)].sum()
                                     / s.weights.sum())
-            if act.any():
-                penetration = max(penetration, float(-cp.g[act].min()) / self.R_i)
+            compression = -cp.phi[act] * cp.g[act]
+            penetration = max(penetration, float(compression.max(initial=0.0)) / self.R_i)
             area, _ = slave_weights(s, x_s[act], u_nodes, np.flatnonzero(act), self.current_area)
-            force += float(np.sum(weight * self.penalty * area * -cp.g[act]))
+            force += float(np.sum(weight * self.penalty * area * compression))
         if "zona" not in fraction:  # one pass: the zona's points are not springs, but their contact is seen
             _, _, cp = self.evaluate("zona", "blastocyst", u_nodes)
             fraction["zona"] = float(self.surfaces["zona"].weights[self._touching(cp)].sum()

@@ -4,10 +4,12 @@ Each facet is a quadratic curve in its parameter xi (0 at its first vertex, 1 at
 its second), given by its values at xi = 0, 1/2, 1: the reference position and the
 values of the basis functions of its 3 nodes (vertex, vertex, edge).  With
 ``contact.facet = "segment"`` the mid-point values become the vertex average (the
-chord; the mid-side node carries no spring force), and so they do on the facet at a
-free end with ``contact.end_facet = "segment"`` (the default): beyond a free end the
-facet continues along its end tangent, which on a quadratic facet turns with its
-mid-side node (docs/model.md §8.5).  The facets are ordered along the
+chord; the mid-side node carries no spring force).  With ``contact.end_facet =
+"vertices"`` (the default) the quadratic facet at a free end keeps its rest shape and
+moves with its two vertices only (the mid-point's basis values become the vertex
+average): beyond a free end the facet continues along its end tangent, which on a
+quadratic facet turns with the mid-side node four times as fast as the node moves
+(docs/model.md §8.5).  The facets are ordered along the
 surface (by polar angle; the opening rim's face after the zona's interface, by
 radius) and oriented so that the second vertex of one is the first of the next.
 The data are identical on every rank (a few hundred facets), so that the projection
@@ -137,13 +139,13 @@ def _local_facets(state: MechanicsState, facet_names: list[str]):
     return nodes, X, B, sign, key
 
 
-def gather_surface(state: MechanicsState, facet_names: list[str], q: int, chord: bool, end_chord: bool,
+def gather_surface(state: MechanicsState, facet_names: list[str], q: int, chord: bool, end_by_vertices: bool,
                    on_axis: set) -> Surface:
     """The facets of the named surfaces, gathered on every rank, ordered and oriented along the surface.
 
-    ``q`` slave points per facet; ``chord``: straight facets; ``end_chord``: a straight facet at
-    each free end; ``on_axis``: the nodes on the symmetry axis (an end there is not free: the
-    surface continues by symmetry)."""
+    ``q`` slave points per facet; ``chord``: straight facets; ``end_by_vertices``: the facet at
+    each free end moved by its two vertices only; ``on_axis``: the nodes on the symmetry axis
+    (an end there is not free: the surface continues by symmetry)."""
     comm = state.shell_mesh.comm
 
     def gather(items, shape, dtype=float):
@@ -165,11 +167,11 @@ def gather_surface(state: MechanicsState, facet_names: list[str], q: int, chord:
             sign[k] = -sign[k]
     free_start = len(nodes) > 0 and int(nodes[0, 0]) not in on_axis
     free_end = len(nodes) > 0 and int(nodes[-1, 1]) not in on_axis
-    straight = np.full(len(nodes), chord)
-    if end_chord and len(nodes):
-        straight[0] |= free_start
-        straight[-1] |= free_end
-    # straight facets: the mid-point values become the vertex average
-    X[straight, 1] = 0.5 * (X[straight, 0] + X[straight, 2])
-    B[straight, 1] = 0.5 * (B[straight, 0] + B[straight, 2])
+    by_vertices = np.full(len(nodes), chord)  # facets whose mid-side node carries no spring force
+    if end_by_vertices and len(nodes):
+        by_vertices[0] |= free_start
+        by_vertices[-1] |= free_end
+    B[by_vertices, 1] = 0.5 * (B[by_vertices, 0] + B[by_vertices, 2])
+    if chord:  # straight facets: the mid-point's position becomes the vertex average too
+        X[:, 1] = 0.5 * (X[:, 0] + X[:, 2])
     return Surface(nodes, X, B, sign, free_start, free_end, q)
