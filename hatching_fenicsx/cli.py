@@ -142,7 +142,7 @@ def _resume_parameters(args) -> P.Parameters:
     config = args.resume / "config.toml"
     base = stored
     if config.is_file():  # its run.* end criteria are taken (edited by a user, or by a resume killed early)
-        base = P.load(str(config))
+        base = P.load_stored(str(config))
         edits = [d for d in checkpoint.differences(stored, base) if d.partition(":")[0] not in checkpoint.SAFE_ON_RESUME]
         if edits:
             raise P.ParameterError(f"--resume {args.resume}: config.toml was edited since the checkpoint ({edits[0]}); "

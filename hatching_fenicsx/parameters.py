@@ -383,6 +383,26 @@ def loads(text: str, label: str = "input", overrides: list[str] | tuple[str, ...
     return params
 
 
+#: parameters added after runs could be stored, each with the value that reproduces a run stored without it
+#: (a fully resolved parameter set written before the key existed ran with that value, not today's default)
+VALUE_BEFORE_ADDED = {"contact.end_facet": "quadratic"}
+
+
+def loads_stored(text: str, label: str) -> Parameters:
+    """Parameters from a fully resolved set an earlier run stored (``to_toml``: a checkpoint's): a key added since
+    takes its ``VALUE_BEFORE_ADDED``, so that the run continues as it was computed."""
+    data = _parse_toml(text, label)
+    missing = [f"{key}={value}" for key, value in VALUE_BEFORE_ADDED.items()
+               if key.split(".")[1] not in data.get(key.split(".")[0], {})]
+    return loads(text, label, missing)
+
+
+def load_stored(path: str) -> Parameters:
+    """:func:`loads_stored` of a run folder's config.toml."""
+    text, label = _read_toml_text(path)
+    return loads_stored(text, label)
+
+
 def _parse_toml(text: str, label: str) -> dict[str, Any]:
     """The TOML document as a dict; a syntax error names its line and quotes it."""
     try:

@@ -146,3 +146,15 @@ def test_every_parameter_has_a_meaning_and_show_prints_a_toml_that_loads_back(ca
     text = capsys.readouterr().out
     assert "# K / delta_n in units of E_i^a / R_i" in text
     assert P.from_dict(tomllib.loads(text)) == P.load("case4", ["contact.penalty=6"])
+
+
+def test_a_stored_parameter_set_without_a_later_key_keeps_the_value_it_ran_with():
+    """A run folder's config.toml or checkpoint written before contact.end_facet existed ran with quadratic end
+    facets: read back as stored parameters (resume, reuse of finished runs) it keeps them, while the same text
+    read as a new input takes today's default, and a set written with the key keeps what it says."""
+    text = P.to_toml(P.load("case1"))
+    assert P.loads_stored(text, "stored").contact.end_facet == "vertices"
+    older = "\n".join(line for line in text.splitlines() if not line.startswith("end_facet"))
+    assert "end_facet" not in "".join(line for line in older.splitlines() if not line.startswith("#"))
+    assert P.loads(older).contact.end_facet == "vertices"
+    assert P.loads_stored(older, "stored").contact.end_facet == "quadratic"

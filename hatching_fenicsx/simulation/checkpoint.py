@@ -85,7 +85,7 @@ def stored_parameters(out_dir: Path, meta: dict) -> P.Parameters:
     if hashlib.sha256(text.encode()).hexdigest() != meta.get("parameters_sha256"):
         raise P.ParameterError(f"--resume {out_dir}: the parameters in {folder(out_dir) / 'state.json'} do not "
                                "match their checksum (the checkpoint was edited or is damaged)")
-    return P.loads(text, f"the checkpoint of {out_dir}")
+    return P.loads_stored(text, f"the checkpoint of {out_dir}")
 
 
 def holds_checkpoint_of(out_dir: Path, params: P.Parameters) -> bool:

@@ -46,6 +46,6 @@ def holds_finished_run(out: Path) -> bool:
 def holds_finished_run_of(out: Path, params: P.Parameters) -> bool:
     """``out`` holds a finished run of exactly these parameters (it need not be run again)."""
     try:
-        return holds_finished_run(out) and P.load(str(Path(out) / "config.toml")) == params
+        return holds_finished_run(out) and P.load_stored(str(Path(out) / "config.toml")) == params
     except (OSError, ValueError):
         return False

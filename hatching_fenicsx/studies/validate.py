@@ -182,7 +182,7 @@ class _Run:
         self.h = read_history(folder / "history.csv")
         self.summary = json.loads((folder / "summary.json").read_text())
         self.events = {e["name"]: e for e in detect([dict(zip(self.h, row)) for row in zip(*self.h.values())])}
-        self.params = P.load(str(folder / "config.toml"))
+        self.params = P.load_stored(str(folder / "config.toml"))
 
     def volume_at(self, p: float) -> float:
         """V/V0 when the pressure first reaches p (NaN if it never does)."""
