@@ -36,9 +36,8 @@ CUT_ON_FAILURE = 0.5
 HARD_NEWTON = 8
 #: the error indicator's power of dt (see the module docstring)
 ERROR_ORDER = 2.0
-#: integral and proportional gains of the PI controller (Gustafsson's 0.7 and 0.4 rejected 15-22 % of the steps
-#: of the published cases; with 0.3 and 0.4, 5-7 % at about the same Newton iterations: docs/numerical_method.md)
-K_I, K_P = 0.3, 0.4
+#: integral and proportional gains of the PI controller (Gustafsson: 0.7 and 0.4)
+K_I, K_P = 0.7, 0.4
 #: the smallest error the controller remembers: a near-exact step does not make the next ratio explode
 ERROR_FLOOR = 1e-4
 
