@@ -372,7 +372,11 @@ def load(source: str, overrides: list[str] | tuple[str, ...] = ()) -> Parameters
 
 def loads(text: str, label: str = "input", overrides: list[str] | tuple[str, ...] = ()) -> Parameters:
     """Parameters from TOML text (``label`` names it in messages), with overrides, validated."""
-    data = _parse_toml(text, label)
+    return _from_toml_data(_parse_toml(text, label), label, overrides)
+
+
+def _from_toml_data(data: dict[str, Any], label: str, overrides) -> Parameters:
+    """:func:`loads` of an already parsed TOML document."""
     if not data:
         raise ParameterError(f"{label} sets no parameter: give at least a name, e.g. name = \"my-case\" "
                              "(hatching show case1 prints every parameter)")
@@ -393,8 +397,8 @@ def loads_stored(text: str, label: str) -> Parameters:
     takes its ``VALUE_BEFORE_ADDED``, so that the run continues as it was computed."""
     data = _parse_toml(text, label)
     missing = [f"{key}={value}" for key, value in VALUE_BEFORE_ADDED.items()
-               if key.split(".")[1] not in data.get(key.split(".")[0], {})]
-    return loads(text, label, missing)
+               if key.partition(".")[2] not in data.get(key.partition(".")[0], {})]
+    return _from_toml_data(data, label, missing)
 
 
 def load_stored(path: str) -> Parameters:
