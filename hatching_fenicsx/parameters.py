@@ -131,7 +131,9 @@ class Contact:
     rim: bool = False  #: add the zona's opening rim face to the contact surface
     coupling: bool = True  #: keep the Jacobian blocks coupling the shells (False only to compare)
     end_rounding: float = 1.0  #: springs fade out over this many facet lengths beyond the rim corner (0: at once)
-    facet: str = "quadratic"  #: master facet: "quadratic" (the element's) or "segment" (straight, publication)
+    #: master surface: "smooth" (the facets' quartics with shared vertex tangents: C1), "quadratic" (the
+    #: element's facets) or "segment" (straight, as in the publication)
+    facet: str = "quadratic"
     #: the quadratic facet at a surface's free end (the zona's rim corner): "vertices" (its rest shape carried
     #: by its two vertices; the mid-side node carries no spring force) or "quadratic" (as the others)
     end_facet: str = "vertices"
@@ -141,7 +143,8 @@ class Contact:
     def check(self) -> None:
         """ParameterError for a penalty, facet kind, area, rounding or rule out of range."""
         _check("contact.penalty", self.penalty, _finite(self.penalty) and self.penalty > 0, "a finite number > 0")
-        _check("contact.facet", self.facet, self.facet in ("quadratic", "segment"), '"quadratic" or "segment"')
+        _check("contact.facet", self.facet, self.facet in ("smooth", "quadratic", "segment"),
+               '"smooth", "quadratic" or "segment"')
         _check("contact.end_facet", self.end_facet, self.end_facet in ("vertices", "quadratic"),
                '"vertices" or "quadratic"')
         _check("contact.area", self.area, self.area in ("current", "reference"), '"current" or "reference"')

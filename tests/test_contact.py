@@ -51,7 +51,8 @@ def assembled_spring_jacobian(sim):
     return A
 
 
-@pytest.mark.parametrize("area, facet", [("current", "quadratic"), ("reference", "quadratic"), ("current", "segment")])
+@pytest.mark.parametrize("area, facet", [("current", "quadratic"), ("reference", "quadratic"), ("current", "segment"),
+                                         ("current", "smooth"), ("reference", "smooth")])
 def test_contact_jacobian_matches_finite_differences(area, facet):
     """The assembled spring Jacobian against central differences of the spring residual, at a state with the
     blastocyst pushed unevenly into the zona and every node perturbed (coupling, sliding and area terms)."""

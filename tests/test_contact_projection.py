@@ -1,12 +1,15 @@
 """The closest-point projection (pure NumPy) against closed forms: a circle represented by quadratic facets,
-a vertex approached from both sides, a straight surface's free end, the candidate window (docs/model.md §3)."""
+a vertex approached from both sides, a straight surface's free end, the candidate window; the smooth surface's
+one normal at a vertex and its projection against brute force on strongly bent facets (docs/model.md §3)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from hatching_fenicsx.mechanics.contact.projection import (VERTEX_HYSTERESIS, MasterCurve, closest_points)
+from hatching_fenicsx.mechanics.contact.projection import (VERTEX_HYSTERESIS, MasterCurve, closest_points,
+                                                           facet_basis)
+from hatching_fenicsx.mechanics.contact.smooth import smooth_facets
 
 R = 1.2  #: radius of the master circle (the interface radius R_s) [R_i]
 
@@ -18,6 +21,29 @@ def circle_facets(n: int, span=(0.0, math.pi)) -> tuple[MasterCurve, np.ndarray]
     nodes = np.stack([theta[:-1], 0.5 * (theta[:-1] + theta[1:]), theta[1:]], axis=1)
     facets = R * np.stack([np.sin(nodes), np.cos(nodes)], axis=-1)
     return MasterCurve(facets, np.ones(n)), theta
+
+
+def smooth(curve: MasterCurve, rest: MasterCurve | None = None) -> MasterCurve:
+    """The smooth surface (smooth.py) through the points of a chain of quadratic facets, deformed from ``rest``
+    (default: the chain itself, undeformed)."""
+    rest = curve if rest is None else rest
+    S = len(curve.facets)
+    nodes = np.stack([np.arange(S), np.arange(1, S + 1), S + 1 + np.arange(S)], axis=1)  # (vertex, vertex, mid)
+    points_to_nodes = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])  # xi = 0, 1/2, 1
+    master, control, basis = smooth_facets(nodes, rest.facets, np.broadcast_to(points_to_nodes, (S, 3, 3)))
+    u = np.zeros((2 * S + 1, 2))
+    u[nodes] = np.einsum("jb,sjc->sbc", points_to_nodes, curve.facets - rest.facets)
+    control = control + np.einsum("skb,sbc->skc", basis, u[master])
+    return MasterCurve(control, curve.sign, curve.free_start, curve.free_end, curve.end_rounding)
+
+
+def bent_circle(n: int, bend: float) -> MasterCurve:
+    """circle_facets(n) with every mid-side point moved radially outward by ``bend`` facet lengths (scallops)."""
+    curve, _ = circle_facets(n)
+    facets = curve.facets.copy()
+    radial = facets[:, 1] / np.linalg.norm(facets[:, 1], axis=1)[:, None]
+    facets[:, 1] += (bend * R * math.pi / n) * radial
+    return MasterCurve(facets, curve.sign)
 
 
 def interpolation_error(n: int) -> float:
@@ -49,14 +75,77 @@ def test_gap_on_circle_is_the_distance_to_the_circle_within_the_facets_error(n):
     np.testing.assert_array_equal(cp.active, radius < R)
 
 
-def test_gap_error_falls_with_the_third_power_of_the_facet_size():
-    """Halving the facets divides the largest gap error by 2^3 or more (quadratic interpolation, O(h^3))."""
+@pytest.mark.parametrize("surface", ["quadratic", "smooth"])
+def test_gap_error_falls_with_the_third_power_of_the_facet_size(surface):
+    """Halving the facets divides the largest gap error by 2^3 or more (interpolation through the points at
+    xi = 0, 1/2, 1: O(h^3); on the smooth surface too, whose tangent corrections are O(h^3) on a circle)."""
     rng = np.random.default_rng(5)
     angle = rng.uniform(0.05, math.pi - 0.05, 600)
     radius = R + rng.uniform(-0.05, 0.05, 600)
     x = radius[:, None] * np.stack([np.sin(angle), np.cos(angle)], axis=1)
-    errors = [np.abs(closest_points(x, circle_facets(n)[0]).g - (radius - R)).max() for n in (8, 16, 32)]
+    make = (lambda n: circle_facets(n)[0]) if surface == "quadratic" else (lambda n: smooth(circle_facets(n)[0]))
+    errors = [np.abs(closest_points(x, make(n)).g - (radius - R)).max() for n in (8, 16, 32)]
     assert errors[1] < errors[0] / 8 and errors[2] < errors[1] / 8, errors
+
+
+def test_smooth_surface_has_one_tangent_at_every_vertex_of_strongly_bent_facets():
+    """Mid-side points of a circle's facets moved out by 0.1 facet lengths kink the facets by ~0.75 rad at every
+    vertex; on the smooth surface through the same points both facets meet each inner vertex at the same point
+    with the same tangent direction (C1), and it passes through every vertex."""
+    n = 12
+    bent = bent_circle(n, 0.1)
+    ends = np.array([1.0, 0.0])  # xi = 1 on facet k, xi = 0 on facet k + 1
+
+    def tangents_at_vertices(curve):
+        L, dL, _ = facet_basis(ends, False, curve.smooth)
+        x = np.einsum("ej,sjc->sec", L, curve.facets)
+        t = np.einsum("ej,sjc->sec", dL, curve.facets)
+        t /= np.linalg.norm(t, axis=-1)[..., None]
+        return x[:-1, 0], x[1:, 1], np.arccos(np.clip(np.einsum("sc,sc->s", t[:-1, 0], t[1:, 1]), -1, 1))
+
+    _, _, kink = tangents_at_vertices(bent)
+    assert kink.min() > 0.6
+    left, right, kink = tangents_at_vertices(smooth(bent, circle_facets(n)[0]))
+    np.testing.assert_allclose(left, right, atol=1e-14)
+    np.testing.assert_allclose(left, bent.facets[1:, 0], atol=1e-14)
+    assert kink.max() < 1e-7
+
+
+@pytest.mark.parametrize("depth", [-0.01, 0.01])
+def test_projection_on_the_smooth_surface_is_the_closest_point_and_continuous_across_vertices(depth):
+    """Points swept at 0.01 R_i inside (penetrating) and outside the strongly bent surface of the test above,
+    across all its inner vertices: no point of any facet sampled at 2001 points is closer than the closest point
+    found (it is the global minimum, not a local one); at a vertex the two facets give one gap and
+    one normal; and the normal turns continuously: no step of the sweep turns it by more than 5x the median
+    step (on the quadratic facets the steps at the vertices are the kinks, over 50x the median)."""
+    n = 12
+    bent = bent_circle(n, 0.1)
+    sweep = np.linspace(0.3, math.pi - 0.3, 1201)
+    x = (R + depth) * np.stack([np.sin(sweep), np.cos(sweep)], axis=1)
+    samples = np.linspace(0.0, 1.0, 2001)
+    turn = {}
+    for name, curve in (("quadratic", bent), ("smooth", smooth(bent, circle_facets(n)[0]))):
+        cp = closest_points(x, curve)
+        L, _, _ = facet_basis(samples, False, curve.smooth)
+        dense = np.einsum("qj,sjc->sqc", L, curve.facets).reshape(-1, 2)
+        brute = np.linalg.norm(x[:, None, :] - dense[None], axis=-1).min(axis=1)
+        Lc, _, _ = facet_basis(np.clip(cp.xi, 0, 1), False, curve.smooth)
+        found = np.linalg.norm(x - np.einsum("pj,pjc->pc", Lc, curve.facets[cp.seg]), axis=1)
+        if name == "smooth":
+            assert np.all(found <= brute + 1e-10), (found - brute).max()  # no sample is closer: the global minimum
+            assert np.all((cp.xi >= -1e-9) & (cp.xi <= 1 + 1e-9))
+        steps = np.arccos(np.clip(np.einsum("pc,pc->p", cp.n[1:], cp.n[:-1]), -1, 1))
+        turn[name] = steps.max() / np.median(steps)
+    assert turn["smooth"] < 5 and turn["quadratic"] > 50, turn
+    curve = smooth(bent, circle_facets(n)[0])
+    for k in range(3, 9):  # a point on each vertex's normal line, projected on either facet alone
+        vertex = curve.facets[k, 0]
+        _, dL, _ = facet_basis(np.array([0.0]), False, True)
+        tangent = dL[0] @ curve.facets[k]
+        point = vertex + depth * np.array([tangent[1], -tangent[0]]) / np.linalg.norm(tangent)
+        a = closest_points(point[None], curve, candidates=np.array([[k - 1]]))
+        b = closest_points(point[None], curve, candidates=np.array([[k]]))
+        assert a.g[0] == pytest.approx(b.g[0], abs=1e-12) and np.abs(a.n - b.n).max() < 1e-9
 
 
 @pytest.mark.parametrize("depth", [-0.02, 0.02])

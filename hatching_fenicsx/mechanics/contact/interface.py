@@ -110,11 +110,11 @@ class PenaltyInterface:
         self.n_owned = self.imap.size_local
         on_axis = axis_nodes(state)
         zona_facets = ["interface_zona"] + (["opening_rim"] if p.contact.rim else [])
-        q, chord = p.contact.points_per_facet, p.contact.facet == "segment"
+        q, facet = p.contact.points_per_facet, p.contact.facet
         end_by_vertices = p.contact.end_facet == "vertices"
         self.surfaces: dict[str, Surface] = {
-            "blastocyst": gather_surface(state, ["interface_blastocyst"], q, chord, end_by_vertices, on_axis),
-            "zona": gather_surface(state, zona_facets, q, chord, end_by_vertices, on_axis),
+            "blastocyst": gather_surface(state, ["interface_blastocyst"], q, facet, end_by_vertices, on_axis),
+            "zona": gather_surface(state, zona_facets, q, facet, end_by_vertices, on_axis),
         }
         if p.contact.two_pass:
             self.passes = [("blastocyst", "zona", 0.5), ("zona", "blastocyst", 0.5)]
@@ -192,7 +192,7 @@ class PenaltyInterface:
             facets = np.clip(cand[:, :1] + wide[None, :], 0, S - 1)
             # the points of one slave facet share its nodes: each (slave facet, master facet) pair once
             pairs = np.unique((s.point_facet[idx][:, None] * S + facets).ravel())
-            nodes = np.concatenate([s.seg_nodes[pairs // S], m.seg_nodes[pairs % S]], axis=1)
+            nodes = np.concatenate([s.seg_nodes[pairs // S], m.master_nodes[pairs % S]], axis=1)
             keys.append((nodes[:, :, None] * N + nodes[:, None, :]).ravel())
         keys = np.unique(np.concatenate(keys))
         return np.stack([keys // N, keys % N], axis=1)
@@ -242,7 +242,7 @@ class PenaltyInterface:
         return sums
 
     def _add_to_rows(self, array: np.ndarray, nodes: np.ndarray, values: np.ndarray, bcs) -> None:
-        """Add per-point dof values (P, 12) of the points' ``nodes`` (P, 6) into this rank's owned rows of
+        """Add per-point dof values (P, D) of the points' ``nodes`` (P, D / 2) into this rank's owned rows of
         ``array``, leaving the Dirichlet rows alone."""
         dofs, owned, free = self._dof_masks(nodes, bcs)
         keep = owned & free

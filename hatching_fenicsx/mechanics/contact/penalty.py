@@ -1,4 +1,4 @@
-"""The penalty springs' residual and exact Jacobian per slave point, in terms of the point's 12 dofs [Eqs. 4-5].
+"""The penalty springs' residual and exact Jacobian per slave point, in terms of the point's D dofs [Eqs. 4-5].
 
 Traction on the slave T = -(K/delta_n) g n for g <= 0, 0 otherwise; its virtual work
 per pass is w_pass int T . d[u] dS over the slave's current interface
@@ -6,8 +6,10 @@ per pass is w_pass int T . d[u] dS over the slave's current interface
 or its reference interface (``"reference"``: 2 pi R |dX/dxi| dxi, which makes the
 springs the gradient of the energy w_pass int 1/2 (K/delta_n) <-g>^2 phi dS).
 
-The dofs of a point: its facet's 3 nodes (basis N_a) x 2 components, then the
-master facet's 3 nodes (basis M_b(xi)) x 2.  With tau = x_m', l^2 = tau.tau,
+The D = 6 + 2 n dofs of a point: its facet's 3 nodes (basis N_a) x 2 components, then
+the master facet's n nodes (basis M_b(xi)) x 2: n = 3, or 7 on a smooth surface (the
+facet's and its neighbours', smooth.py).  The formulas hold for any master curve linear
+in its nodes' positions.  With tau = x_m', l^2 = tau.tau,
 kappa = n.x_m'', m = l^2 - g kappa and the dof vectors
     c = (N n, -M n),  a = (N tau, -M tau),  b = (0, M' n):
     grad g = c,   d xi = (a + g b)/m,
@@ -51,7 +53,8 @@ def slave_weights(s: Surface, x: np.ndarray, u_nodes: np.ndarray, pts: np.ndarra
 
 
 def xi_hessian(N, M, dM, d2M, n, tau, curvature, g, mm, dxi):
-    """Second derivative of the projection xi w.r.t. the 12 dofs, (A, 12, 12).
+    """Second derivative of the projection xi w.r.t. the D dofs, (A, D, D); used beyond a free end only,
+    where the facet's continuation is straight (no third derivative of x_m).
 
     From f(xi, q) = (x_s - x_m(xi)) . x_m'(xi) = 0, with D = dx_s - dx_m, T = dx_m',
     T2 = dx_m'' (per dof, 2-vectors), f_xi = -m, f_xixi = -3 tau . x_m'':
@@ -61,9 +64,9 @@ def xi_hessian(N, M, dM, d2M, n, tau, curvature, g, mm, dxi):
     A = len(N)
     eye = np.eye(2)
 
-    def per_dof(slave_w, master_w):  # (A, 6) node weights -> (A, 12, 2) dof vectors
+    def per_dof(slave_w, master_w):  # (A, 3 + n) node weights -> (A, D, 2) dof vectors
         w = np.concatenate([slave_w, master_w], axis=1)
-        return (w[:, :, None, None] * eye[None, None]).reshape(A, 12, 2)
+        return (w[:, :, None, None] * eye[None, None]).reshape(A, 2 * w.shape[1], 2)
 
     zero = np.zeros_like(N)
     D, T, T2 = per_dof(N, -M), per_dof(zero, dM), per_dof(zero, d2M)
@@ -79,7 +82,7 @@ def xi_hessian(N, M, dM, d2M, n, tau, curvature, g, mm, dxi):
 
 def point_terms(s: Surface, m: Surface, cp: ClosestPoints, x_s: np.ndarray, points: np.ndarray, u_nodes,
                 k: float, current_area: bool, coupling: bool, want_matrix: bool):
-    """(nodes (A, 6), residual (A, 12), Jacobian (A, 12, 12) or None) of the active points of a pass.
+    """(nodes (A, 3 + n), residual (A, D), Jacobian (A, D, D) or None) of the active points of a pass.
 
     ``cp``: the closest points of the slave points ``points`` (current positions ``x_s``)
     of ``s`` on the master ``m``; k = K/delta_n x w_pass [E_i^a / R_i]; ``coupling`` False
@@ -90,14 +93,15 @@ def point_terms(s: Surface, m: Surface, cp: ClosestPoints, x_s: np.ndarray, poin
     pts, seg = points[act], cp.seg[act]
     area, darea = slave_weights(s, x_s[act], u_nodes, pts, current_area)
     kw = k * area
-    nodes = np.concatenate([s.point_nodes[pts], m.seg_nodes[seg]], axis=1)  # (A, 6)
+    nodes = np.concatenate([s.point_nodes[pts], m.master_nodes[seg]], axis=1)  # (A, 3 + n)
     L, dL, d2L = (B[act] for B in cp.basis)
-    M = np.einsum("aj,ajb->ab", L, m.seg_basis[seg])
-    dM = np.einsum("aj,ajb->ab", dL, m.seg_basis[seg])
+    M = np.einsum("aj,ajb->ab", L, m.master_basis[seg])
+    dM = np.einsum("aj,ajb->ab", dL, m.master_basis[seg])
     N = s.point_basis[pts]
 
-    def dof_vector(slave_w, master_w, vec):  # (A, 6 nodes, 2) -> (A, 12)
-        return (np.concatenate([slave_w, master_w], axis=1)[:, :, None] * vec[:, None, :]).reshape(len(act), 12)
+    def dof_vector(slave_w, master_w, vec):  # (A, 3 + n nodes, 2) -> (A, 6 + 2 n)
+        w = np.concatenate([slave_w, master_w], axis=1)
+        return (w[:, :, None] * vec[:, None, :]).reshape(len(act), 2 * w.shape[1])
 
     n, tau = cp.n[act], cp.tau[act]
     c, a, b = dof_vector(N, -M, n), dof_vector(N, -M, tau), dof_vector(np.zeros_like(N), dM, n)
@@ -112,7 +116,7 @@ def point_terms(s: Surface, m: Surface, cp: ClosestPoints, x_s: np.ndarray, poin
     if len(fading):  # beyond the rim corner phi depends on xi: add 1/2 k g^2 phi' d2xi
         f = fading
         K[f] += (0.5 * kw[f] * g[f] ** 2 * cp.dphi[act][f])[:, None, None] * xi_hessian(
-            N[f], M[f], dM[f], np.einsum("aj,ajb->ab", d2L[f], m.seg_basis[seg[f]]),
+            N[f], M[f], dM[f], np.einsum("aj,ajb->ab", d2L[f], m.master_basis[seg[f]]),
             n[f], tau[f], cp.curvature[act][f], g[f], mm[f], dxi[f])
     if darea is not None:  # the current area moves with the slave's nodes
         K[:, :, :6] += k * grad[:, :, None] * darea[:, None, :]
@@ -123,7 +127,7 @@ def point_terms(s: Surface, m: Surface, cp: ClosestPoints, x_s: np.ndarray, poin
 
 
 def _stiffness(cp: ClosestPoints, act, kw, c, a, b, dxi, mm):
-    """k w Hess(1/2 phi(xi) g^2) without the phi' d2xi term (added beyond a free end), (A, 12, 12)."""
+    """k w Hess(1/2 phi(xi) g^2) without the phi' d2xi term (added beyond a free end), (A, D, D)."""
     g, l2, kappa = cp.g[act], cp.l2[act], cp.kappa[act]
     phi, dphi, d2phi = cp.phi[act], cp.dphi[act], cp.d2phi[act]
     hess = (-(kappa / (l2 * mm))[:, None, None] * _outer(a, a) - (_outer(a, b) + _outer(b, a)) / mm[:, None, None]
@@ -135,15 +139,15 @@ def _stiffness(cp: ClosestPoints, act, kw, c, a, b, dxi, mm):
 
 def normal_stiffness_rows(s: Surface, m: Surface, cp: ClosestPoints, x_s: np.ndarray, points: np.ndarray, u_nodes,
                           k: float, current_area: bool) -> tuple[np.ndarray, np.ndarray]:
-    """(nodes (P, 6), row sums (P, 12)) of |k w c c^T|, the springs' normal stiffness, of every point as if it
+    """(nodes (P, 3 + n), row sums (P, D)) of |k w c c^T|, the springs' normal stiffness, of every point as if it
     were in contact [E_i^a R_i]: sum_j |k w c_i c_j| = k w |c_i| sum_j |c_j|, c = (N n, -M n).
 
     Summed over the points sharing a dof it bounds the Gershgorin row sums of the springs' Jacobian near
     contact (where g k Hess g, the phi terms and the area's derivative are small against it).
     """
     area, _ = slave_weights(s, x_s, u_nodes, points, current_area)
-    M = np.einsum("aj,ajb->ab", cp.basis[0], m.seg_basis[cp.seg])
+    M = np.einsum("aj,ajb->ab", cp.basis[0], m.master_basis[cp.seg])
     c = np.abs((np.concatenate([s.point_basis[points], -M], axis=1)[:, :, None] * cp.n[:, None, :])
-               .reshape(len(points), 12))
-    nodes = np.concatenate([s.point_nodes[points], m.seg_nodes[cp.seg]], axis=1)
+               .reshape(len(points), 2 * (3 + M.shape[1])))
+    nodes = np.concatenate([s.point_nodes[points], m.master_nodes[cp.seg]], axis=1)
     return nodes, (k * area)[:, None] * c * c.sum(axis=1)[:, None]

@@ -1,8 +1,10 @@
-"""Closest-point projection of points onto a surface of quadratic facets (pure NumPy, no DOLFINx, no MPI).
+"""Closest-point projection of points onto a surface of quadratic or smooth facets (pure NumPy, no DOLFINx, no MPI).
 
 A master surface is a chain of facets ordered along it; facet s is the quadratic
 curve x_m(xi) = sum_j L_j(xi) y_sj, 0 <= xi <= 1, through its current points y_s0,
-y_s1, y_s2 at xi = 0, 1/2, 1 (straight where y_s1 is the chord's mid-point).  For a
+y_s1, y_s2 at xi = 0, 1/2, 1 (straight where y_s1 is the chord's mid-point), or on a
+smooth surface the quartic through the same points with the end tangents its
+neighbours share, x_m = sum_j L_j y_sj + c0 D_s0 + c1 D_s1 (:mod:`.smooth`).  For a
 point x_s the closest point solves
 
     f(xi) = (x_s - x_m(xi)) . x_m'(xi) = 0,        gap g = (x_s - x_m(xi)) . n      [docs/model.md §3]
@@ -14,7 +16,7 @@ with n = sign rot90(x_m') / |x_m'| the unit normal pointing out of the master bo
   inner facets are searched within -1/2 <= xi <= 3/2 (beyond, a neighbour is closer):
   a projection stopped at that limit has no closest point on its facet.
 * The closest facet wins; at a tie (a vertex) a facet whose projection lies inside it.
-* Hysteresis (``held``): a point keeps its previous facet while its xi stays within
+* Hysteresis (``held``, facets with kinks only; a smooth surface has none): a point keeps its previous facet while its xi stays within
   ``VERTEX_HYSTERESIS`` beyond the facet's ends, and inside a kink (no other facet
   contains the projection) within ``KINK_HYSTERESIS`` - short of the search limit: a
   point that moved on by more than a facet leaves its held facet.  Without it a point
@@ -62,32 +64,63 @@ def lagrange(xi):
     return L, dL
 
 
-def facet_basis(xi, linear):
-    """Basis of a facet curve at xi and its first and second xi-derivatives, (..., 3) each (read only).
+def quartic(xi):
+    """Basis of a smooth facet (:mod:`.smooth`) and its first two derivatives, (..., 5) each: the quadratic
+    Lagrange basis of the points at xi = 0, 1/2, 1, then the quartics that carry the end-tangent corrections
+    D0, D1: c0 = xi (1 - xi)^2 (1 - 5 xi / 2) and c1(xi) = -c0(1 - xi), which vanish at both ends, have
+    c0'(0) = 1, c0'(1) = 0, c1'(0) = 0, c1'(1) = 1, and mean zero over the facet."""
+    xi = np.asarray(xi, dtype=float)
+    L, dL = lagrange(xi)
+    x = xi[..., None]
+    c = np.concatenate([((-2.5 * x + 6) * x - 4.5) * x * x + x, ((2.5 * x - 4) * x + 1.5) * x * x], axis=-1)
+    dc = np.concatenate([((-10 * x + 18) * x - 9) * x + 1, ((10 * x - 12) * x + 3) * x], axis=-1)
+    d2c = np.concatenate([(-30 * x + 36) * x - 9, (30 * x - 24) * x + 3], axis=-1)
+    d2L = np.broadcast_to(_SECOND_DERIVATIVE, L.shape)
+    return (np.concatenate([L, c], axis=-1), np.concatenate([dL, dc], axis=-1),
+            np.concatenate([d2L, d2c], axis=-1))
 
-    The quadratic Lagrange basis, except where ``linear``: there the facet is continued
-    beyond its nearer end by its tangent line at that end (C1; used beyond a free end).
+
+def _basis(xi, smooth: bool):
+    """(L, dL, d2L) of a quadratic (3 functions) or smooth (5) facet at xi."""
+    if smooth:
+        return quartic(xi)
+    L, dL = lagrange(xi)
+    return L, dL, np.broadcast_to(_SECOND_DERIVATIVE, L.shape)
+
+
+def facet_basis(xi, linear, smooth: bool = False):
+    """Basis of a facet curve at xi and its first and second xi-derivatives, (..., K) each (read only):
+    K = 3 quadratic Lagrange functions, or K = 5 on a smooth facet (:func:`quartic`).
+
+    Where ``linear`` the facet is continued beyond its nearer end by its tangent line at
+    that end (C1; used beyond a free end).
     """
     xi = np.asarray(xi, dtype=float)
-    if not np.any(linear):  # no point on a continuation (the common case): the quadratic basis alone
-        L, dL = lagrange(xi)
-        return L, dL, np.broadcast_to(_SECOND_DERIVATIVE, L.shape)
+    if not np.any(linear):  # no point on a continuation (the common case): the facet's own basis
+        return _basis(xi, smooth)
     end = np.minimum(np.maximum(xi, 0.0), 1.0)  # (np.clip is several times slower on small arrays)
-    L, dL = lagrange(np.where(linear, end, xi))
+    L, dL, d2L = _basis(np.where(linear, end, xi), smooth)
     lin = np.asarray(linear)[..., None]
     L = np.where(lin, L + (xi - end)[..., None] * dL, L)
-    d2L = np.where(lin, 0.0, np.broadcast_to(_SECOND_DERIVATIVE, L.shape))
+    d2L = np.where(lin, 0.0, d2L)
     return L, dL, d2L
 
 
 @dataclass(frozen=True)
 class MasterCurve:
     """A master surface in its current configuration: the chain of facets it is made of."""
-    facets: np.ndarray  #: (S, 3, 2) current points of each facet at xi = 0, 1/2, 1 [R_i], ordered along the surface
+    #: (S, K, 2) [R_i], ordered along the surface: each facet's current points at xi = 0, 1/2, 1 (K = 3, a
+    #: quadratic facet), then its end-tangent corrections D0, D1 (K = 5, a smooth facet: :mod:`.smooth`)
+    facets: np.ndarray
     sign: np.ndarray  #: (S,) +1/-1: outward normal = sign * rot90(dx/dxi) / |dx/dxi|
     free_start: bool = False  #: whether the surface's first vertex is a free end (else: continued by symmetry)
     free_end: bool = False  #: whether its last vertex is a free end
     end_rounding: float = 1.0  #: facet lengths over which a spring fades beyond a free end (0: cut at once)
+
+    @property
+    def smooth(self) -> bool:
+        """Whether the facets are smooth (C1 across vertices: no hysteresis needed, :func:`closest_points`)."""
+        return self.facets.shape[1] == 5
 
     def continued(self, seg: np.ndarray, xi: np.ndarray) -> np.ndarray:
         """Where xi lies beyond a free end of the surface (there the facet continues as a straight line)."""
@@ -140,7 +173,7 @@ def project(curve: MasterCurve, x_s, Y, seg, xi, iterations: int):
     The search is bounded by :func:`search_range`."""
     low, high = search_range(curve, seg)
     for _ in range(iterations):
-        L, dL, d2L = facet_basis(xi, curve.continued(seg, xi))
+        L, dL, d2L = facet_basis(xi, curve.continued(seg, xi), curve.smooth)
         r = x_s - np.einsum("...j,...jc->...c", L, Y)
         tau = np.einsum("...j,...jc->...c", dL, Y)
         curv = np.einsum("...j,...jc->...c", d2L, Y)
@@ -202,7 +235,7 @@ def _select(curve: MasterCurve, x_s, cand, held):
     Yc = y[sub]  # (P, K, 3, 2)
     xi = project(curve, x_s[:, None, :], Yc, sub, np.clip(chord_xi[rows[:, None], cols], 0.0, 1.0),
                  SELECTION_ITERATIONS)
-    L, _, _ = facet_basis(np.clip(xi, 0.0, 1.0), False)
+    L, _, _ = facet_basis(np.clip(xi, 0.0, 1.0), False, curve.smooth)
     dist = np.linalg.norm(x_s[:, None, :] - np.einsum("pkj,pkjc->pkc", L, Yc), axis=-1)
     in_range = (xi >= 0) & (xi <= 1)
     best = np.argmin(dist - 1e-12 * in_range, axis=1)  # a tie at a vertex: prefer a facet that projects
@@ -225,19 +258,20 @@ def closest_points(points: np.ndarray, curve: MasterCurve, candidates: np.ndarra
 
     ``candidates``: (P, C) facets to search per point, a window of consecutive facets
     (default: all facets); ``held``: (P,) each point's facet at its previous evaluation
-    (the hysteresis; None: none).  With a window, ``escaped`` tells whether an active
+    (the hysteresis; None, and on a smooth curve: none).  With a window, ``escaped`` tells whether an active
     point's closest point lies beyond the window's outer facets, or any point's projection
     stopped at an outer facet's search limit.
     """
     y, S = curve.facets, len(curve.facets)
+    held = None if curve.smooth else held  # across a smooth surface's vertices the normal does not jump
     cand = np.broadcast_to(np.arange(S), (len(points), S)) if candidates is None else candidates
     seg, xi, dist, column = _select(curve, points, cand, held)
     xi = project(curve, points, y[seg], seg, xi, PROJECTION_ITERATIONS)  # to roundoff on the chosen facet
     Y = y[seg]
-    L, dL, d2L = facet_basis(xi, curve.continued(seg, xi))
+    L, dL, d2L = facet_basis(xi, curve.continued(seg, xi), curve.smooth)
     x_m = np.einsum("pj,pjc->pc", L, Y)
     tau = np.einsum("pj,pjc->pc", dL, Y)
-    curv = np.einsum("pj,pjc->pc", d2L, Y)  # x_m'': constant along a quadratic facet, 0 on a continuation
+    curv = np.einsum("pj,pjc->pc", d2L, Y)  # x_m'': 0 on a continuation
     l2 = np.einsum("pc,pc->p", tau, tau)
     n = curve.sign[seg][:, None] * rot90(tau) / np.sqrt(l2)[:, None]
     g = np.einsum("pi,pi->p", points - x_m, n)

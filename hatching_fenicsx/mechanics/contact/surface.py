@@ -9,7 +9,9 @@ chord; the mid-side node carries no spring force).  With ``contact.end_facet =
 moves with its two vertices only (the mid-point's basis values become the vertex
 average): beyond a free end the facet continues along its end tangent, which on a
 quadratic facet turns with the mid-side node four times as fast as the node moves
-(docs/model.md §8.5).  The facets are ordered along the
+(docs/model.md §8.5).  With ``contact.facet = "smooth"`` the surface a master presents is
+made of the facets' quartics with shared vertex tangents (smooth.py), through the same
+points.  The facets are ordered along the
 surface (by polar angle; the opening rim's face after the zona's interface, by
 radius) and oriented so that the second vertex of one is the first of the next.
 The data are identical on every rank (a few hundred facets), so that the projection
@@ -26,13 +28,16 @@ import numpy as np
 
 from ..state import MechanicsState
 from .projection import MasterCurve, lagrange, rot90
+from .smooth import smooth_facets
 
 
 class Surface:
-    """Gathered facet data of one body's contact surface (identical on every rank), and its slave points:
-    the Gauss points of a ``q``-point rule on each facet."""
+    """Gathered facet data of one body's contact surface (identical on every rank), its slave points (the
+    Gauss points of a ``q``-point rule on each facet) and the surface it presents as a master (``smooth``:
+    smooth.py; else the facets themselves)."""
 
-    def __init__(self, seg_nodes, seg_X, seg_basis, seg_sign, free_start: bool, free_end: bool, q: int):
+    def __init__(self, seg_nodes, seg_X, seg_basis, seg_sign, free_start: bool, free_end: bool, q: int,
+                 smooth: bool = False):
         self.seg_nodes = seg_nodes  #: (S, 3) global nodes (vertex, vertex, edge), ordered along the surface
         self.seg_X = seg_X  #: (S, 3, 2) reference positions at xi = 0, 1/2, 1 [R_i]
         self.seg_basis = seg_basis  #: (S, 3, 3) [point j, node b] basis values at xi = 0, 1/2, 1
@@ -50,12 +55,20 @@ class Surface:
         self.rule_weights = np.tile(w, S)  #: (P,) weights of the facet rule on 0 <= xi <= 1
         #: (P,) quadrature weight x |dX/dxi| x 2 pi R (reference) [R_i^2]
         self.weights = self.rule_weights * np.linalg.norm(self.points_dX, axis=-1) * 2 * math.pi * self.points_X[:, 0]
-        self.point_rows = self.seg_rows = None  #: rows of the nodes in the gathered displacements (``index``)
+        if smooth:
+            master = smooth_facets(seg_nodes, seg_X, seg_basis)
+        else:
+            master = seg_nodes, seg_X, seg_basis
+        #: the master facets: (S, n) their nodes, (S, K, 2) their control vectors at rest [R_i] and
+        #: (S, K, n) the control vectors' basis values (K = 3 points, n = 3 nodes; smooth: K = 5, n = 7)
+        self.master_nodes, self.master_X, self.master_basis = master
+        self.point_rows = self.seg_rows = self.master_rows = None  #: rows in the gathered displacements (``index``)
 
     def index(self, nodes: np.ndarray) -> None:
         """Locate this surface's nodes among the sorted interface ``nodes`` (rows of the gathered displacements)."""
         self.point_rows = np.searchsorted(nodes, self.point_nodes)
         self.seg_rows = np.searchsorted(nodes, self.seg_nodes)
+        self.master_rows = np.searchsorted(nodes, self.master_nodes)
 
     def current_points(self, u_nodes: np.ndarray, points: np.ndarray) -> np.ndarray:
         """Current positions (len(points), 2) [R_i] of the slave points ``points``; u_nodes: gathered displacements."""
@@ -63,7 +76,7 @@ class Surface:
 
     def current_curve(self, u_nodes: np.ndarray, end_rounding: float) -> MasterCurve:
         """The surface as a master in its current configuration."""
-        y = self.seg_X + np.einsum("sjb,sbc->sjc", self.seg_basis, u_nodes[self.seg_rows])  # (S, 3, 2) current
+        y = self.master_X + np.einsum("sjb,sbc->sjc", self.master_basis, u_nodes[self.master_rows])  # (S, K, 2)
         return MasterCurve(y, self.seg_sign, self.free_start, self.free_end, end_rounding)
 
 
@@ -139,14 +152,15 @@ def _local_facets(state: MechanicsState, facet_names: list[str]):
     return nodes, X, B, sign, key
 
 
-def gather_surface(state: MechanicsState, facet_names: list[str], q: int, chord: bool, end_by_vertices: bool,
+def gather_surface(state: MechanicsState, facet_names: list[str], q: int, facet: str, end_by_vertices: bool,
                    on_axis: set) -> Surface:
     """The facets of the named surfaces, gathered on every rank, ordered and oriented along the surface.
 
-    ``q`` slave points per facet; ``chord``: straight facets; ``end_by_vertices``: the facet at
+    ``q`` slave points per facet; ``facet``: "quadratic", "segment" (straight facets) or "smooth"
+    (the master surface of smooth.py); ``end_by_vertices``: the facet at
     each free end moved by its two vertices only; ``on_axis``: the nodes on the symmetry axis
     (an end there is not free: the surface continues by symmetry)."""
-    comm = state.shell_mesh.comm
+    comm, chord = state.shell_mesh.comm, facet == "segment"
 
     def gather(items, shape, dtype=float):
         local = np.array(items, dtype=dtype).reshape(-1, *shape) if items else np.zeros((0, *shape), dtype)
@@ -174,4 +188,4 @@ def gather_surface(state: MechanicsState, facet_names: list[str], q: int, chord:
     B[by_vertices, 1] = 0.5 * (B[by_vertices, 0] + B[by_vertices, 2])
     if chord:  # straight facets: the mid-point's position becomes the vertex average too
         X[:, 1] = 0.5 * (X[:, 0] + X[:, 2])
-    return Surface(nodes, X, B, sign, free_start, free_end, q)
+    return Surface(nodes, X, B, sign, free_start, free_end, q, smooth=facet == "smooth")
