@@ -133,7 +133,7 @@ class Contact:
     end_rounding: float = 1.0  #: springs fade out over this many facet lengths beyond the rim corner (0: at once)
     #: master surface: "smooth" (the facets' quartics with shared vertex tangents: C1), "quadratic" (the
     #: element's facets) or "segment" (straight, as in the publication)
-    facet: str = "quadratic"
+    facet: str = "smooth"
     #: the quadratic facet at a surface's free end (the zona's rim corner): "vertices" (its rest shape carried
     #: by its two vertices; the mid-side node carries no spring force) or "quadratic" (as the others)
     end_facet: str = "vertices"

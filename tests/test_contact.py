@@ -154,12 +154,13 @@ def _jacobian_difference_error(newton, eps):
     return difference.norm() / J_d.norm()
 
 
-def test_closest_point_on_distorted_facets_matches_brute_force():
+@pytest.mark.parametrize("facet", ["quadratic", "smooth"])
+def test_closest_point_on_distorted_facets_matches_brute_force(facet):
     """The closest-point search against an independent one: the zona's interface facets bent strongly
     (mid-side nodes moved by 0.03 R_i on facets 0.16 R_i long), blastocyst points pushed up to 0.06 R_i
     into and away from the zona; the distance to the chosen facet must equal the minimum over all facets
     sampled at 20001 points each (wherever that minimum lies inside the surface, not at the rim corner)."""
-    params = P.load("case1", ["mesh.n_meridian=24", "mesh.n_thickness=2"])
+    params = P.load("case1", ["mesh.n_meridian=24", "mesh.n_thickness=2", f"contact.facet={facet}"])
     sim = Simulation(params)
     itf = sim.interface
     zona, blastocyst = itf.surfaces["zona"], itf.surfaces["blastocyst"]
@@ -174,17 +175,22 @@ def test_closest_point_on_distorted_facets_matches_brute_force():
     _, _, cp = itf.evaluate("blastocyst", "zona", u_nodes)
 
     x_s = blastocyst.points_X + np.einsum("pa,pac->pc", blastocyst.point_basis, u_nodes[blastocyst.point_rows])
-    y = zona.seg_X + np.einsum("sjb,sbc->sjc", zona.seg_basis, u_nodes[zona.seg_rows])
-    def quadratic_basis(t):  # on the nodes 0, 1/2, 1 (written out here, independently of contact.py)
+    y = zona.master_X + np.einsum("sjb,sbc->sjc", zona.master_basis, u_nodes[zona.master_rows])
+
+    def basis(t):  # quadratic on the nodes 0, 1/2, 1 (written out here, independently of contact.py); smooth
+        if facet == "smooth":  # its quadratic part and the corrections xi (1 - xi)^2 (1 - 5 xi / 2), -c0(1 - xi)
+            s = 1 - t
+            return np.stack([2 * (t - 0.5) * (t - 1), -4 * t * (t - 1), 2 * t * (t - 0.5),
+                             t * s**2 * (1 - 2.5 * t), -s * t**2 * (1 - 2.5 * s)], axis=1)
         return np.stack([2 * (t - 0.5) * (t - 1), -4 * t * (t - 1), 2 * t * (t - 0.5)], axis=1)
 
-    curves = np.einsum("qj,sjc->sqc", quadratic_basis(np.linspace(0.0, 1.0, 20001)), y).reshape(-1, 2)
+    curves = np.einsum("qj,sjc->sqc", basis(np.linspace(0.0, 1.0, 20001)), y).reshape(-1, 2)
     d = np.linalg.norm(x_s[:, None, :] - curves[None], axis=-1)
     nearest = d.argmin(axis=1)
     brute = d.min(axis=1)
     at_rim_corner = nearest < 50  # the nearest sample is the free end of facet 0
     chosen = y[cp.seg]
-    found = np.linalg.norm(x_s - np.einsum("pj,pjc->pc", quadratic_basis(np.clip(cp.xi, 0, 1)), chosen), axis=1)
+    found = np.linalg.norm(x_s - np.einsum("pj,pjc->pc", basis(np.clip(cp.xi, 0, 1)), chosen), axis=1)
     inside = ~at_rim_corner & (brute < 0.2)
     assert inside.sum() > 40
     np.testing.assert_allclose(found[inside], brute[inside], atol=1e-7)
@@ -240,13 +246,16 @@ def test_large_sliding_keeps_contact_without_penetration_spikes(tmp_path):
     assert max(penetration_ratio) < 4.0
 
 
-def patch_run(tmp_path, refine: int, two_pass: bool):
+def patch_run(tmp_path, refine: int, two_pass: bool, facet: str = "smooth", blastocyst_facets: int = 23):
     """Closed zona on non-matching interface meshes (23 blastocyst / 17 zona facets per half circle, both odd so
-    that no point sits on a vertex of the other surface by symmetry), pressed together by the cavity pressure."""
-    params = P.load("closed", ["mesh.n_meridian=23", "mesh.n_meridian_zona=17", "mesh.n_thickness=2",
-                               f"mesh.refine={refine}", "run.volume_end=1.5", f"contact.two_pass={str(two_pass).lower()}"])
+    that no point sits on a vertex of the other surface by symmetry; 24 / 17: blastocyst points on zona
+    vertices), pressed together by the cavity pressure: the largest |p / p_exact - 1| of each pass's points."""
+    params = P.load("closed", [f"mesh.n_meridian={blastocyst_facets}", "mesh.n_meridian_zona=17",
+                               "mesh.n_thickness=2", f"mesh.refine={refine}", "run.volume_end=1.5",
+                               f"contact.two_pass={str(two_pass).lower()}", f"contact.facet={facet}"])
     sim = Simulation(params)
-    result = run(params, shared_dir(tmp_path) / f"patch{refine}{two_pass}", progress=False, sim=sim)
+    result = run(params, shared_dir(tmp_path) / f"patch{refine}{two_pass}{facet}{blastocyst_facets}",
+                 progress=False, sim=sim)
     assert result.termination == "end volume reached"
     V = result.history[-1]["volume_ratio"]
     p_exact = 3.0 * interface_overlap(V, RADII, MODULI, [params.blastocyst.nu, params.zona.nu], 3.0,
@@ -256,10 +265,20 @@ def patch_run(tmp_path, refine: int, two_pass: bool):
 
 def test_patch_non_matching_two_pass_transmits_uniform_pressure(tmp_path):
     """Every slave point of both passes carries the spherical interface pressure within 2 % (46/34 facets);
-    the deviation is a discretisation error: it falls on refinement."""
+    the deviation is a discretisation error: it falls on refinement; and the smooth surface (the default) is
+    at least as accurate as the quadratic facets (23/17)."""
     coarse, fine = patch_run(tmp_path, 1, True), patch_run(tmp_path, 2, True)
     assert max(fine.values()) < 0.02, fine
     assert max(fine.values()) < max(coarse.values()) / 1.5, (coarse, fine)
+    quadratic = patch_run(tmp_path, 1, True, facet="quadratic")
+    assert max(coarse.values()) <= max(quadratic.values()), (coarse, quadratic)
+
+
+def test_patch_with_points_on_the_vertices_of_the_other_surface(tmp_path):
+    """24 / 17 facets: by symmetry blastocyst points sit exactly on zona vertices, where quadratic facets kink
+    (that run stalls near V/V0 = 1.3); on the smooth surface it reaches V/V0 = 1.5 with every point within 2 %."""
+    deviation = patch_run(tmp_path, 1, True, blastocyst_facets=24)
+    assert max(deviation.values()) < 0.02, deviation
 
 
 def test_patch_non_matching_one_pass(tmp_path):
@@ -283,8 +302,9 @@ def test_stiffness_row_sums_bound_the_assembled_spring_jacobian(area):
     itf, state, bcs = sim.interface, sim.state, sim.scheme.bcs
     X = state.V.tabulate_dof_coordinates()[:, :2]
     rho = np.hypot(X[:, 0], X[:, 1])
-    u = state.u.x.array.reshape(-1, 2)
-    blastocyst = rho < 1.2 + 1e-9
+    u = state.u.x.array.reshape(-1, 2)  # serial: local node = global node
+    blastocyst = rho < 1.2 - 1e-9  # its interior, and its interface nodes (the zona's lie at the same places)
+    blastocyst[np.unique(itf.surfaces["blastocyst"].seg_nodes)] = True
     u[blastocyst] = 1e-4 * (X / rho[:, None])[blastocyst]
     A = assembled_spring_jacobian(sim)
     assert itf.observables()["contact_fraction"] > 0.9

@@ -48,7 +48,22 @@ KINK_HYSTERESIS = 0.5
 #: inner facets are searched within [-r, 1 + r] (beyond, a neighbour is closer)
 INNER_REACH = 0.5
 
-_SECOND_DERIVATIVE = np.array([4.0, -8.0, 4.0])
+#: the facet bases as polynomials: basis function j = sum_k C[k, j] xi^k.  Quadratic: the Lagrange basis on
+#: the nodes 0, 1/2, 1.  Smooth (smooth.py): the same, then c0 = xi (1 - xi)^2 (1 - 5 xi / 2) and
+#: c1(xi) = -c0(1 - xi), which vanish at both ends, have c0'(0) = 1, c0'(1) = 0, c1'(0) = 0, c1'(1) = 1 and
+#: mean zero over the facet (a uniform pressure loads the nodes as on the quadratic facet)
+_QUADRATIC = np.array([[1.0, 0.0, 0.0], [-3.0, 4.0, -1.0], [2.0, -4.0, 2.0]])
+_QUARTIC = np.array([[1.0, 0.0, 0.0, 0.0, 0.0], [-3.0, 4.0, -1.0, 1.0, 0.0], [2.0, -4.0, 2.0, -4.5, 1.5],
+                     [0.0, 0.0, 0.0, 6.0, -4.0], [0.0, 0.0, 0.0, -2.5, 2.5]])
+
+
+def _derivatives(C: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The coefficient matrices of a polynomial basis and of its first and second derivatives."""
+    k = np.arange(len(C), dtype=float)[:, None]
+    return C, (k * C)[1:], (k * (k - 1) * C)[2:]
+
+
+_BASES = {False: _derivatives(_QUADRATIC), True: _derivatives(_QUARTIC)}
 
 
 def rot90(v: np.ndarray) -> np.ndarray:
@@ -56,36 +71,22 @@ def rot90(v: np.ndarray) -> np.ndarray:
     return np.stack([-v[..., 1], v[..., 0]], axis=-1)
 
 
+def _basis(xi, smooth: bool):
+    """(L, dL, d2L) at xi, (..., K) each: the K = 3 quadratic facet functions, or K = 5 on a smooth facet."""
+    C, dC, d2C = _BASES[smooth]
+    powers = np.asarray(xi, dtype=float)[..., None] ** np.arange(len(C))
+    return powers @ C, powers[..., :-1] @ dC, powers[..., :-2] @ d2C
+
+
+#: on a smooth facet (which can be wavy) a candidate's projection starts from the closest of these points
+SEED_POINTS = np.linspace(0.0, 1.0, 9)
+_SEED_BASIS = _basis(SEED_POINTS, True)[0]
+
+
 def lagrange(xi):
     """Quadratic Lagrange basis on the nodes 0, 1/2, 1 and its first derivative, (..., 3) each."""
-    xi = np.asarray(xi, dtype=float)[..., None]
-    L = np.concatenate([2 * (xi - 0.5) * (xi - 1), -4 * xi * (xi - 1), 2 * xi * (xi - 0.5)], axis=-1)
-    dL = np.concatenate([4 * xi - 3, 4 - 8 * xi, 4 * xi - 1], axis=-1)
+    L, dL, _ = _basis(xi, False)
     return L, dL
-
-
-def quartic(xi):
-    """Basis of a smooth facet (:mod:`.smooth`) and its first two derivatives, (..., 5) each: the quadratic
-    Lagrange basis of the points at xi = 0, 1/2, 1, then the quartics that carry the end-tangent corrections
-    D0, D1: c0 = xi (1 - xi)^2 (1 - 5 xi / 2) and c1(xi) = -c0(1 - xi), which vanish at both ends, have
-    c0'(0) = 1, c0'(1) = 0, c1'(0) = 0, c1'(1) = 1, and mean zero over the facet."""
-    xi = np.asarray(xi, dtype=float)
-    L, dL = lagrange(xi)
-    x = xi[..., None]
-    c = np.concatenate([((-2.5 * x + 6) * x - 4.5) * x * x + x, ((2.5 * x - 4) * x + 1.5) * x * x], axis=-1)
-    dc = np.concatenate([((-10 * x + 18) * x - 9) * x + 1, ((10 * x - 12) * x + 3) * x], axis=-1)
-    d2c = np.concatenate([(-30 * x + 36) * x - 9, (30 * x - 24) * x + 3], axis=-1)
-    d2L = np.broadcast_to(_SECOND_DERIVATIVE, L.shape)
-    return (np.concatenate([L, c], axis=-1), np.concatenate([dL, dc], axis=-1),
-            np.concatenate([d2L, d2c], axis=-1))
-
-
-def _basis(xi, smooth: bool):
-    """(L, dL, d2L) of a quadratic (3 functions) or smooth (5) facet at xi."""
-    if smooth:
-        return quartic(xi)
-    L, dL = lagrange(xi)
-    return L, dL, np.broadcast_to(_SECOND_DERIVATIVE, L.shape)
 
 
 def facet_basis(xi, linear, smooth: bool = False):
@@ -218,7 +219,8 @@ def _select(curve: MasterCurve, x_s, cand, held):
     """Choose each point's facet among its candidates ``cand`` (P, C): (facet, xi, distance, window column).
 
     The closest chord and its two neighbours (and the held facet) are projected on with
-    ``SELECTION_ITERATIONS`` Newton steps; the closest one wins, subject to the hysteresis.
+    ``SELECTION_ITERATIONS`` Newton steps, from the chord's projection (on a smooth facet: from the closest
+    of ``SEED_POINTS``); the closest one wins, subject to the hysteresis.
     """
     y, rows = curve.facets, np.arange(len(x_s))
     x1, x2 = y[cand, 0], y[cand, 2]  # chords (P, C, 2)
@@ -233,8 +235,12 @@ def _select(curve: MasterCurve, x_s, cand, held):
     cols = np.clip(np.stack(columns, axis=1), 0, cand.shape[1] - 1)  # (P, K) columns of cand
     sub = cand[rows[:, None], cols]
     Yc = y[sub]  # (P, K, 3, 2)
-    xi = project(curve, x_s[:, None, :], Yc, sub, np.clip(chord_xi[rows[:, None], cols], 0.0, 1.0),
-                 SELECTION_ITERATIONS)
+    if curve.smooth:  # a smooth facet can be wavy: start from its closest seed point
+        offset = x_s[:, None, None, :] - np.einsum("qj,pkjc->pkqc", _SEED_BASIS, Yc)
+        start = SEED_POINTS[np.argmin(np.einsum("pkqc,pkqc->pkq", offset, offset), axis=2)]
+    else:
+        start = np.clip(chord_xi[rows[:, None], cols], 0.0, 1.0)
+    xi = project(curve, x_s[:, None, :], Yc, sub, start, SELECTION_ITERATIONS)
     L, _, _ = facet_basis(np.clip(xi, 0.0, 1.0), False, curve.smooth)
     dist = np.linalg.norm(x_s[:, None, :] - np.einsum("pkj,pkjc->pkc", L, Yc), axis=-1)
     in_range = (xi >= 0) & (xi <= 1)

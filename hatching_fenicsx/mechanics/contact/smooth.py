@@ -12,13 +12,18 @@ scaled to each facet's parameter by the ratio of their rest speeds rho_s = |a_s|
     T_s(0) = (a_s + rho_s b_{s-1}) / 2,         T_{s-1}(1) = T_s(0) / rho_s,
 
 so that both facets have one tangent direction there: the normal is continuous.  Facet s
-is the quartic through its three points with these end tangents (projection.quartic)
+is the quartic through its vertices with these end tangents,
 
-    x(xi) = sum_j L_j(xi) P_sj + c0(xi) D_s0 + c1(xi) D_s1,   D_s0 = T_s(0) - a_s,  D_s1 = T_s(1) - b_s.
+    x(xi) = sum_j L_j(xi) P_sj + c0(xi) D_s0 + c1(xi) D_s1,   D_s0 = T_s(0) - a_s,  D_s1 = T_s(1) - b_s,
 
-It is the facet's own quadratic wherever its neighbours' tangents agree with it, and
-linear in the node positions, so the springs' exact Jacobian (penalty.py) holds as on
-quadratic facets, with the master's nodes those of facets s-1, s and s+1 (7 nodes).
+with c0, c1 vanishing at both ends and of mean zero over the facet (projection._QUARTIC):
+a uniform pressure loads the nodes as it does on the facet itself.  (Corrections that
+also vanish at xi = 1/2 do not have mean zero; with them the closed-zona patch test on
+23/17 facets transmitted the pressure within 5.2 % instead of 0.6 %.)  The curve is the
+facet's own quadratic wherever its neighbours' tangents agree with it, else it passes the
+mid-point off by (D_s1 - D_s0) / 32; it is linear in the node positions, so the springs'
+exact Jacobian (penalty.py) holds as on quadratic facets, with the master's nodes those of
+facets s-1, s and s+1 (7 nodes).
 At an end of the surface (free, or on the symmetry axis) and at a corner (rest tangents
 more than ``CORNER_ANGLE`` apart: the opening rim's face) D = 0 there: the facet keeps
 its quadratic's end tangent, and the corner stays a kink.
