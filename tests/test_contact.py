@@ -104,15 +104,17 @@ def test_stiff_penalty_approaches_bonded_hencky_integral(tmp_path):
 
 
 def test_newton_stays_quadratic_while_sliding_and_coupling_matters(tmp_path):
-    """One step of case 1 (coarse) while the blastocyst slides along the zona and bulges through the opening,
-    from the same state with and without the Jacobian blocks that couple the shells: with them the Jacobian
-    is the derivative of the residual (central differences, error ~ eps^2) and Newton converges
-    superlinearly (each contraction factor r_{k+1}/r_k at least 10x below the one before); without them
-    Newton is linear and slower."""
+    """One step of 0.5 t_i of case 1 (coarse) from t = 12 t_i, while the blastocyst slides along the zona and
+    bulges through the opening, from the same state with and without the Jacobian blocks that couple the
+    shells: with them the Jacobian is the derivative of the residual (central differences, error ~ eps^2) and
+    Newton converges superlinearly (each contraction factor r_{k+1}/r_k at least 10x below the one before);
+    without them Newton is linear and slower.  The step is fixed, not the controller's: from a step of
+    1.02 t_i the contraction factors were 1.2e-3, 1.5e-3, 7e-6 and from 0.75 t_i 1.1e-3, 3.9e-4, then
+    quadratic (first iterates outside the quadratic regime; no point changed facet or contact state)."""
     params = P.load("case1", ["mesh.n_meridian=24", "mesh.n_thickness=2", "run.t_end=12"])
     sim = Simulation(params)
     history = run(params, shared_dir(tmp_path), progress=False, sim=sim).history
-    t, dt = history[-1]["time"], history[-1]["dt"]
+    t, dt = history[-1]["time"], 0.5
     assert 0.0 < sim.interface.observables()["contact_fraction"] < 1.0  # part of the blastocyst is in the opening
     start = sim.state.snapshot()
     sim.scheme.newton.snes.setTolerances(rtol=1e-14, atol=1e-12, stol=0.0, max_it=40)

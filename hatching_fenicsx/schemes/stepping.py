@@ -36,8 +36,9 @@ CUT_ON_FAILURE = 0.5
 HARD_NEWTON = 8
 #: the error indicator's power of dt (see the module docstring)
 ERROR_ORDER = 2.0
-#: integral and proportional gains of the PI controller (Gustafsson: 0.7 and 0.4)
-K_I, K_P = 0.7, 0.4
+#: integral and proportional gains of the PI controller (Gustafsson: 0.7 and 0.4; an integral gain of 0.3
+#: reacts less to the error indicator's noise: far fewer rejected steps, docs/numerical_method.md)
+K_I, K_P = 0.3, 0.4
 #: the smallest error the controller remembers: a near-exact step does not make the next ratio explode
 ERROR_FLOOR = 1e-4
 
