@@ -188,6 +188,8 @@ class Numerics:
     dt_min: float = 1e-7  #: smallest allowed time step [t_i]
     dt_max: float = 2.0  #: largest allowed time step [t_i]
     error_tolerance: float = 1e-3  #: local error tolerance on the displacement increment [R_i]
+    #: integral gain K_I of the PI step controller (schemes/stepping.py; Gustafsson's 0.7 rejects 3x more steps)
+    step_integral_gain: float = 0.3
     max_newton_iterations: int = 12  #: Newton iterations before a step is cut
     newton_rtol: float = 1e-5  #: Newton: residual norm relative to the step's first residual
     newton_atol: float = 1e-10  #: Newton: absolute residual norm
@@ -214,6 +216,8 @@ class Numerics:
                     "tau1_limit"):
             v = getattr(self, key)
             _check(f"numerics.{key}", v, _finite(v) and v > 0, "a finite number > 0")
+        _check("numerics.step_integral_gain", self.step_integral_gain,
+               _finite(self.step_integral_gain) and 0 < self.step_integral_gain <= 1, "0 < gain <= 1")
         _check("numerics.newton_rtol", self.newton_rtol, self.newton_rtol < 1,
                "0 < newton_rtol < 1 (a fraction of the first residual)")
         _check("numerics.dt_max", self.dt_max, self.dt_max >= self.dt_min, f"dt_max >= dt_min = {self.dt_min}")
@@ -392,7 +396,7 @@ def _from_toml_data(data: dict[str, Any], label: str, overrides) -> Parameters:
 
 #: parameters added after runs could be stored, each with the value that reproduces a run stored without it
 #: (a fully resolved parameter set written before the key existed ran with that value, not today's default)
-VALUE_BEFORE_ADDED = {"contact.end_facet": "quadratic"}
+VALUE_BEFORE_ADDED = {"contact.end_facet": "quadratic", "numerics.step_integral_gain": 0.7}
 
 
 def loads_stored(text: str, label: str) -> Parameters:

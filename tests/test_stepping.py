@@ -23,12 +23,14 @@ def drive(controller, error_of, t_end, max_attempts=10_000):
     return errors, controller.rejected
 
 
-def test_constant_error_coefficient_settles_on_the_pi_fixed_point():
-    """err = C dt^k with constant C: at the fixed point SAFETY err^(-K_I/k) = 1, i.e. err = SAFETY^(k/K_I)."""
-    controller = S.StepController(P.Numerics(dt_initial=0.01, dt_max=1e3))
+@pytest.mark.parametrize("gain", [0.3, 0.7])
+def test_constant_error_coefficient_settles_on_the_pi_fixed_point(gain):
+    """err = C dt^k with constant C: at the fixed point SAFETY err^(-K_I/k) = 1, i.e. err = SAFETY^(k/K_I)
+    (0.50 of the tolerance with the default integral gain 0.3, 0.74 with 0.7)."""
+    controller = S.StepController(P.Numerics(dt_initial=0.01, dt_max=1e3, step_integral_gain=gain))
     errors, rejected = drive(controller, lambda t, dt: 50.0 * dt ** S.ERROR_ORDER, t_end=200.0)
     assert rejected == 0
-    assert errors[len(errors) // 2] == pytest.approx(S.SAFETY ** (S.ERROR_ORDER / S.K_I), rel=1e-3)
+    assert errors[len(errors) // 2] == pytest.approx(S.SAFETY ** (S.ERROR_ORDER / gain), rel=1e-3)
 
 
 def test_a_growing_error_coefficient_is_followed_without_rejections():

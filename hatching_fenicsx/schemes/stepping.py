@@ -36,9 +36,8 @@ CUT_ON_FAILURE = 0.5
 HARD_NEWTON = 8
 #: the error indicator's power of dt (see the module docstring)
 ERROR_ORDER = 2.0
-#: integral and proportional gains of the PI controller (Gustafsson: 0.7 and 0.4; an integral gain of 0.3
-#: reacts less to the error indicator's noise: far fewer rejected steps, docs/numerical_method.md)
-K_I, K_P = 0.3, 0.4
+#: proportional gain of the PI controller (Gustafsson's; the integral gain K_I is numerics.step_integral_gain)
+K_P = 0.4
 #: the smallest error the controller remembers: a near-exact step does not make the next ratio explode
 ERROR_FLOOR = 1e-4
 
@@ -75,7 +74,7 @@ class StepController:
         if error <= 0:
             factor = GROWTH_MAX
         else:
-            factor = SAFETY * error ** (-K_I / ERROR_ORDER)
+            factor = SAFETY * error ** (-self.numerics.step_integral_gain / ERROR_ORDER)
             if self._previous_error is not None and self._previous_error > 0:
                 factor *= (self._previous_error / error) ** (K_P / ERROR_ORDER)
             factor = min(GROWTH_MAX, max(SHRINK_MIN, factor))
