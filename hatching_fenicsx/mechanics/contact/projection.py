@@ -3,7 +3,7 @@
 A master surface is a chain of facets ordered along it; facet s is the quadratic
 curve x_m(xi) = sum_j L_j(xi) y_sj, 0 <= xi <= 1, through its current points y_s0,
 y_s1, y_s2 at xi = 0, 1/2, 1 (straight where y_s1 is the chord's mid-point), or on a
-smooth surface the quartic through the same points with the end tangents its
+smooth surface the quartic through its vertices with the end tangents its
 neighbours share, x_m = sum_j L_j y_sj + c0 D_s0 + c1 D_s1 (:mod:`.smooth`).  For a
 point x_s the closest point solves
 
@@ -16,11 +16,12 @@ with n = sign rot90(x_m') / |x_m'| the unit normal pointing out of the master bo
   inner facets are searched within -1/2 <= xi <= 3/2 (beyond, a neighbour is closer):
   a projection stopped at that limit has no closest point on its facet.
 * The closest facet wins; at a tie (a vertex) a facet whose projection lies inside it.
-* Hysteresis (``held``, facets with kinks only; a smooth surface has none): a point keeps its previous facet while its xi stays within
-  ``VERTEX_HYSTERESIS`` beyond the facet's ends, and inside a kink (no other facet
-  contains the projection) within ``KINK_HYSTERESIS`` - short of the search limit: a
-  point that moved on by more than a facet leaves its held facet.  Without it a point
-  at a vertex flips between the two facets' normals from one Newton iterate to the next.
+* Hysteresis (``held``; on facets with kinks only, a smooth surface has none): a point
+  keeps its previous facet while its xi stays within ``VERTEX_HYSTERESIS`` beyond the
+  facet's ends, and inside a kink (no other facet contains the projection) within
+  ``KINK_HYSTERESIS`` - short of the search limit: a point that moved on by more than a
+  facet leaves its held facet.  Without it a point at a vertex flips between the two
+  facets' normals from one Newton iterate to the next.
 * With a candidate window, ``escaped`` reports an active point whose closest point lies
   beyond the window, and any point whose projection stopped at the search limit of the
   window's outer facet (its gap there means nothing: the step must be redone).
@@ -91,7 +92,7 @@ def lagrange(xi):
 
 def facet_basis(xi, linear, smooth: bool = False):
     """Basis of a facet curve at xi and its first and second xi-derivatives, (..., K) each (read only):
-    K = 3 quadratic Lagrange functions, or K = 5 on a smooth facet (:func:`quartic`).
+    K = 3 quadratic Lagrange functions, or K = 5 on a smooth facet (``_QUARTIC``).
 
     Where ``linear`` the facet is continued beyond its nearer end by its tangent line at
     that end (C1; used beyond a free end).
@@ -264,8 +265,8 @@ def closest_points(points: np.ndarray, curve: MasterCurve, candidates: np.ndarra
 
     ``candidates``: (P, C) facets to search per point, a window of consecutive facets
     (default: all facets); ``held``: (P,) each point's facet at its previous evaluation
-    (the hysteresis; None, and on a smooth curve: none).  With a window, ``escaped`` tells whether an active
-    point's closest point lies beyond the window's outer facets, or any point's projection
+    (the hysteresis; None, and on a smooth curve: none).  With a window, ``escaped`` tells whether an
+    active point's closest point lies beyond the window's outer facets, or any point's projection
     stopped at an outer facet's search limit.
     """
     y, S = curve.facets, len(curve.facets)

@@ -10,8 +10,8 @@ moves with its two vertices only (the mid-point's basis values become the vertex
 average): beyond a free end the facet continues along its end tangent, which on a
 quadratic facet turns with the mid-side node four times as fast as the node moves
 (docs/model.md §8.5).  With ``contact.facet = "smooth"`` the surface a master presents is
-made of the facets' quartics with shared vertex tangents (smooth.py), through the same
-points.  The facets are ordered along the
+made of the facets' quartics with shared vertex tangents (smooth.py), through their
+vertices.  The facets are ordered along the
 surface (by polar angle; the opening rim's face after the zona's interface, by
 radius) and oriented so that the second vertex of one is the first of the next.
 The data are identical on every rank (a few hundred facets), so that the projection
