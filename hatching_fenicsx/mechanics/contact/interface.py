@@ -19,8 +19,9 @@ State and when it changes (the ONE place this is stated):
 * the candidate windows and the coupled node pairs change only at ``begin_step``;
 * inside a step (between ``begin_step`` and the next ``begin_step``) only two things change,
   both at every ``add_residual``/``add_jacobian`` at a new state: the ``held`` facet of each candidate point
-  (the hysteresis at vertices and kinks, projection.py: a point keeps the facet of its
-  previous evaluation while it stays near that facet's ends) and ``pairing_escaped``
+  (the hysteresis at vertices and kinks of quadratic or straight facets, projection.py: a point
+  keeps the facet of its previous evaluation while it stays near that facet's ends; not used on
+  the smooth surface) and ``pairing_escaped``
   (only ever set, never cleared, within a step);
 * ``commit`` stores nothing: the pairings come from the current configuration at each step.
   A rejected step needs no undo: the next ``begin_step`` resets ``held`` and ``pairing_escaped``.
