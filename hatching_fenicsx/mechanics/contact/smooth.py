@@ -33,11 +33,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from .projection import lagrange
+
 #: a vertex where the two facets' rest tangents differ by more than this [deg] stays a corner (a kink)
 CORNER_ANGLE = 30.0
 
-_START = np.array([-3.0, 4.0, -1.0])  #: a = x'(0) from the points at xi = 0, 1/2, 1
-_END = np.array([1.0, -4.0, 3.0])  #: b = x'(1)
+#: a = x'(0) and b = x'(1) of a quadratic facet from its points at xi = 0, 1/2, 1: [-3, 4, -1] and [1, -4, 3]
+_START, _END = lagrange(np.array([0.0, 1.0]))[1]
 #: the 7 master nodes of facet s: (s-1: vertex 0, mid), (s: vertex 0, mid, vertex 1), (s+1: mid, vertex 1);
 #: for each facet's nodes (vertex 0, vertex 1, mid) in facets s-1, s, s+1 the master node they are
 _SLOT = np.array([0, 2, 1, 2, 4, 3, 4, 6, 5])
