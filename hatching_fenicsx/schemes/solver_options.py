@@ -21,6 +21,9 @@ DEFAULT_PETSC_OPTIONS = {
     "ksp_type": "preonly",
     "pc_type": "lu",
     "pc_factor_mat_solver_type": "mumps",
+    # MUMPS's ordering: approximate minimum fill (AMF).  On case 1's Jacobian (5484 dofs, contact coupled) it
+    # needs 38-47 % fewer flops than METIS, MUMPS's own choice, and factorises 15 % faster (docs/numerical_method.md)
+    "mat_mumps_icntl_7": 2,
 }
 
 

@@ -30,10 +30,6 @@ from .projection import ClosestPoints
 from .surface import Surface
 
 
-def _outer(x, z):
-    return np.einsum("ai,aj->aij", x, z)
-
-
 def slave_weights(s: Surface, x: np.ndarray, u_nodes: np.ndarray, pts: np.ndarray, current_area: bool):
     """Area weights [R_i^2] of slave points ``pts`` (current positions ``x``) and their derivative
     w.r.t. the slave's 6 dofs (None for the reference area).
@@ -43,8 +39,8 @@ def slave_weights(s: Surface, x: np.ndarray, u_nodes: np.ndarray, pts: np.ndarra
     """
     if not current_area:
         return s.weights[pts], None
-    t = s.points_dX[pts] + np.einsum("pa,pac->pc", s.point_dbasis[pts], u_nodes[s.point_rows[pts]])
-    speed = np.linalg.norm(t, axis=-1)
+    t = s.points_dX[pts] + np.matmul(s.point_dbasis[pts][:, None, :], u_nodes[s.point_rows[pts]])[:, 0]
+    speed = np.sqrt(t[:, 0] ** 2 + t[:, 1] ** 2)
     scale = 2 * math.pi * s.rule_weights[pts]
     dw = (scale[:, None, None] * (s.point_basis[pts][:, :, None] * (speed[:, None] * [1.0, 0.0])[:, None, :]
                                   + (x[:, 0] / speed)[:, None, None] * s.point_dbasis[pts][:, :, None]
@@ -95,8 +91,8 @@ def point_terms(s: Surface, m: Surface, cp: ClosestPoints, x_s: np.ndarray, poin
     kw = k * area
     nodes = np.concatenate([s.point_nodes[pts], m.master_nodes[seg]], axis=1)  # (A, 3 + n)
     L, dL, d2L = (B[act] for B in cp.basis)
-    M = np.einsum("aj,ajb->ab", L, m.master_basis[seg])
-    dM = np.einsum("aj,ajb->ab", dL, m.master_basis[seg])
+    B = m.master_basis[seg]
+    M, dM = np.matmul(L[:, None, :], B)[:, 0], np.matmul(dL[:, None, :], B)[:, 0]
     N = s.point_basis[pts]
 
     def dof_vector(slave_w, master_w, vec):  # (A, 3 + n nodes, 2) -> (A, 6 + 2 n)
@@ -116,7 +112,7 @@ def point_terms(s: Surface, m: Surface, cp: ClosestPoints, x_s: np.ndarray, poin
     if len(fading):  # beyond the rim corner phi depends on xi: add 1/2 k g^2 phi' d2xi
         f = fading
         K[f] += (0.5 * kw[f] * g[f] ** 2 * cp.dphi[act][f])[:, None, None] * xi_hessian(
-            N[f], M[f], dM[f], np.einsum("aj,ajb->ab", d2L[f], m.master_basis[seg[f]]),
+            N[f], M[f], dM[f], np.matmul(d2L[f][:, None, :], B[f])[:, 0],
             n[f], tau[f], cp.curvature[act][f], g[f], mm[f], dxi[f])
     if darea is not None:  # the current area moves with the slave's nodes
         K[:, :, :6] += k * grad[:, :, None] * darea[:, None, :]
@@ -127,14 +123,22 @@ def point_terms(s: Surface, m: Surface, cp: ClosestPoints, x_s: np.ndarray, poin
 
 
 def _stiffness(cp: ClosestPoints, act, kw, c, a, b, dxi, mm):
-    """k w Hess(1/2 phi(xi) g^2) without the phi' d2xi term (added beyond a free end), (A, D, D)."""
+    """k w Hess(1/2 phi(xi) g^2) without the phi' d2xi term (added beyond a free end), (A, D, D):
+
+        k w phi (c c^T + g Hess g) + k w g phi' (c dxi^T + dxi c^T) + 1/2 k w g^2 phi'' dxi dxi^T,
+
+    a sum of outer products of the dof vectors U = (c, a, b, dxi), evaluated as U W U^T with W (A, 4, 4)."""
     g, l2, kappa = cp.g[act], cp.l2[act], cp.kappa[act]
     phi, dphi, d2phi = cp.phi[act], cp.dphi[act], cp.d2phi[act]
-    hess = (-(kappa / (l2 * mm))[:, None, None] * _outer(a, a) - (_outer(a, b) + _outer(b, a)) / mm[:, None, None]
-            - (g / mm)[:, None, None] * _outer(b, b))
-    return (kw * phi)[:, None, None] * (_outer(c, c) + g[:, None, None] * hess) \
-        + (kw * g * dphi)[:, None, None] * (_outer(c, dxi) + _outer(dxi, c)) \
-        + (0.5 * kw * g**2 * d2phi)[:, None, None] * _outer(dxi, dxi)
+    W = np.zeros((len(act), 4, 4))
+    W[:, 0, 0] = kw * phi
+    W[:, 1, 1] = -kw * phi * g * kappa / (l2 * mm)  # g Hess g = -g kappa/(l^2 m) a a^T - g (a b^T + b a^T)/m
+    W[:, 1, 2] = W[:, 2, 1] = -kw * phi * g / mm  # ... - g^2/m b b^T
+    W[:, 2, 2] = -kw * phi * g**2 / mm
+    W[:, 0, 3] = W[:, 3, 0] = kw * g * dphi
+    W[:, 3, 3] = 0.5 * kw * g**2 * d2phi
+    U = np.stack([c, a, b, dxi], axis=2)  # (A, D, 4)
+    return np.matmul(np.matmul(U, W), U.transpose(0, 2, 1))
 
 
 def normal_stiffness_rows(s: Surface, m: Surface, cp: ClosestPoints, x_s: np.ndarray, points: np.ndarray, u_nodes,

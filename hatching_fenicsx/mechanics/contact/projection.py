@@ -33,6 +33,7 @@ with n = sign rot90(x_m') / |x_m'| the unit normal pointing out of the master bo
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -58,13 +59,17 @@ _QUARTIC = np.array([[1.0, 0.0, 0.0, 0.0, 0.0], [-3.0, 4.0, -1.0, 1.0, 0.0], [2.
                      [0.0, 0.0, 0.0, 6.0, -4.0], [0.0, 0.0, 0.0, -2.5, 2.5]])
 
 
-def _derivatives(C: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The coefficient matrices of a polynomial basis and of its first and second derivatives."""
-    k = np.arange(len(C), dtype=float)[:, None]
-    return C, (k * C)[1:], (k * (k - 1) * C)[2:]
+def _stacked(C: np.ndarray) -> np.ndarray:
+    """(K, 3K): a basis's coefficient matrix C next to those of its first and second derivatives, all in the
+    powers 1, xi, ..., xi^(K-1) (so that one product with the powers gives the three)."""
+    K = len(C)
+    k = np.arange(K, dtype=float)[:, None]
+    dC, d2C = np.zeros_like(C), np.zeros_like(C)
+    dC[:-1], d2C[:-2] = (k * C)[1:], (k * (k - 1) * C)[2:]
+    return np.concatenate([C, dC, d2C], axis=1)
 
 
-_BASES = {False: _derivatives(_QUADRATIC), True: _derivatives(_QUARTIC)}
+_BASES = {False: _stacked(_QUADRATIC), True: _stacked(_QUARTIC)}
 
 
 def rot90(v: np.ndarray) -> np.ndarray:
@@ -72,16 +77,60 @@ def rot90(v: np.ndarray) -> np.ndarray:
     return np.stack([-v[..., 1], v[..., 0]], axis=-1)
 
 
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a . b over the last axis of 2-vectors (..., 2) (several times faster than einsum on small arrays)."""
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
+
+
+def _powers(xi, K: int) -> np.ndarray:
+    """(..., K): 1, xi, ..., xi^(K-1)."""
+    xi = np.asarray(xi, dtype=float)
+    powers = np.empty(xi.shape + (K,))
+    powers[..., 0] = 1.0
+    for k in range(1, K):
+        powers[..., k] = powers[..., k - 1] * xi
+    return powers
+
+
 def _basis(xi, smooth: bool):
     """(L, dL, d2L) at xi, (..., K) each: the K = 3 quadratic facet functions, or K = 5 on a smooth facet."""
-    C, dC, d2C = _BASES[smooth]
-    powers = np.asarray(xi, dtype=float)[..., None] ** np.arange(len(C))
-    return powers @ C, powers[..., :-1] @ dC, powers[..., :-2] @ d2C
+    C = _BASES[smooth]
+    K = len(C)
+    values = _powers(xi, K) @ C
+    return values[..., :K], values[..., K:2 * K], values[..., 2 * K:]
+
+
+def _polynomial(A: np.ndarray, xi: np.ndarray, derivatives: bool = True):
+    """x_m (and x_m', x_m'') (..., 2) at xi (...) of the facet curves x_m = sum_k A_k xi^k, A (..., K, 2) (Horner)."""
+    t = xi[..., None]
+    K = A.shape[-2]
+    x = A[..., K - 1, :]
+    for k in range(K - 2, -1, -1):
+        x = x * t + A[..., k, :]
+    if not derivatives:
+        return x
+    dx, d2x = (K - 1) * A[..., K - 1, :], (K - 1) * (K - 2) * A[..., K - 1, :]
+    for k in range(K - 2, 0, -1):
+        dx = dx * t + k * A[..., k, :]
+        if k >= 2:
+            d2x = d2x * t + (k * (k - 1)) * A[..., k, :]
+    return x, dx, d2x
+
+
+def facet_curve(A: np.ndarray, xi: np.ndarray, linear):
+    """x_m, x_m', x_m'' (..., 2) at xi on the facet curves A (..., K, 2) (:attr:`MasterCurve.coefficients`);
+    where ``linear``, on the tangent line at the facet's nearer end (the continuation beyond a free end)."""
+    if not np.any(linear):
+        return _polynomial(A, xi)
+    end = np.minimum(np.maximum(xi, 0.0), 1.0)
+    x, dx, d2x = _polynomial(A, np.where(linear, end, xi))
+    lin = np.asarray(linear)[..., None]
+    return np.where(lin, x + (xi - end)[..., None] * dx, x), dx, np.where(lin, 0.0, d2x)
 
 
 #: on a smooth facet (which can be wavy) a candidate's projection starts from the closest of these points
 SEED_POINTS = np.linspace(0.0, 1.0, 9)
-_SEED_BASIS = _basis(SEED_POINTS, True)[0]
+_SEED_POWERS = _powers(SEED_POINTS, 5)
 
 
 def lagrange(xi):
@@ -123,6 +172,11 @@ class MasterCurve:
     def smooth(self) -> bool:
         """Whether the facets are smooth (C1 across vertices: no hysteresis needed, :func:`closest_points`)."""
         return self.facets.shape[1] == 5
+
+    @cached_property
+    def coefficients(self) -> np.ndarray:
+        """(S, K, 2) [R_i] each facet's curve in powers of its parameter: x_m(xi) = sum_k A_k xi^k."""
+        return np.matmul(_BASES[self.smooth][:, :self.facets.shape[1]], self.facets)
 
     def continued(self, seg: np.ndarray, xi: np.ndarray) -> np.ndarray:
         """Where xi lies beyond a free end of the surface (there the facet continues as a straight line)."""
@@ -169,21 +223,20 @@ def at_search_limit(curve: MasterCurve, seg: np.ndarray, xi: np.ndarray) -> np.n
     return (xi <= low) | (xi >= high)
 
 
-def project(curve: MasterCurve, x_s, Y, seg, xi, iterations: int):
-    """Newton's method for the closest point xi of x_s (..., 2) on the facet curves Y (..., 3, 2) of facets seg.
+def project(curve: MasterCurve, x_s, A, seg, xi, iterations: int):
+    """Newton's method for the closest point xi of x_s (..., 2) on the facet curves A (..., K, 2) of facets seg
+    (:attr:`MasterCurve.coefficients`).
 
     The search is bounded by :func:`search_range`."""
     low, high = search_range(curve, seg)
     for _ in range(iterations):
-        L, dL, d2L = facet_basis(xi, curve.continued(seg, xi), curve.smooth)
-        r = x_s - np.einsum("...j,...jc->...c", L, Y)
-        tau = np.einsum("...j,...jc->...c", dL, Y)
-        curv = np.einsum("...j,...jc->...c", d2L, Y)
-        l2 = np.einsum("...c,...c->...", tau, tau)
-        hessian = l2 - np.einsum("...c,...c->...", r, curv)  # of 1/2 |x_s - x_m(xi)|^2
+        x_m, tau, curv = facet_curve(A, xi, curve.continued(seg, xi))
+        r = x_s - x_m
+        l2 = _dot(tau, tau)
+        hessian = l2 - _dot(r, curv)  # of 1/2 |x_s - x_m(xi)|^2
         # far from a curved facet the distance is not convex in xi: Gauss-Newton step there
         hessian = np.where(hessian > 0.1 * l2, hessian, l2)
-        new = np.minimum(np.maximum(xi + np.einsum("...c,...c->...", r, tau) / hessian, low), high)
+        new = np.minimum(np.maximum(xi + _dot(r, tau) / hessian, low), high)
         converged = np.abs(new - xi).max(initial=0.0) < 1e-14
         xi = new
         if converged:
@@ -226,8 +279,9 @@ def _select(curve: MasterCurve, x_s, cand, held):
     y, rows = curve.facets, np.arange(len(x_s))
     x1, x2 = y[cand, 0], y[cand, 2]  # chords (P, C, 2)
     t = x2 - x1
-    chord_xi = np.einsum("pci,pci->pc", x_s[:, None, :] - x1, t) / np.einsum("pci,pci->pc", t, t)
-    chord_dist = np.linalg.norm(x_s[:, None, :] - (x1 + np.clip(chord_xi, 0, 1)[..., None] * t), axis=-1)
+    chord_xi = _dot(x_s[:, None, :] - x1, t) / _dot(t, t)
+    to_chord = x_s[:, None, :] - (x1 + np.clip(chord_xi, 0, 1)[..., None] * t)
+    chord_dist = np.sqrt(_dot(to_chord, to_chord))
     nearest = np.argmin(chord_dist - 1e-12 * ((chord_xi >= 0) & (chord_xi <= 1)), axis=1)
     columns = [nearest - 1, nearest, nearest + 1]
     if held is not None:
@@ -235,15 +289,15 @@ def _select(curve: MasterCurve, x_s, cand, held):
         columns.append(np.where(is_held.any(axis=1), np.argmax(is_held, axis=1), nearest))
     cols = np.clip(np.stack(columns, axis=1), 0, cand.shape[1] - 1)  # (P, K) columns of cand
     sub = cand[rows[:, None], cols]
-    Yc = y[sub]  # (P, K, 3, 2)
+    A = curve.coefficients[sub]  # (P, 3 or 4, K, 2)
     if curve.smooth:  # a smooth facet can be wavy: start from its closest seed point
-        offset = x_s[:, None, None, :] - np.einsum("qj,pkjc->pkqc", _SEED_BASIS, Yc)
-        start = SEED_POINTS[np.argmin(np.einsum("pkqc,pkqc->pkq", offset, offset), axis=2)]
+        offset = x_s[:, None, None, :] - np.matmul(_SEED_POWERS, A)
+        start = SEED_POINTS[np.argmin(_dot(offset, offset), axis=2)]
     else:
         start = np.clip(chord_xi[rows[:, None], cols], 0.0, 1.0)
-    xi = project(curve, x_s[:, None, :], Yc, sub, start, SELECTION_ITERATIONS)
-    L, _, _ = facet_basis(np.clip(xi, 0.0, 1.0), False, curve.smooth)
-    dist = np.linalg.norm(x_s[:, None, :] - np.einsum("pkj,pkjc->pkc", L, Yc), axis=-1)
+    xi = project(curve, x_s[:, None, :], A, sub, start, SELECTION_ITERATIONS)
+    offset = x_s[:, None, :] - _polynomial(A, np.clip(xi, 0.0, 1.0), derivatives=False)
+    dist = np.sqrt(_dot(offset, offset))
     in_range = (xi >= 0) & (xi <= 1)
     best = np.argmin(dist - 1e-12 * in_range, axis=1)  # a tie at a vertex: prefer a facet that projects
     if held is not None:
@@ -269,19 +323,17 @@ def closest_points(points: np.ndarray, curve: MasterCurve, candidates: np.ndarra
     active point's closest point lies beyond the window's outer facets, or any point's projection
     stopped at an outer facet's search limit.
     """
-    y, S = curve.facets, len(curve.facets)
+    S = len(curve.facets)
     held = None if curve.smooth else held  # across a smooth surface's vertices the normal does not jump
     cand = np.broadcast_to(np.arange(S), (len(points), S)) if candidates is None else candidates
     seg, xi, dist, column = _select(curve, points, cand, held)
-    xi = project(curve, points, y[seg], seg, xi, PROJECTION_ITERATIONS)  # to roundoff on the chosen facet
-    Y = y[seg]
-    L, dL, d2L = facet_basis(xi, curve.continued(seg, xi), curve.smooth)
-    x_m = np.einsum("pj,pjc->pc", L, Y)
-    tau = np.einsum("pj,pjc->pc", dL, Y)
-    curv = np.einsum("pj,pjc->pc", d2L, Y)  # x_m'': 0 on a continuation
-    l2 = np.einsum("pc,pc->p", tau, tau)
+    A = curve.coefficients[seg]
+    xi = project(curve, points, A, seg, xi, PROJECTION_ITERATIONS)  # to roundoff on the chosen facet
+    linear = curve.continued(seg, xi)
+    x_m, tau, curv = facet_curve(A, xi, linear)  # x_m'': 0 on a continuation
+    l2 = _dot(tau, tau)
     n = curve.sign[seg][:, None] * rot90(tau) / np.sqrt(l2)[:, None]
-    g = np.einsum("pi,pi->p", points - x_m, n)
+    g = _dot(points - x_m, n)
     phi, dphi, d2phi = end_factor(curve, seg, xi)
     escaped = False
     if candidates is not None:  # the closest facet may lie beyond the window: the step must be redone
@@ -289,5 +341,5 @@ def closest_points(points: np.ndarray, curve: MasterCurve, candidates: np.ndarra
                   | ((column == cand.shape[1] - 1) & (xi > 1) & (seg < S - 1)))
         escaped = bool(np.any(beyond & (((g < 0) & (phi > 0)) | at_search_limit(curve, seg, xi))))
     return ClosestPoints(seg=seg, xi=xi, g=g, n=n, tau=tau, l2=l2, curvature=curv,
-                         kappa=np.einsum("pc,pc->p", n, curv), dist=dist, phi=phi, dphi=dphi, d2phi=d2phi,
-                         basis=(L, dL, d2L), escaped=escaped)
+                         kappa=_dot(n, curv), dist=dist, phi=phi, dphi=dphi, d2phi=d2phi,
+                         basis=facet_basis(xi, linear, curve.smooth), escaped=escaped)
