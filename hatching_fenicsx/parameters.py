@@ -191,6 +191,9 @@ class Numerics:
     #: integral gain K_I of the PI step controller (schemes/stepping.py; Gustafsson's 0.7 rejects 3x more steps)
     step_integral_gain: float = 0.3
     max_newton_iterations: int = 12  #: Newton iterations before a step is cut
+    #: Newton rebuilds the Jacobian and its LU at every jacobian_lag-th iteration of a step, the first included, and
+    #: reuses it in between (1: full Newton; 2: modified Newton, 10-12 % faster on cases 1 and 6, docs/numerical_method.md)
+    jacobian_lag: int = 2
     newton_rtol: float = 1e-5  #: Newton: residual norm relative to the step's first residual
     newton_atol: float = 1e-10  #: Newton: absolute residual norm
     newton_stol: float = 1e-10  #: Newton: update norm relative to the solution norm (roundoff floor at tiny dt)
@@ -228,6 +231,8 @@ class Numerics:
                ">= 0 t_i (0: never stalled)")
         _check("numerics.max_newton_iterations", self.max_newton_iterations, 1 <= self.max_newton_iterations <= 200,
                "1 to 200")
+        _check("numerics.jacobian_lag", self.jacobian_lag, 1 <= self.jacobian_lag <= self.max_newton_iterations,
+               f"1 to max_newton_iterations = {self.max_newton_iterations} (1: full Newton)")
 
 
 @dataclass(frozen=True)
@@ -396,7 +401,7 @@ def _from_toml_data(data: dict[str, Any], label: str, overrides) -> Parameters:
 
 #: parameters added after runs could be stored, each with the value that reproduces a run stored without it
 #: (a fully resolved parameter set written before the key existed ran with that value, not today's default)
-VALUE_BEFORE_ADDED = {"contact.end_facet": "quadratic", "numerics.step_integral_gain": 0.7}
+VALUE_BEFORE_ADDED = {"contact.end_facet": "quadratic", "numerics.step_integral_gain": 0.7, "numerics.jacobian_lag": 1}
 
 
 def loads_stored(text: str, label: str) -> Parameters:

@@ -110,8 +110,9 @@ def test_newton_stays_quadratic_while_sliding_and_coupling_matters(tmp_path):
     Newton converges superlinearly (each contraction factor r_{k+1}/r_k at least 10x below the one before);
     without them Newton is linear and slower.  The step is fixed, not the controller's: from a step of
     1.02 t_i the contraction factors were 1.2e-3, 1.5e-3, 7e-6 and from 0.75 t_i 1.1e-3, 3.9e-4, then
-    quadratic (first iterates outside the quadratic regime; no point changed facet or contact state)."""
-    params = P.load("case1", ["mesh.n_meridian=24", "mesh.n_thickness=2", "run.t_end=12"])
+    quadratic (first iterates outside the quadratic regime; no point changed facet or contact state).
+    Full Newton (numerics.jacobian_lag = 1): the Jacobian of every iterate is the one checked."""
+    params = P.load("case1", ["mesh.n_meridian=24", "mesh.n_thickness=2", "run.t_end=12", "numerics.jacobian_lag=1"])
     sim = Simulation(params)
     history = run(params, shared_dir(tmp_path), progress=False, sim=sim).history
     t, dt = history[-1]["time"], 0.5

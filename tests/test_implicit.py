@@ -105,8 +105,10 @@ def test_spherically_symmetric_run_stays_symmetric():
 
 
 def test_newton_converges_quadratically():
+    """Full Newton (numerics.jacobian_lag = 1) with the consistent tangent of the stress update: second order."""
     params = P.load("thick-sphere", [*COARSE, "loading.pdot=0.01", "numerics.newton_rtol=1e-14",
-                                     "numerics.newton_atol=1e-13", "numerics.newton_stol=1e-16"])
+                                     "numerics.newton_atol=1e-13", "numerics.newton_stol=1e-16",
+                                     "numerics.jacobian_lag=1"])
     sim = Simulation(params)
     outcome = sim.scheme.solve_step(1.0, 1.0)
     sim.scheme.commit(1.0)
@@ -115,6 +117,30 @@ def test_newton_converges_quadratically():
     assert len(r) >= 3
     orders = [math.log(r[k + 1] / r[k]) / math.log(r[k] / r[k - 1]) for k in range(1, len(r) - 1)]
     assert orders[-1] > 1.8, (r, orders)
+
+
+@pytest.mark.parametrize("mode", ["pressure", "volume"])
+def test_a_lagged_jacobian_reaches_the_same_step_and_is_rebuilt_every_lag_th_iteration(mode):
+    """Modified Newton (numerics.jacobian_lag = 3) solves the same equations as full Newton: from the same state
+    the step's solution agrees to the Newton tolerance, the Jacobian is built at iterations 0, 3, 6, ... only
+    (SNES's lag; under loading.mode = "volume", bordered.py's own loop), and the kept Jacobian costs iterations
+    (the chord method converges linearly)."""
+    drive = [] if mode == "pressure" else ['loading.mode="volume"', "loading.vdot=0.05", "run.t_end=10"]
+    results = {}
+    for lag in (1, 3):
+        params = P.load("free-blastocyst", [*COARSE, *drive, "numerics.newton_rtol=1e-10",
+                                            "numerics.newton_atol=1e-13", f"numerics.jacobian_lag={lag}"])
+        sim = Simulation(params)
+        newton, builds = sim.scheme.newton, []
+        assemble = newton.assemble_jacobian
+        newton.assemble_jacobian = lambda x, A=None: (builds.append(x.norm()), assemble(x, A))[1]
+        outcome = sim.scheme.solve_step(1.0, 1.0)
+        assert outcome.converged, outcome
+        results[lag] = sim.state.u.x.array.copy(), outcome.newton_iterations, len(builds)
+    (u_full, its_full, builds_full), (u_lag, its_lag, builds_lag) = results[1], results[3]
+    assert builds_full == its_full and builds_lag == math.ceil(its_lag / 3), results
+    assert its_lag > its_full
+    assert np.abs(u_lag - u_full).max() < 1e-8 * np.abs(u_full).max()
 
 
 def test_failed_step_is_cut_and_restores_the_pre_step_state_exactly(tmp_path):

@@ -63,9 +63,11 @@ def test_volume_controlled_thick_sphere_passes_its_pressure_maximum_on_the_henck
 
 def test_bordered_newton_converges_quadratically():
     """The bordered solve is Newton's method on (u, p) with the exact Jacobian (K, g, G): second order, seen on
-    the free blastocyst's first volume-driven step (its medium and inertia keep K well conditioned)."""
+    the free blastocyst's first volume-driven step (its medium and inertia keep K well conditioned); full Newton
+    (numerics.jacobian_lag = 1)."""
     params = P.load("free-blastocyst", [*COARSE, VOLUME, "loading.vdot=0.05", "run.t_end=10",
-                                        "numerics.newton_rtol=1e-10", "numerics.newton_atol=1e-13"])
+                                        "numerics.newton_rtol=1e-10", "numerics.newton_atol=1e-13",
+                                        "numerics.jacobian_lag=1"])
     outcome = Simulation(params).scheme.solve_step(1.0, 1.0)
     assert outcome.converged
     r1, r2, r3 = [x for x in outcome.residuals if x > 1e-11][-3:]  # the last three above the roundoff floor
@@ -113,9 +115,11 @@ def test_expand_collapse_table_is_followed_to_its_tolerance(tmp_path):
 def test_volume_control_of_case_1_returns_the_pressure_of_the_pressure_controlled_run(tmp_path):
     """Published case 1 (viscous, dynamic, with the zona and contact), coarse 23 x 2, on its rising branch up to
     p = 0.012: the volume history V(t) of the pressure-driven run, prescribed as a volume table, gives back
-    the prescribed p = pdot t at every step (the same equilibria, reached from the other side)."""
+    the prescribed p = pdot t at every step (the same equilibria, reached from the other side).  Both with full
+    Newton (numerics.jacobian_lag = 1), whose quadratic last iterate lands far below the Newton tolerance; with
+    the default lag of 2 the two agree to 2.1e-7, the order of numerics.newton_rtol's effect."""
     out = shared_dir(tmp_path)
-    mesh = ["mesh.n_meridian=23", "mesh.n_thickness=2"]
+    mesh = ["mesh.n_meridian=23", "mesh.n_thickness=2", "numerics.jacobian_lag=1"]
     driven = run(P.load("case1", [*mesh, "run.p_end=0.012"]), out / "pressure", progress=False)
     assert driven.termination == "end pressure reached"
     table = out / "volume.csv"

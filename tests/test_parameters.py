@@ -92,6 +92,8 @@ BAD = [
     ("contact.end_facet=cubic", "contact.end_facet", '"vertices" or "quadratic"'),
     ("contact.facet=cubic", "contact.facet", '"smooth", "quadratic" or "segment"'),
     ("numerics.step_integral_gain=0", "numerics.step_integral_gain", "0 < gain <= 1"),
+    ("numerics.jacobian_lag=0", "numerics.jacobian_lag", "1 to max_newton_iterations = 12"),
+    ("numerics.jacobian_lag=13", "numerics.jacobian_lag", "1 to max_newton_iterations = 12"),
     ("numerics.element=P", "numerics.element", '"S"'),
     ("numerics.dt_min=0", "numerics.dt_min", "> 0"),
     ("loading.pdot=abc", "loading.pdot", "expected a number"),
@@ -160,7 +162,10 @@ def test_a_stored_parameter_set_without_a_later_key_keeps_the_value_it_ran_with(
     assert "end_facet" not in "".join(line for line in older.splitlines() if not line.startswith("#"))
     assert P.loads(older).contact.end_facet == "vertices"
     assert P.loads_stored(older, "stored").contact.end_facet == "quadratic"
-    # the same for the step controller's integral gain, 0.7 before it became a parameter
+    # the same for the step controller's integral gain (0.7 before it became a parameter) and the Jacobian's lag (1)
     without_gain = "\n".join(line for line in text.splitlines() if not line.startswith("step_integral_gain"))
     assert P.loads(without_gain).numerics.step_integral_gain == 0.3
     assert P.loads_stored(without_gain, "stored").numerics.step_integral_gain == 0.7
+    without_lag = "\n".join(line for line in text.splitlines() if not line.startswith("jacobian_lag"))
+    assert P.loads(without_lag).numerics.jacobian_lag == 2
+    assert P.loads_stored(without_lag, "stored").numerics.jacobian_lag == 1

@@ -17,6 +17,9 @@ solved by block elimination on the scalar (its Schur complement): one LU of K, t
 
     K a = -R,   K b = -g,   dp = -(C + G.a) / (G.b + c),   du = a + dp b.
 
+With ``numerics.jacobian_lag`` > 1 the matrix, g, G, b and the LU are rebuilt at every lag-th iteration only (the
+first included); in between, one back-substitution K a = -R with the kept ones (modified Newton, as SNES's lag).
+
 Convergence as the implicit scheme's SNES (same tolerances and reason names) on the residual norm
 sqrt(|R|^2 + (w C)^2), w = |g| / |G.b + c| fixed at the step's first iterate (w C is the load of the
 pressure change that closes the constraint), and |C| <= ``VOLUME_TOLERANCE``.
@@ -73,20 +76,24 @@ class BorderedNewton:
                     return "CONVERGED_SNORM_RELATIVE", it, residuals, p
             if it == n.max_newton_iterations:
                 return "DIVERGED_MAX_IT", it, residuals, p
-            A = self.newton.assemble_jacobian(x)
-            with s.timings("assemble jacobian"):
-                self.cavity.load(self.g)
-                self.cavity.volume_derivative(self.G)
-                self.G.scale(1.0 / self.V0)
+            rebuild = it % n.jacobian_lag == 0  # else the chord (modified Newton): K, g, G and b of the last rebuild
+            if rebuild:
+                A = self.newton.assemble_jacobian(x)
+                with s.timings("assemble jacobian"):
+                    self.cavity.load(self.g)
+                    self.cavity.volume_derivative(self.G)
+                    self.G.scale(1.0 / self.V0)
             with s.timings("linear solves"):
-                self.ksp.setOperators(A, A)
+                if rebuild:
+                    self.ksp.setOperators(A, A)
+                    self.g.scale(-1.0)
+                    self.ksp.solve(self.g, self.b)
                 R.scale(-1.0)
                 self.ksp.solve(R, self.a)
-                self.g.scale(-1.0)
-                self.ksp.solve(self.g, self.b)
             if self.ksp.getConvergedReason() < 0:
                 return "DIVERGED_LINEAR_SOLVE", it, residuals, p
-            schur = self.G.dot(self.b) + c
+            if rebuild:
+                schur = self.G.dot(self.b) + c
             if it == 0:  # the constraint's force scale: the load of the pressure that would close it
                 weight = self.g.norm() / abs(schur)
                 residuals.append(math.hypot(force, weight * C))

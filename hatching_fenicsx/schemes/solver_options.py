@@ -21,9 +21,12 @@ DEFAULT_PETSC_OPTIONS = {
     "ksp_type": "preonly",
     "pc_type": "lu",
     "pc_factor_mat_solver_type": "mumps",
-    # MUMPS's ordering: approximate minimum fill (AMF).  On case 1's Jacobian (5484 dofs, contact coupled) it
-    # needs 38-47 % fewer flops than METIS, MUMPS's own choice, and factorises 15 % faster (docs/numerical_method.md)
+    # MUMPS's ordering: approximate minimum fill (AMF), and no scaling (the unknowns are dimensionless and of one
+    # kind).  On case 1's Jacobian (5484 dofs, contact coupled) AMF needs 38-49 % fewer flops than METIS, MUMPS's
+    # own choice; both together factorise ~30 % faster, with no off-diagonal pivot and the same residual
+    # (docs/numerical_method.md)
     "mat_mumps_icntl_7": 2,
+    "mat_mumps_icntl_8": 0,
 }
 
 
@@ -31,7 +34,8 @@ def solver_options(params: P.Parameters) -> dict:
     """Every option of the implicit solver's SNES: defaults, then the numerics, then ``petsc.*``."""
     n = params.numerics
     return {**DEFAULT_PETSC_OPTIONS, "snes_max_it": n.max_newton_iterations, "snes_rtol": n.newton_rtol,
-            "snes_atol": n.newton_atol, "snes_stol": n.newton_stol, **params.petsc}
+            "snes_atol": n.newton_atol, "snes_stol": n.newton_stol, "snes_lag_jacobian": n.jacobian_lag,
+            **params.petsc}
 
 
 def _refusal(options: dict) -> str | None:
