@@ -22,8 +22,8 @@ DEFAULT_PETSC_OPTIONS = {
     "pc_type": "lu",
     "pc_factor_mat_solver_type": "mumps",
     # MUMPS's ordering: approximate minimum fill (AMF), and no scaling (the unknowns are dimensionless and of one
-    # kind).  On case 1's Jacobian (5484 dofs, contact coupled) AMF needs 38-49 % fewer flops than METIS, MUMPS's
-    # own choice; both together factorise ~30 % faster, with no off-diagonal pivot and the same residual
+    # kind).  On case 1's Jacobian (5484 dofs, contact coupled) AMF needs 44-52 % fewer flops than METIS, MUMPS's
+    # own choice; both together factorise 31-37 % faster, with no off-diagonal pivot and the same residual
     # (docs/numerical_method.md)
     "mat_mumps_icntl_7": 2,
     "mat_mumps_icntl_8": 0,

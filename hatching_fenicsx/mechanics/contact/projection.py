@@ -94,9 +94,9 @@ def _powers(xi, K: int) -> np.ndarray:
 
 def _basis(xi, smooth: bool):
     """(L, dL, d2L) at xi, (..., K) each: the K = 3 quadratic facet functions, or K = 5 on a smooth facet."""
-    C = _BASES[smooth]
-    K = len(C)
-    values = _powers(xi, K) @ C
+    stacked = _BASES[smooth]
+    K = len(stacked)
+    values = _powers(xi, K) @ stacked
     return values[..., :K], values[..., K:2 * K], values[..., 2 * K:]
 
 
