@@ -132,8 +132,11 @@ def test_a_lagged_jacobian_reaches_the_same_step_and_is_rebuilt_every_lag_th_ite
                                             "numerics.newton_atol=1e-13", f"numerics.jacobian_lag={lag}"])
         sim = Simulation(params)
         newton, builds = sim.scheme.newton, []
-        assemble = newton.assemble_jacobian
-        newton.assemble_jacobian = lambda x, A=None: (builds.append(x.norm()), assemble(x, A))[1]
+
+        def counted(x, A=None, assemble=newton.assemble_jacobian):  # the solver's own, counted
+            builds.append(x)
+            return assemble(x, A)
+        newton.assemble_jacobian = counted
         outcome = sim.scheme.solve_step(1.0, 1.0)
         assert outcome.converged, outcome
         results[lag] = sim.state.u.x.array.copy(), outcome.newton_iterations, len(builds)
