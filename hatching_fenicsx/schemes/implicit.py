@@ -79,11 +79,30 @@ class ImplicitScheme(TimeScheme):
             nodes = np.unique(state.V.dofmap.list[cells]) if len(cells) else np.zeros(0, np.int32)
             self._body_dofs[b] = nodes[nodes < n_owned]
         self._predictor = fem.Function(state.V)
+        #: per contact pass, the facet pairs whose node pairs the Jacobian's pattern holds (None: not known yet)
+        self._pattern_facet_pairs: list[np.ndarray] | None = None
         self.bordered = None if self.drive.prescribed_pressure else BorderedNewton(self)
         self.pressure_rate = 0.0  #: dp/dt of the last accepted step [E_i^a / t_i] (the pressure predictor)
         self._trial_pressure = 0.0
 
     # ---------------------------------------------------------------- step
+    def _couple_candidates(self) -> None:
+        """Make the Jacobian's pattern hold the node pairs the step's contact candidates couple (newton.couple).
+
+        Sorting the node pairs (~1e5 keys) costs more than a Newton iteration's contact residual, and in most
+        steps the pattern holds them already: the check is skipped when every facet pair of the step is one
+        the pattern is known to hold (those of the reserve it was last built from, and those found in it
+        since; the same on every rank, as the surfaces are)."""
+        facet_pairs = self.interface.coupled_facet_pairs()
+        held = self._pattern_facet_pairs
+        if held is not None and all(np.isin(f, h).all() for f, h in zip(facet_pairs, held)):
+            return
+        if self.newton.couple(self.interface.coupled_node_pairs(),
+                              lambda: self.interface.coupled_node_pairs(PATTERN_MARGIN)):
+            held = self.interface.coupled_facet_pairs(PATTERN_MARGIN)
+        self._pattern_facet_pairs = facet_pairs if held is None else [np.union1d(h, f)
+                                                                      for h, f in zip(held, facet_pairs)]
+
     def predict(self, dt: float) -> None:
         """Explicit predictor, used as Newton's initial guess and for the error indicator."""
         s = self.state
@@ -100,8 +119,7 @@ class ImplicitScheme(TimeScheme):
         self.predict(dt)
         if self.interface is not None:
             self.interface.begin_step()
-            self.newton.couple(self.interface.coupled_node_pairs(),
-                               lambda: self.interface.coupled_node_pairs(PATTERN_MARGIN))
+            self._couple_candidates()
         with np.errstate(all="ignore"), self.timings("newton (all)"):
             if self.bordered is None:
                 pressure = self.drive.pressure(t_new)

@@ -5,7 +5,8 @@ Lifecycle (both schemes, every step)::
     begin_step()            candidates fixed from the trial (predicted) state: each slave point's window of
                             ``WINDOW`` master facets on each side of its closest facet; pairing_escaped <- False
     coupled_node_pairs()    the node pairs those candidates couple (the Jacobian's extra pattern; with a
-                            margin, those of windows ``PATTERN_MARGIN`` facets wider: the pattern's reserve)
+                            margin, those of windows ``PATTERN_MARGIN`` facets wider: the pattern's reserve);
+                            coupled_facet_pairs() the same as (slave facet, master facet) pairs, cheap to compare
     add_residual(b, bcs)    \\  any number of times while the step's state is iterated (Newton, line search);
     add_jacobian(A, bcs)    /   each evaluation at a new state re-projects every point onto its candidate
                             facets (a Jacobian at the state of the last residual reuses its projections)
@@ -66,6 +67,10 @@ class ContactInterface(Protocol):
     def coupled_node_pairs(self, margin: int = 0) -> np.ndarray:
         """(K, 2) global node pairs (row, column) the contact couples in the Jacobian for this step
         (``margin`` > 0: as if every candidate window were that many facets wider on each side)."""
+
+    def coupled_facet_pairs(self, margin: int = 0) -> list[np.ndarray]:
+        """The same couplings as sorted codes of facet pairs, one array per pass: each code stands for a fixed
+        set of node pairs (cheap to compare from step to step; identical on every rank)."""
 
     def add_residual(self, b: PETSc.Vec, bcs) -> None:
         """Add the contact forces at the current state to this rank's rows of b (Dirichlet rows left alone)."""
@@ -178,6 +183,19 @@ class PenaltyInterface:
             self.candidates[(slave, master)] = (np.flatnonzero(near), window[near])
             self.held[(slave, master)] = cp.seg[near]
 
+    def coupled_facet_pairs(self, margin: int = 0) -> list[np.ndarray]:
+        """Per pass, the sorted codes s S + m of the (slave facet s, master facet m) pairs of the step's candidates:
+        each candidate point's facet with every facet of its window (widened by ``margin`` facets on each side)."""
+        codes = []
+        for slave, master, _ in self.passes:
+            idx, cand = self.candidates[(slave, master)]
+            S = len(self.surfaces[master].seg_nodes)
+            wide = np.arange(-margin, cand.shape[1] + margin)
+            facets = np.clip(cand[:, :1] + wide[None, :], 0, S - 1)
+            # the points of one slave facet share its nodes: each (slave facet, master facet) pair once
+            codes.append(np.unique((self.surfaces[slave].point_facet[idx][:, None] * S + facets).ravel()))
+        return codes
+
     def coupled_node_pairs(self, margin: int = 0) -> np.ndarray:
         """(K, 2) global node pairs coupled by the step's candidates: each candidate point's facet nodes
         with those of every facet of its window, both ways.  With ``margin`` the windows are widened by
@@ -185,15 +203,10 @@ class PenaltyInterface:
         facets projected on stay the window's)."""
         N = self.imap.size_global
         keys = [np.zeros(0, dtype=np.int64)]
-        for slave, master, _ in self.passes:
-            idx, cand = self.candidates[(slave, master)]
-            s, m = self.surfaces[slave], self.surfaces[master]
-            S = len(m.seg_nodes)
-            wide = np.arange(-margin, cand.shape[1] + margin)
-            facets = np.clip(cand[:, :1] + wide[None, :], 0, S - 1)
-            # the points of one slave facet share its nodes: each (slave facet, master facet) pair once
-            pairs = np.unique((s.point_facet[idx][:, None] * S + facets).ravel())
-            nodes = np.concatenate([s.seg_nodes[pairs // S], m.master_nodes[pairs % S]], axis=1)
+        for (slave, master, _), codes in zip(self.passes, self.coupled_facet_pairs(margin)):
+            S = len(self.surfaces[master].seg_nodes)
+            nodes = np.concatenate([self.surfaces[slave].seg_nodes[codes // S],
+                                    self.surfaces[master].master_nodes[codes % S]], axis=1)
             keys.append((nodes[:, :, None] * N + nodes[:, None, :]).ravel())
         keys = np.unique(np.concatenate(keys))
         return np.stack([keys // N, keys % N], axis=1)
