@@ -89,8 +89,8 @@ class ImplicitScheme(TimeScheme):
     def _couple_candidates(self) -> None:
         """Make the Jacobian's pattern hold the node pairs the step's contact candidates couple (newton.couple).
 
-        Sorting the node pairs (~1e5 keys) costs more than a Newton iteration's contact residual, and in most
-        steps the pattern holds them already: the check is skipped when every facet pair of the step is one
+        Sorting the node pairs (~1e5 keys) costs a few ms a step, and in most steps the pattern holds them
+        already (122 of 146 in case 1 to V/V0 = 3): the check is skipped when every facet pair of the step is one
         the pattern is known to hold (those of the reserve it was last built from, and those found in it
         since; the same on every rank, as the surfaces are)."""
         facet_pairs = self.interface.coupled_facet_pairs()
