@@ -117,15 +117,21 @@ def _polynomial(A: np.ndarray, xi: np.ndarray, derivatives: bool = True):
     return x, dx, d2x
 
 
+def _continued(evaluate, xi, linear):
+    """(f, f', f'') at xi from ``evaluate`` (the parameter -> three arrays (..., n)); where ``linear``, the tangent
+    line at the nearer end of [0, 1] instead (f'' = 0): a facet's C1 continuation beyond a free end."""
+    if not np.any(linear):  # no point on a continuation (the common case)
+        return evaluate(xi)
+    end = np.minimum(np.maximum(xi, 0.0), 1.0)  # (np.clip is several times slower on small arrays)
+    f, df, d2f = evaluate(np.where(linear, end, xi))
+    lin = np.asarray(linear)[..., None]
+    return np.where(lin, f + (xi - end)[..., None] * df, f), df, np.where(lin, 0.0, d2f)
+
+
 def facet_curve(A: np.ndarray, xi: np.ndarray, linear):
     """x_m, x_m', x_m'' (..., 2) at xi on the facet curves A (..., K, 2) (:attr:`MasterCurve.coefficients`);
     where ``linear``, on the tangent line at the facet's nearer end (the continuation beyond a free end)."""
-    if not np.any(linear):
-        return _polynomial(A, xi)
-    end = np.minimum(np.maximum(xi, 0.0), 1.0)
-    x, dx, d2x = _polynomial(A, np.where(linear, end, xi))
-    lin = np.asarray(linear)[..., None]
-    return np.where(lin, x + (xi - end)[..., None] * dx, x), dx, np.where(lin, 0.0, d2x)
+    return _continued(lambda t: _polynomial(A, t), xi, linear)
 
 
 #: on a smooth facet (which can be wavy) a candidate's projection starts from the closest of these points
@@ -146,15 +152,7 @@ def facet_basis(xi, linear, smooth: bool = False):
     Where ``linear`` the facet is continued beyond its nearer end by its tangent line at
     that end (C1; used beyond a free end).
     """
-    xi = np.asarray(xi, dtype=float)
-    if not np.any(linear):  # no point on a continuation (the common case): the facet's own basis
-        return _basis(xi, smooth)
-    end = np.minimum(np.maximum(xi, 0.0), 1.0)  # (np.clip is several times slower on small arrays)
-    L, dL, d2L = _basis(np.where(linear, end, xi), smooth)
-    lin = np.asarray(linear)[..., None]
-    L = np.where(lin, L + (xi - end)[..., None] * dL, L)
-    d2L = np.where(lin, 0.0, d2L)
-    return L, dL, d2L
+    return _continued(lambda t: _basis(t, smooth), np.asarray(xi, dtype=float), linear)
 
 
 @dataclass(frozen=True)
