@@ -100,6 +100,7 @@ def benchmark_row(result) -> dict:
     ms["rest"] = 1e3 * (newton - sum(seconds.values())) / its
     return {"case": result.case.label, "exit_status": result.exit_status, "termination": s["termination"],
             "steps": s["steps"], "rejected": s["rejected_steps"], "rejections": s["rejections"],
+            "full_newton_retries": s["full_newton_retries"],
             "newton_iterations": s["newton_iterations"], "newton_per_step": s["newton_iterations"] / max(s["steps"], 1),
             "wall_seconds": s["wall_seconds"], "ms_per_iteration": ms,
             "ms_per_iteration_total": 1e3 * newton / its}
@@ -118,7 +119,8 @@ for row in ROWS:
           f"{row['newton_per_step']:6.2f} {row['wall_seconds']:8.1f}         "
           + " ".join(f"{ms[name]:9.2f}" for name in [*SPLIT, "rest"]) + f"  {row['termination']}")
     reasons = ", ".join(f"{reason} {count}" for reason, count in sorted(row["rejections"].items()))
-    print(f"{'':6s} rejected by reason: {reasons or 'none'}")
+    print(f"{'':6s} rejected by reason: {reasons or 'none'}; failed modified-Newton solves retried with full "
+          f"Newton: {row['full_newton_retries']}")
 
 # %% [markdown]
 # ## Against the goals

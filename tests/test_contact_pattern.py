@@ -86,11 +86,11 @@ def test_matrix_and_its_symbolic_factorisation_kept_while_the_pairs_fit_the_patt
     assert newton.couple(first, lambda: np.concatenate([first, reserve]))
     A, analyses = newton.matrix, symbolic_factorisations()
     assert holds(A, first) and holds(A, reserve)
-    assert newton.solve()[1] and symbolic_factorisations() == analyses + 1
+    assert newton.solve(1)[1] and symbolic_factorisations() == analyses + 1
     for pairs in (reserve, first[:5]):  # pairs the pattern holds: no rebuild, no new analysis
         assert not newton.couple(pairs) and newton.matrix is A
-        assert newton.solve()[1] and symbolic_factorisations() == analyses + 1
+        assert newton.solve(1)[1] and symbolic_factorisations() == analyses + 1
     outside = next(q for q in rng.integers(0, N, size=(200, 1, 2)) if not holds(A, q))
     assert newton.couple(np.concatenate([reserve, outside])) and newton.matrix is not A
     assert holds(newton.matrix, outside) and holds(newton.matrix, reserve)
-    assert newton.solve()[1] and symbolic_factorisations() == analyses + 2
+    assert newton.solve(1)[1] and symbolic_factorisations() == analyses + 2

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from conftest import assert_parallel_equals_serial, shared_dir
 from mpi4py import MPI
+from petsc4py import PETSc
 
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.mechanics.closed_forms import compressible_hencky_sphere_pressure, hencky_sphere_pressure
@@ -123,9 +124,11 @@ def test_newton_converges_quadratically():
 def test_a_lagged_jacobian_reaches_the_same_step_and_is_rebuilt_every_lag_th_iteration(mode):
     """Modified Newton (numerics.jacobian_lag = 3) solves the same equations as full Newton: from the same state
     the step's solution agrees to the Newton tolerance, the Jacobian is built at iterations 0, 3, 6, ... only
-    (SNES's lag; under loading.mode = "volume", bordered.py's own loop), and the kept Jacobian costs iterations
-    (the chord method converges linearly)."""
+    (SNES's lag; under loading.mode = "volume", bordered.py's own loop) and factorised as often, and the kept
+    Jacobian costs iterations (the chord method converges linearly)."""
     drive = [] if mode == "pressure" else ['loading.mode="volume"', "loading.vdot=0.05", "run.t_end=10"]
+    PETSc.Log.begin()
+    factorisations = PETSc.Log.Event("MatLUFactorNum").getPerfInfo
     results = {}
     for lag in (1, 3):
         params = P.load("free-blastocyst", [*COARSE, *drive, "numerics.newton_rtol=1e-10",
@@ -137,13 +140,33 @@ def test_a_lagged_jacobian_reaches_the_same_step_and_is_rebuilt_every_lag_th_ite
             builds.append(x)
             return assemble(x, A)
         newton.assemble_jacobian = counted
+        before = factorisations()["count"]
         outcome = sim.scheme.solve_step(1.0, 1.0)
         assert outcome.converged, outcome
+        assert factorisations()["count"] - before == len(builds)
         results[lag] = sim.state.u.x.array.copy(), outcome.newton_iterations, len(builds)
     (u_full, its_full, builds_full), (u_lag, its_lag, builds_lag) = results[1], results[3]
     assert builds_full == its_full and builds_lag == math.ceil(its_lag / 3), results
     assert its_lag > its_full
     assert np.abs(u_lag - u_full).max() < 1e-8 * np.abs(u_full).max()
+
+
+def test_a_failed_lagged_solve_is_retried_with_full_newton_from_the_same_predictor():
+    """With the Jacobian of the first iterate only (numerics.jacobian_lag = max_newton_iterations = the full-Newton
+    iteration count) the chord cannot converge within the limit; the step is then solved again with full Newton
+    from the same predictor: the full-Newton solution, both solves' iterations counted, one retry."""
+    def first_step(lag, max_its):
+        params = P.load("free-blastocyst", [*COARSE, "numerics.newton_rtol=1e-10", "numerics.newton_atol=1e-13",
+                                            f"numerics.jacobian_lag={lag}", f"numerics.max_newton_iterations={max_its}"])
+        sim = Simulation(params)
+        return sim.scheme.solve_step(1.0, 1.0), sim.state.u.x.array.copy(), sim.scheme.full_newton_retries
+    full, u_full, retries_full = first_step(1, 12)
+    assert full.converged and retries_full == 0 and full.newton_iterations >= 3
+    its = full.newton_iterations
+    retried, u_retried, retries = first_step(its, its)
+    assert retried.converged and retries == 1
+    assert retried.newton_iterations == 2 * its
+    assert np.abs(u_retried - u_full).max() <= 1e-12 * np.abs(u_full).max()
 
 
 def test_failed_step_is_cut_and_restores_the_pre_step_state_exactly(tmp_path):

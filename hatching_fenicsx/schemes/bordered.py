@@ -17,7 +17,7 @@ solved by block elimination on the scalar (its Schur complement): one LU of K, t
 
     K a = -R,   K b = -g,   dp = -(C + G.a) / (G.b + c),   du = a + dp b.
 
-With ``numerics.jacobian_lag`` > 1 the matrix, g, G, b and the LU are rebuilt at every lag-th iteration only (the
+With a lag > 1 (``numerics.jacobian_lag``) the matrix, g, G, b and the LU are rebuilt at every lag-th iteration only (the
 first included); in between, one back-substitution K a = -R with the kept ones (modified Newton, as SNES's lag).
 
 Convergence as the implicit scheme's SNES (same tolerances and reason names) on the residual norm
@@ -50,8 +50,9 @@ class BorderedNewton:
         self.g, self.G, self.a, self.b = (x.duplicate() for _ in range(4))
         self.ksp = self.newton.ksp
 
-    def solve(self, v_target: float, c: float, p: float) -> tuple[str, int, list[float], float]:
-        """Newton from the current u and pressure p [E_i^a]: (reason, iterations, residual norms, p)."""
+    def solve(self, v_target: float, c: float, p: float, lag: int) -> tuple[str, int, list[float], float]:
+        """Newton from the current u and pressure p [E_i^a], the Jacobian rebuilt at every ``lag``-th iteration:
+        (reason, iterations, residual norms, p)."""
         s = self.scheme
         n = s.state.params.numerics
         x, R = self.newton.x, self.newton.b
@@ -76,7 +77,7 @@ class BorderedNewton:
                     return "CONVERGED_SNORM_RELATIVE", it, residuals, p
             if it == n.max_newton_iterations:
                 return "DIVERGED_MAX_IT", it, residuals, p
-            rebuild = it % n.jacobian_lag == 0  # else the chord (modified Newton): K, g, G and b of the last rebuild
+            rebuild = it % lag == 0  # else the chord (modified Newton): K, g, G and b of the last rebuild
             if rebuild:
                 A = self.newton.assemble_jacobian(x)
                 with s.timings("assemble jacobian"):

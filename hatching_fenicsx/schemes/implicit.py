@@ -113,9 +113,28 @@ class ImplicitScheme(TimeScheme):
         s.u.x.array[:] = pred
 
     def solve_step(self, t_new: float, dt: float) -> StepOutcome:
-        """Try the step to t_new; on return ``u`` holds the trial solution (committed state untouched)."""
+        """Try the step to t_new; on return ``u`` holds the trial solution (committed state untouched).
+
+        A modified-Newton solve (``numerics.jacobian_lag`` > 1) that fails is tried again from the same
+        predictor with full Newton before the step is cut: the chord's failure (an iterate with a NaN
+        residual, or the iteration limit) does not mean the step is too long.  Both solves' iterations count."""
         p = self.state.params
         self.forms.set_time_step(dt)
+        lag = p.numerics.jacobian_lag
+        outcome = self._solve_with_lag(t_new, dt, lag)
+        if not outcome.converged and lag > 1 and outcome.reason != "CONTACT_PAIRING_LEFT_WINDOW":
+            self.full_newton_retries += 1
+            log.debug("t = %g, dt = %g: %s with a Jacobian every %d iterations; again with full Newton", t_new, dt,
+                      outcome.reason, lag)
+            retry = self._solve_with_lag(t_new, dt, 1)
+            retry.newton_iterations += outcome.newton_iterations
+            outcome = retry
+        if outcome.converged:
+            outcome.error = self._deformation_error() / p.numerics.error_tolerance
+        return outcome
+
+    def _solve_with_lag(self, t_new: float, dt: float, lag: int) -> StepOutcome:
+        """Newton from the predictor with a Jacobian every ``lag``-th iteration; the outcome's error is unset."""
         self.predict(dt)
         if self.interface is not None:
             self.interface.begin_step()
@@ -124,11 +143,11 @@ class ImplicitScheme(TimeScheme):
             if self.bordered is None:
                 pressure = self.drive.pressure(t_new)
                 self.forms.pressure.value = pressure
-                name, converged, its, residuals = self.newton.solve()
+                name, converged, its, residuals = self.newton.solve(lag)
             else:
                 name, its, residuals, pressure = self.bordered.solve(
                     *self.drive.step_law(t_new, dt, self.observables.volume_ratio()),
-                    self.cavity_pressure + dt * self.pressure_rate)
+                    self.cavity_pressure + dt * self.pressure_rate, lag)
                 converged = name.startswith("CONVERGED")
         self._trial_pressure = pressure
         self.newton_iterations += its
@@ -140,8 +159,7 @@ class ImplicitScheme(TimeScheme):
             return StepOutcome(False, "SMALL_UPDATE_LARGE_RESIDUAL", its, residuals=residuals)
         if self.interface is not None and self.interface.pairing_escaped:
             return StepOutcome(False, "CONTACT_PAIRING_LEFT_WINDOW", its, residuals=residuals)
-        error = self._deformation_error() / p.numerics.error_tolerance
-        return StepOutcome(True, name, its, error, residuals)
+        return StepOutcome(True, name, its, residuals=residuals)
 
     def _residual_fell(self, residuals: list) -> bool:
         """Whether a step that stopped on a small update (``newton_stol``) also has a small residual.
@@ -156,11 +174,13 @@ class ImplicitScheme(TimeScheme):
     def checkpoint_state(self) -> dict:
         """The counters and the pressure state a checkpoint keeps (JSON-serialisable)."""
         return {"newton_iterations": self.newton_iterations, "residual_assemblies": self.residual_assemblies,
+                "full_newton_retries": self.full_newton_retries,
                 "cavity_pressure": self.cavity_pressure, "pressure_rate": self.pressure_rate}
 
     def restore_state(self, state: dict) -> None:
         """Continue from :meth:`checkpoint_state`."""
         self.newton_iterations, self.residual_assemblies = state["newton_iterations"], state["residual_assemblies"]
+        self.full_newton_retries = state.get("full_newton_retries", 0)  # absent from checkpoints before the retry
         self.cavity_pressure, self.pressure_rate = state["cavity_pressure"], state["pressure_rate"]
 
     def limit_dt(self, dt: float) -> float:

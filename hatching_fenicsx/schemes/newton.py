@@ -63,6 +63,7 @@ class NewtonSolver:
         self._form_keys = None  #: keys of the form's node pairs (this rank's rows; pattern.py), at the first couple
         self._pattern_keys = None  #: ... and of the matrix's
         self.pattern_rebuilds = 0  #: how often :meth:`couple` built a new matrix
+        self._lag = 1  #: the Jacobian is rebuilt at every _lag-th iteration of a solve (set by :meth:`solve`)
         self._install(self._problem.A)
 
     @property
@@ -119,7 +120,8 @@ class NewtonSolver:
         self.assemble_residual(x, b)
 
     def _jacobian_callback(self, snes, x, A, P):
-        self.assemble_jacobian(x, A)
+        if snes.getIterationNumber() % self._lag == 0:  # else A is untouched: the PC keeps its LU (the chord)
+            self.assemble_jacobian(x, A)
 
     def assemble_residual(self, x: PETSc.Vec, b: PETSc.Vec) -> None:
         """The residual at the unknowns x into b (u is set from x)."""
@@ -144,8 +146,10 @@ class NewtonSolver:
             A.assemble()
         return A
 
-    def solve(self) -> tuple[str, bool, int, list[float]]:
-        """Newton from the current u: (SNES reason name, converged, iterations, residual norm per iteration)."""
+    def solve(self, lag: int) -> tuple[str, bool, int, list[float]]:
+        """Newton from the current u with a Jacobian at every ``lag``-th iteration, the first included (1: full
+        Newton): (SNES reason name, converged, iterations, residual norm per iteration)."""
+        self._lag = lag
         self._problem.solve()
         reason = self.snes.getConvergedReason()
         residuals = list(self.snes.getConvergenceHistory()[0])

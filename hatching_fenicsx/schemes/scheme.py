@@ -11,7 +11,7 @@ A step from the committed state (u_n, v_n, a_n, tau_n, flags at t_n) to t_{n+1}:
 Between steps: ``checkpoint_state()``/``restore_state()`` (JSON-serialisable counters and accumulators;
 the fields are checkpointed by the simulation), ``energies()`` (the history columns the scheme adds),
 ``cavity_pressure`` (p of the committed state), ``drive`` (the cavity's load law) and the counters
-``newton_iterations``, ``residual_assemblies``.
+``newton_iterations``, ``residual_assemblies``, ``full_newton_retries``.
 """
 
 from __future__ import annotations
@@ -54,6 +54,7 @@ class TimeScheme(abc.ABC):
         self.cavity_pressure = 0.0  #: p of the committed state [E_i^a]
         self.newton_iterations = 0  #: over the run, rejected trials included
         self.residual_assemblies = 0  #: over the run, rejected trials included
+        self.full_newton_retries = 0  #: over the run, failed modified-Newton solves tried again with full Newton
 
     @abc.abstractmethod
     def limit_dt(self, dt: float) -> float:

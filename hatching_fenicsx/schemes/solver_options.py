@@ -34,7 +34,7 @@ def solver_options(params: P.Parameters) -> dict:
     """Every option of the implicit solver's SNES: defaults, then the numerics, then ``petsc.*``."""
     n = params.numerics
     return {**DEFAULT_PETSC_OPTIONS, "snes_max_it": n.max_newton_iterations, "snes_rtol": n.newton_rtol,
-            "snes_atol": n.newton_atol, "snes_stol": n.newton_stol, "snes_lag_jacobian": n.jacobian_lag,
+            "snes_atol": n.newton_atol, "snes_stol": n.newton_stol,
             **params.petsc}
 
 

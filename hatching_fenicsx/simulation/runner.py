@@ -351,6 +351,7 @@ def _summary(sim: Simulation, params: P.Parameters, status: str, termination: st
         "rejected_steps": sim.controller.rejected,
         "rejections": sim.controller.rejections,
         "newton_iterations": sim.scheme.newton_iterations,
+        "full_newton_retries": sim.scheme.full_newton_retries,
         "residual_assemblies": sim.scheme.residual_assemblies,
         "wall_seconds": wall,
         "timings": sim.timings.as_dict(),

@@ -13,7 +13,8 @@ Lifecycle (both schemes, every step)::
     pairing_escaped         whether an active point's closest facet left its window (or any point's projection
                             ran off the window's end, projection.py): the step must be redone
     commit()                the step is accepted
-    observables(), contact_pressures()   of the current state; they change no state
+    observables(), contact_pressures()   of the current state, on the step's candidates (a converged step's
+                            last projections); they change no state but the cache of the last evaluation
 
 State and when it changes (the ONE place this is stated):
 
@@ -146,25 +147,35 @@ class PenaltyInterface:
         idx = np.arange(len(s.points_X)) if points is None else points
         x_s = s.current_points(u_nodes, idx)
         cp = closest_points(x_s, m.current_curve(u_nodes, self.end_rounding), candidates, held)
-        self.pairing_escaped |= cp.escaped
         return idx, x_s, cp
 
-    def _pass_terms(self, want_matrix: bool):
-        """Per pass: (nodes, residual, Jacobian) of its active points; updates ``held`` (the hysteresis).
+    def _candidate_projections(self, u_nodes: np.ndarray) -> tuple[dict, bool]:
+        """(per pass: the step's candidate points, their current positions and closest points at the interface
+        displacements u_nodes; whether they were computed now).
 
-        The closest points of an evaluation are kept with the interface displacements they were found at:
-        the Jacobian that follows a residual at the same state (every Newton iteration) reuses them."""
+        The closest points of an evaluation are kept with the displacements they were found at: the Jacobian
+        that follows a residual at the same state (every Newton iteration) reuses them, and so do the
+        observables of the state a step converged to (its last residual's)."""
+        if self._evaluated is not None and np.array_equal(self._evaluated[0], u_nodes):
+            return self._evaluated[1], False
+        projections = {}
+        for slave, master, _ in self.passes:
+            idx, cand = self.candidates[(slave, master)]
+            projections[(slave, master)] = self.evaluate(slave, master, u_nodes, idx, cand, self.held[(slave, master)])
+        self._evaluated = (u_nodes, projections)
+        return projections, True
+
+    def _pass_terms(self, want_matrix: bool):
+        """Per pass: (nodes, residual, Jacobian) of its active points; a new evaluation updates ``held`` (the
+        hysteresis) and ``pairing_escaped``."""
         u_nodes = self.interface_displacements()
-        if self._evaluated is None or not np.array_equal(self._evaluated[0], u_nodes):
-            projections = {}
-            for slave, master, _ in self.passes:
-                idx, cand = self.candidates[(slave, master)]
-                projections[(slave, master)] = self.evaluate(slave, master, u_nodes, idx, cand,
-                                                             self.held[(slave, master)])
-                self.held[(slave, master)] = projections[(slave, master)][2].seg
-            self._evaluated = (u_nodes, projections)
+        projections, new = self._candidate_projections(u_nodes)
+        if new:
+            for key, (_, _, cp) in projections.items():
+                self.held[key] = cp.seg
+                self.pairing_escaped |= cp.escaped
         for slave, master, weight in self.passes:
-            pts, x_s, cp = self._evaluated[1][(slave, master)]
+            pts, x_s, cp = projections[(slave, master)]
             yield point_terms(self.surfaces[slave], self.surfaces[master], cp, x_s, pts, u_nodes,
                               self.penalty * weight, self.current_area, self.coupling, want_matrix)
 
@@ -266,16 +277,28 @@ class PenaltyInterface:
         """Nothing to store: the pairings come from the current configuration at each step."""
 
     # ------------------------------------------------------- observables
+    def _state_projections(self) -> tuple[np.ndarray, dict]:
+        """(interface displacements, per pass the candidates' projections) of the current state: those of the
+        last evaluation if it was at this state (a step's converged one).  The points that are not candidates
+        lie farther than ``SEARCH_RADIUS`` from the master surface: no spring acts there, and none touches.
+        Before the first step the candidates are fixed from the current state (``begin_step``)."""
+        if not self.candidates:
+            self.begin_step()
+        u_nodes = self.interface_displacements()
+        return u_nodes, self._candidate_projections(u_nodes)[0]
+
     def contact_pressures(self) -> dict:
         """Per pass (keyed by the slave body): the slave points' reference polar angle [deg] and their
         spring pressure (K/delta_n) <-g> phi [E_i^a], in the current configuration."""
-        u_nodes = self.interface_displacements()
+        _, projections = self._state_projections()
         out = {}
         for slave, master, _ in self.passes:
             s = self.surfaces[slave]
-            _, _, cp = self.evaluate(slave, master, u_nodes)
+            pts, _, cp = projections[(slave, master)]
             theta = np.degrees(np.arctan2(s.points_X[:, 0], s.points_X[:, 1]))
-            out[slave] = (theta, self.penalty * np.maximum(-cp.g, 0.0) * cp.phi)
+            pressure = np.zeros(len(theta))
+            pressure[pts] = self.penalty * np.maximum(-cp.g, 0.0) * cp.phi
+            out[slave] = (theta, pressure)
         return out
 
     def _touching(self, cp: ClosestPoints) -> np.ndarray:
@@ -289,17 +312,17 @@ class PenaltyInterface:
         max_penetration (the largest spring compression phi |g| [R_i]: the overlap of the surfaces, which
         beyond the zona's free end fades with the springs, since no zona is there), contact_force (the
         springs' total normal force K/delta_n phi |g| [E_i^a R_i^2], on the area of ``contact.area``)."""
-        u_nodes = self.interface_displacements()
+        u_nodes, projections = self._state_projections()
         fraction, penetration, force = {}, 0.0, 0.0
         for slave, master, weight in self.passes:
             s = self.surfaces[slave]
-            _, x_s, cp = self.evaluate(slave, master, u_nodes)
+            pts, x_s, cp = projections[(slave, master)]
             act = cp.active
-            fraction[slave] = float(s.weights[act if slave == "blastocyst" else self._touching(cp)].sum()
+            fraction[slave] = float(s.weights[pts][act if slave == "blastocyst" else self._touching(cp)].sum()
                                     / s.weights.sum())
             compression = -cp.phi[act] * cp.g[act]
             penetration = max(penetration, float(compression.max(initial=0.0)) / self.R_i)
-            area, _ = slave_weights(s, x_s[act], u_nodes, np.flatnonzero(act), self.current_area)
+            area, _ = slave_weights(s, x_s[act], u_nodes, pts[act], self.current_area)
             force += float(np.sum(weight * self.penalty * area * compression))
         if "zona" not in fraction:  # one pass: the zona's points are not springs, but their contact is seen
             _, _, cp = self.evaluate("zona", "blastocyst", u_nodes)
