@@ -188,6 +188,8 @@ class Numerics:
     dt_min: float = 1e-7  #: smallest allowed time step [t_i]
     dt_max: float = 2.0  #: largest allowed time step [t_i]
     error_tolerance: float = 1e-3  #: local error tolerance on the displacement increment [R_i]
+    #: the norm of the local error over the nodes: "max" (the largest node's) or "rms" (the root mean square)
+    error_norm: str = "max"
     #: integral gain K_I of the PI step controller (schemes/stepping.py; Gustafsson's 0.7 rejects 3x more steps)
     step_integral_gain: float = 0.3
     max_newton_iterations: int = 12  #: Newton iterations before a step is cut
@@ -206,6 +208,7 @@ class Numerics:
         """ParameterError for a density, element, rule, Newmark pair, step, tolerance or limit out of range."""
         _check("numerics.rho", self.rho, _finite(self.rho) and self.rho >= 0, "a finite number >= 0")
         _check("numerics.element", self.element, self.element in ("S", "Q"), '"S" (serendipity) or "Q" (Lagrange)')
+        _check("numerics.error_norm", self.error_norm, self.error_norm in ("max", "rms"), '"max" or "rms"')
         for key in ("stress_points", "mass_points", "pressure_points"):
             v = getattr(self, key)
             _check(f"numerics.{key}", v, 1 <= v <= 6, "1 to 6")

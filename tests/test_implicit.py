@@ -169,6 +169,29 @@ def test_a_failed_lagged_solve_is_retried_with_full_newton_from_the_same_predict
     assert np.abs(u_retried - u_full).max() <= 1e-12 * np.abs(u_full).max()
 
 
+@pytest.mark.parametrize("norm", ["max", "rms"])
+def test_the_error_indicator_is_the_chosen_norm_of_the_correction_to_the_predictor(norm):
+    """The error of a converged step, recomputed here from u and the predictor u_n + dt v_n + dt^2/2 a_n: each
+    body's mean z correction removed, then the largest component over the nodes ("max") or the root mean square
+    of the nodes' correction vectors ("rms"), over numerics.error_tolerance."""
+    params = P.load("case1", [*COARSE, "run.t_end=30", f"numerics.error_norm={norm}"])
+    sim = Simulation(params)
+    for _ in range(3):
+        sim.step()
+    s, dt = sim.state, 0.5
+    predictor = s.u_n.x.array + dt * s.v_n.x.array + 0.5 * dt**2 * s.a_n.x.array
+    outcome = sim.scheme.solve_step(sim.t + dt, dt)
+    assert outcome.converged
+    correction = (s.u.x.array - predictor).reshape(-1, 2)
+    parts = []
+    for body in ("blastocyst", "zona"):
+        nodes = np.unique(s.V.dofmap.list[s.shell_mesh.cells(body)])
+        parts.append(correction[nodes] - [0.0, correction[nodes, 1].mean()])
+    parts = np.concatenate(parts)
+    expected = np.abs(parts).max() if norm == "max" else np.sqrt((parts**2).sum(axis=1).mean())
+    assert outcome.error == pytest.approx(expected / params.numerics.error_tolerance, rel=1e-12)
+
+
 def test_failed_step_is_cut_and_restores_the_pre_step_state_exactly(tmp_path):
     params = P.load("free-blastocyst", [*COARSE, "numerics.max_newton_iterations=2", "numerics.dt_initial=2.0",
                                         "run.t_end=6"])

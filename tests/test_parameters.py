@@ -95,6 +95,7 @@ BAD = [
     ("numerics.jacobian_lag=0", "numerics.jacobian_lag", "1 to max_newton_iterations = 12"),
     ("numerics.jacobian_lag=13", "numerics.jacobian_lag", "1 to max_newton_iterations = 12"),
     ("numerics.element=P", "numerics.element", '"S"'),
+    ('numerics.error_norm="l2"', "numerics.error_norm", '"max" or "rms"'),
     ("numerics.dt_min=0", "numerics.dt_min", "> 0"),
     ("loading.pdot=abc", "loading.pdot", "expected a number"),
     ("geometry.thetta0=3", "did you mean 'geometry.theta0'", ""),

@@ -30,6 +30,7 @@ Jacobian and LU.
 from __future__ import annotations
 
 import logging
+import math
 
 import dolfinx.fem as fem
 import numpy as np
@@ -188,7 +189,8 @@ class ImplicitScheme(TimeScheme):
         return dt
 
     def _deformation_error(self) -> float:
-        """max |u - u_pred| once each body's mean z-translation error is removed [R_i].
+        """The norm ``numerics.error_norm`` over the nodes of |u - u_pred| once each body's mean z-translation
+        error is removed [R_i]: the largest node's ("max") or the root mean square ("rms").
 
         The bodies' rigid motion along z is left to inertia and viscosity by the
         model (docs/model.md §2); its oscillation on the contact springs does not
@@ -196,14 +198,16 @@ class ImplicitScheme(TimeScheme):
         """
         comm = self.state.shell_mesh.comm
         diff = (self.state.u.x.array - self._predictor.x.array).reshape(-1, 2)
-        worst = 0.0
+        worst, squares, nodes = 0.0, 0.0, 0
         for dofs in self._body_dofs.values():
             d = diff[dofs]
             count = comm.allreduce(len(d), MPI.SUM)
             mean_z = comm.allreduce(float(d[:, 1].sum()), MPI.SUM) / max(count, 1)
             d = d - np.array([0.0, mean_z])
             worst = max(worst, comm.allreduce(float(np.abs(d).max(initial=0.0)), MPI.MAX))
-        return worst
+            squares += comm.allreduce(float((d**2).sum()), MPI.SUM)
+            nodes += count
+        return worst if self.state.params.numerics.error_norm == "max" else math.sqrt(squares / max(nodes, 1))
 
     def rates(self, u, u_n, v_n, a_n, dt):
         """(v_{n+1}, a_{n+1}) of the time discretisation (module docstring); UFL or NumPy alike.

@@ -1,8 +1,9 @@
 """Adaptive time-step control: a PI controller on the local error, cuts after failures, requested times hit.
 
-The local error indicator is the largest difference between the converged
-displacement and its explicit predictor (u_n + dt v_n [+ dt^2/2 a_n]),
-divided by ``error_tolerance`` [R_i] (implicit.py).  It behaves as dt^k with
+The local error indicator is the norm (``numerics.error_norm``: the largest
+component or the root mean square over the nodes) of the difference between
+the converged displacement and its explicit predictor (u_n + dt v_n
+[+ dt^2/2 a_n]), divided by ``error_tolerance`` [R_i] (implicit.py).  It behaves as dt^k with
 k = ``ERROR_ORDER`` = 2: measured on case 1 (46 x 3 mesh), a step retried
 from the same state with a smaller dt had its error fall as dt^1.8 (median
 of 72 retries; quartiles 1.7 and 2.0) -- not dt^3, because the Newmark
