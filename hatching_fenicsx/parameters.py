@@ -188,7 +188,8 @@ class Numerics:
     dt_min: float = 1e-7  #: smallest allowed time step [t_i]
     dt_max: float = 2.0  #: largest allowed time step [t_i]
     error_tolerance: float = 1e-3  #: local error tolerance on the displacement increment [R_i]
-    #: the norm of the local error over the nodes: "max" (the largest node's) or "rms" (the root mean square)
+    #: the norm of the local error over the nodes: "max" (the largest component) or "rms" (the root mean square of
+    #: the nodes' vectors; docs/numerical_method.md)
     error_norm: str = "max"
     #: integral gain K_I of the PI step controller (schemes/stepping.py; Gustafsson's 0.7 rejects 3x more steps)
     step_integral_gain: float = 0.3

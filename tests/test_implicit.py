@@ -157,7 +157,8 @@ def test_a_failed_lagged_solve_is_retried_with_full_newton_from_the_same_predict
     from the same predictor: the full-Newton solution, both solves' iterations counted, one retry."""
     def first_step(lag, max_its):
         params = P.load("free-blastocyst", [*COARSE, "numerics.newton_rtol=1e-10", "numerics.newton_atol=1e-13",
-                                            f"numerics.jacobian_lag={lag}", f"numerics.max_newton_iterations={max_its}"])
+                                            f"numerics.jacobian_lag={lag}",
+                                            f"numerics.max_newton_iterations={max_its}"])
         sim = Simulation(params)
         return sim.scheme.solve_step(1.0, 1.0), sim.state.u.x.array.copy(), sim.scheme.full_newton_retries
     full, u_full, retries_full = first_step(1, 12)

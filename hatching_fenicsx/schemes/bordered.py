@@ -17,8 +17,9 @@ solved by block elimination on the scalar (its Schur complement): one LU of K, t
 
     K a = -R,   K b = -g,   dp = -(C + G.a) / (G.b + c),   du = a + dp b.
 
-With a lag > 1 (``numerics.jacobian_lag``) the matrix, g, G, b and the LU are rebuilt at every lag-th iteration only (the
-first included); in between, one back-substitution K a = -R with the kept ones (modified Newton, as SNES's lag).
+With a lag > 1 (``numerics.jacobian_lag``) the matrix, g, G, b and the LU are rebuilt at every lag-th iteration
+only (the first included); in between, one back-substitution K a = -R with the kept ones (modified Newton, as
+newton.py's Jacobian callback does for SNES).
 
 Convergence as the implicit scheme's SNES (same tolerances and reason names) on the residual norm
 sqrt(|R|^2 + (w C)^2), w = |g| / |G.b + c| fixed at the step's first iterate (w C is the load of the

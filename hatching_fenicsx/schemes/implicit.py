@@ -190,7 +190,7 @@ class ImplicitScheme(TimeScheme):
 
     def _deformation_error(self) -> float:
         """The norm ``numerics.error_norm`` over the nodes of |u - u_pred| once each body's mean z-translation
-        error is removed [R_i]: the largest node's ("max") or the root mean square ("rms").
+        error is removed [R_i]: the largest component ("max") or the root mean square of the nodes' vectors ("rms").
 
         The bodies' rigid motion along z is left to inertia and viscosity by the
         model (docs/model.md §2); its oscillation on the contact springs does not
