@@ -15,8 +15,8 @@
 #
 # Each case runs from p = 0 to its physical stop (tau_1 reaching the shell's
 # E) as a process of its own, JOBS at a time.  For each case the table gives
-# the accepted steps, the rejected ones by reason, the Newton iterations (per
-# step), the wall time and the milliseconds per Newton iteration split into
+# the accepted steps, the rejected ones by reason, the failed modified-Newton
+# solves retried with full Newton, the Newton iterations (per step), the wall time and the milliseconds per Newton iteration split into
 # the form Jacobian, the form residual, the contact Jacobian, the contact
 # residual and the rest (LU factorisation and solve, SNES), from the run's
 # summary.json timings.  The goals of the step-control and cost work are
@@ -31,7 +31,7 @@
 # on (a coarse 24 x 2 mesh, each case stopped at V/V0 = 1.5: how the tests run
 # it).  The table's rows are left in `ROWS`, and written to benchmark.json.
 #
-#     .venv/bin/python demos/benchmark_published_cases.py            # ~15 min on one core
+#     .venv/bin/python demos/benchmark_published_cases.py            # ~11 min on one core
 #     .venv/bin/python demos/benchmark_published_cases.py --jobs 2   # two cases at a time (timings shared)
 
 # %%
