@@ -16,9 +16,10 @@
 # Each case runs from p = 0 to its physical stop (tau_1 reaching the shell's
 # E) as a process of its own, JOBS at a time.  For each case the table gives
 # the accepted steps, the rejected ones by reason, the failed modified-Newton
-# solves retried with full Newton, the Newton iterations (per step), the wall time and the milliseconds per Newton iteration split into
-# the form Jacobian, the form residual, the contact Jacobian, the contact
-# residual and the rest (LU factorisation and solve, SNES), from the run's
+# solves retried with full Newton, the Newton iterations (per step), the wall
+# time and the milliseconds per Newton iteration split into the form
+# Jacobian, the form residual, the contact Jacobian, the contact residual and
+# the rest (LU factorisation and solve, SNES), from the run's
 # summary.json timings.  The goals of the step-control and cost work are
 # printed beside: case 1 within 20 s, every case within 3 min, rejected steps
 # at most 10 % of the accepted ones, at most 4 Newton iterations per step.

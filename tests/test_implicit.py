@@ -124,8 +124,8 @@ def test_newton_converges_quadratically():
 def test_a_lagged_jacobian_reaches_the_same_step_and_is_rebuilt_every_lag_th_iteration(mode):
     """Modified Newton (numerics.jacobian_lag = 3) solves the same equations as full Newton: from the same state
     the step's solution agrees to the Newton tolerance, the Jacobian is built at iterations 0, 3, 6, ... only
-    (SNES's lag; under loading.mode = "volume", bordered.py's own loop) and factorised as often, and the kept
-    Jacobian costs iterations (the chord method converges linearly)."""
+    (newton.py's Jacobian callback; under loading.mode = "volume", bordered.py's own loop) and factorised as
+    often, and the kept Jacobian costs iterations (the chord method converges linearly)."""
     drive = [] if mode == "pressure" else ['loading.mode="volume"', "loading.vdot=0.05", "run.t_end=10"]
     PETSc.Log.begin()
     factorisations = PETSc.Log.Event("MatLUFactorNum").getPerfInfo
