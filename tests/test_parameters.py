@@ -168,5 +168,5 @@ def test_a_stored_parameter_set_without_a_later_key_keeps_the_value_it_ran_with(
     assert P.loads(without_gain).numerics.step_integral_gain == 0.3
     assert P.loads_stored(without_gain, "stored").numerics.step_integral_gain == 0.7
     without_lag = "\n".join(line for line in text.splitlines() if not line.startswith("jacobian_lag"))
-    assert P.loads(without_lag).numerics.jacobian_lag == 2
+    assert P.loads(without_lag).numerics.jacobian_lag == P.Numerics().jacobian_lag
     assert P.loads_stored(without_lag, "stored").numerics.jacobian_lag == 1
