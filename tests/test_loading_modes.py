@@ -117,7 +117,7 @@ def test_volume_control_of_case_1_returns_the_pressure_of_the_pressure_controlle
     p = 0.012: the volume history V(t) of the pressure-driven run, prescribed as a volume table, gives back
     the prescribed p = pdot t at every step (the same equilibria, reached from the other side).  Both with full
     Newton (numerics.jacobian_lag = 1), whose quadratic last iterate lands far below the Newton tolerance; with
-    the default lag of 2 the two agree to 2.1e-7, the order of numerics.newton_rtol's effect."""
+    a lag of 2 the two agreed to 2.1e-7, the order of numerics.newton_rtol's effect."""
     out = shared_dir(tmp_path)
     mesh = ["mesh.n_meridian=23", "mesh.n_thickness=2", "numerics.jacobian_lag=1"]
     driven = run(P.load("case1", [*mesh, "run.p_end=0.012"]), out / "pressure", progress=False)
