@@ -197,7 +197,7 @@ class Numerics:
     #: Newton rebuilds the Jacobian and its LU at every jacobian_lag-th iteration of a step, the first included, and
     #: reuses it in between (1: full Newton; > 1: modified Newton, a failed solve retried with full Newton;
     #: docs/numerical_method.md)
-    jacobian_lag: int = 3
+    jacobian_lag: int = 2
     newton_rtol: float = 1e-5  #: Newton: residual norm relative to the step's first residual
     newton_atol: float = 1e-10  #: Newton: absolute residual norm
     newton_stol: float = 1e-10  #: Newton: update norm relative to the solution norm (roundoff floor at tiny dt)
