@@ -198,16 +198,19 @@ class ImplicitScheme(TimeScheme):
         """
         comm = self.state.shell_mesh.comm
         diff = (self.state.u.x.array - self._predictor.x.array).reshape(-1, 2)
+        rms = self.state.params.numerics.error_norm == "rms"
         worst, squares, nodes = 0.0, 0.0, 0
         for dofs in self._body_dofs.values():
             d = diff[dofs]
             count = comm.allreduce(len(d), MPI.SUM)
             mean_z = comm.allreduce(float(d[:, 1].sum()), MPI.SUM) / max(count, 1)
             d = d - np.array([0.0, mean_z])
-            worst = max(worst, comm.allreduce(float(np.abs(d).max(initial=0.0)), MPI.MAX))
-            squares += comm.allreduce(float((d**2).sum()), MPI.SUM)
-            nodes += count
-        return worst if self.state.params.numerics.error_norm == "max" else math.sqrt(squares / max(nodes, 1))
+            if rms:
+                squares += comm.allreduce(float((d**2).sum()), MPI.SUM)
+                nodes += count
+            else:
+                worst = max(worst, comm.allreduce(float(np.abs(d).max(initial=0.0)), MPI.MAX))
+        return math.sqrt(squares / max(nodes, 1)) if rms else worst
 
     def rates(self, u, u_n, v_n, a_n, dt):
         """(v_{n+1}, a_{n+1}) of the time discretisation (module docstring); UFL or NumPy alike.
