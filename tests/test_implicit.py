@@ -120,6 +120,49 @@ def test_newton_converges_quadratically():
     assert orders[-1] > 1.8, (r, orders)
 
 
+@pytest.mark.parametrize("rho", ["0.00914", "0"])
+def test_the_medium_and_inertia_terms_as_mass_matrix_times_rates_equal_their_form(rho):
+    """M (c v + rho a) and (dw/du) M (schemes/mass_terms.py) against the UFL form int (c v + rho a) . du 2piR dA
+    with the rates at the Gauss points, and its derivative, at a trial state of a moving shell (Newmark, and
+    backward Euler when rho = 0)."""
+    import dolfinx.fem.petsc
+    import ufl
+
+    params = P.load("case1", [*COARSE, "medium.c=0.5", f"numerics.rho={rho}", "run.t_end=30"])
+    sim = Simulation(params)
+    for _ in range(3):
+        sim.step()
+    scheme, s, forms, dt = sim.scheme, sim.state, sim.forms, 0.7
+    forms.set_time_step(dt)
+    scheme.predict(dt)
+    s.u.x.array[:] += 1e-3 * np.sin(np.arange(len(s.u.x.array)))  # off the predictor's line
+    for bc in scheme.bcs:
+        bc.set(s.u.x.array)
+    v, a = scheme.rates(s.u, s.u_n, s.v_n, s.a_n, forms.dt)
+    work = (0.5 * ufl.dot(v, forms.du) + (float(rho) * ufl.dot(a, forms.du) if a is not None else 0)) \
+        * forms.w * forms.dx_mass
+    expected = dolfinx.fem.petsc.assemble_vector(fem.form(work))
+    expected.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+    dolfinx.fem.petsc.set_bc(expected, scheme.bcs, alpha=0.0)
+    terms = scheme.newton.mass_terms
+    got = expected.duplicate()
+    got.zeroEntries()
+    terms.add_residual(got)
+    assert np.abs(got.array - expected.array).max() <= 1e-12 * np.abs(expected.array).max()
+    J = dolfinx.fem.petsc.assemble_matrix(fem.form(ufl.derivative(work, s.u)), bcs=scheme.bcs, diag=0.0)
+    J.assemble()
+    A = scheme.newton.matrix
+    A.zeroEntries()
+    terms.add_jacobian(A)
+    A.assemble()
+    z = J.createVecRight()
+    z.setRandom()
+    Jz, Az = J.createVecLeft(), J.createVecLeft()
+    J.mult(z, Jz)
+    A.mult(z, Az)
+    assert np.abs(Az.array - Jz.array).max() <= 1e-12 * np.abs(Jz.array).max()
+
+
 @pytest.mark.parametrize("mode", ["pressure", "volume"])
 def test_a_lagged_jacobian_reaches_the_same_step_and_is_rebuilt_every_lag_th_iteration(mode):
     """Modified Newton (numerics.jacobian_lag = 3) solves the same equations as full Newton: from the same state

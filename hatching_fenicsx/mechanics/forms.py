@@ -1,7 +1,7 @@
 """The principle of virtual work [Eq. 2] in UFL, shared by the implicit and explicit schemes.
 
     R(u; du) =  sum_bodies  int tau : (dF F^{-1}) 2piR dA          stress work
-              + int (c v + rho a) . du 2piR dA                      viscous medium [Eq. 3], inertia
+              + int (c v + rho a) . du 2piR dA                      viscous medium [Eq. 3], inertia (M (c v + rho a))
               + int p J F^{-T} N . du 2piR dS_p                     follower pressure
               - (interface springs, see contact/)                 [Eqs. 4, 5]
 
@@ -72,14 +72,10 @@ class VirtualWork:
         traction = p * ufl.det(F) * ufl.dot(ufl.inv(F).T, N)
         return ufl.dot(traction, kin.in_plane(self.du)) * self.w * self.ds_pressure
 
-    def medium_and_inertia_work(self, c: float, rho: float, v, a):
-        """int (c v + rho a) . du 2piR dA (terms with zero coefficient are left out)."""
-        terms = []
-        if c > 0:
-            terms.append(c * ufl.dot(v, self.du))
-        if rho > 0:
-            terms.append(rho * ufl.dot(a, self.du))
-        return sum(terms) * self.w * self.dx_mass if terms else None
+    def mass(self, trial):
+        """int trial . du 2piR dA with the rule of the inertia and viscous force: the mass matrix M (rho = 1), by
+        which both schemes write those terms, M (c v + rho a) [Eqs. 2, 3] (schemes/mass_terms.py, explicit.py)."""
+        return ufl.dot(trial, self.du) * self.w * self.dx_mass
 
     def cavity_volume(self, u):
         """Volume enclosed by the deformed pressure surface: -(1/3) int x . (J F^{-T} N) 2piR dS."""

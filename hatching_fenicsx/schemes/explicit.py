@@ -104,8 +104,7 @@ class ExplicitScheme(TimeScheme):
     # ----------------------------------------------------------- set-up
     def _lumped_mass(self) -> np.ndarray:
         V, w = self.state.V, self.forms.w
-        du, v = ufl.TrialFunction(V), ufl.TestFunction(V)
-        M = dolfinx.fem.petsc.assemble_matrix(fem.form(self.rho * ufl.dot(du, v) * w * self.forms.dx_mass))
+        M = dolfinx.fem.petsc.assemble_matrix(fem.form(self.rho * self.forms.mass(ufl.TrialFunction(V))))
         M.assemble()
         diag = M.getDiagonal()
         M.destroy()

@@ -37,6 +37,7 @@ import numpy as np
 from mpi4py import MPI
 
 from .bordered import BorderedNewton
+from .mass_terms import MassTerms
 from .newton import NewtonSolver
 from ..mechanics.contact.interface import PATTERN_MARGIN, ContactInterface
 from ..mechanics.forms import VirtualWork, axis_condition
@@ -62,15 +63,13 @@ class ImplicitScheme(TimeScheme):
         n = p.numerics
         self.dynamic = n.rho > 0
         self.beta, self.gamma = n.newmark_beta, n.newmark_gamma
-        u, dt = state.u, forms.dt
-        v, a = self.rates(u, state.u_n, state.v_n, state.a_n, dt)
+        u = state.u
         c = p.medium.c if (p.medium.c > 0 or self.dynamic) else n.drag_regularisation
         residual = forms.stress_work(state.stress_points.trial_stress, u) + forms.pressure_work(u)
-        rates = forms.medium_and_inertia_work(c, n.rho, v, a)
-        if rates is not None:
-            residual = residual + rates
         self.bcs = [axis_condition(state)]
-        self.newton = NewtonSolver(residual, u, self.bcs, p, self.timings)  #: owns the SNES, its callbacks, matrix
+        mass_terms = MassTerms(state, forms, self.bcs, c, n.rho, self.rates)  # the medium's force and inertia
+        #: owns the SNES, its callbacks, matrix
+        self.newton = NewtonSolver(residual, u, self.bcs, p, self.timings, mass_terms)
         if interface is not None:
             self.newton.add_contribution("contact", interface)
         n_owned = state.V.dofmap.index_map.size_local

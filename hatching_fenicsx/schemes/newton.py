@@ -3,11 +3,12 @@
 The solver owns its callbacks, its Jacobian matrix and its status.  The residual and
 Jacobian at u are
 
-    b = assemble(F(u)) + sum_c c.add_residual,      A = sum_c c.add_jacobian + assemble(dF/du)
+    b = assemble(F(u)) + M w(u) + sum_c c.add_residual,      A = (dw/du) M + sum_c c.add_jacobian + assemble(dF/du)
 
-over the contributions c (e.g. contact springs, which are not forms), with the Dirichlet
-conditions applied by the form assembly (rows and columns of the contributions at
-Dirichlet dofs are left out by the contributions themselves).  The matrix has the form's
+over the contributions c (e.g. contact springs, which are not forms), with M w the medium's
+force and the inertia as a constant matrix times the rates (mass_terms.py; optional), and the
+Dirichlet conditions applied by the form assembly (rows and columns of M and of the
+contributions at Dirichlet dofs are left out by them).  The matrix has the form's
 sparsity pattern; a contribution that couples other node pairs says so through
 :meth:`NewtonSolver.couple`, and the solver rebuilds its matrix only when they do not fit its
 pattern (then with the contribution's reserve, so that the new one lasts): a kept matrix keeps
@@ -28,6 +29,7 @@ from petsc4py import PETSc
 from ..mechanics.contact.pattern import contains, form_pairs, jacobian_matrix, owned_pair_keys
 from ..timing import Timings
 from . import solver_options
+from .mass_terms import MassTerms
 
 log = logging.getLogger(__name__)
 
@@ -49,8 +51,9 @@ class NewtonSolver:
     """Newton (SNES) on F(u) = 0 with contributions (module docstring); options from the run's parameters."""
 
     def __init__(self, residual: ufl.Form, u: dolfinx.fem.Function, bcs: list, params,
-                 timings: Timings | None = None):
+                 timings: Timings | None = None, mass_terms: MassTerms | None = None):
         self.u, self.bcs = u, bcs
+        self.mass_terms = mass_terms  #: M w(u), added to the form's residual and Jacobian (None: none)
         self.timings = timings if timings is not None else Timings()
         self._problem = dolfinx.fem.petsc.NonlinearProblem(
             residual, u, bcs=bcs, J=ufl.derivative(residual, u),
@@ -114,6 +117,8 @@ class NewtonSolver:
 
     def _install(self, A: PETSc.Mat) -> None:
         self.matrix = A
+        if self.mass_terms is not None:
+            self.mass_terms.new_pattern()
         self.snes.setJacobian(self._jacobian_callback, A, None)
 
     def _residual_callback(self, snes, x, b):
@@ -127,6 +132,8 @@ class NewtonSolver:
         """The residual at the unknowns x into b (u is set from x)."""
         with self.timings("assemble residual"):
             dolfinx.fem.petsc.assemble_residual(self.snes, x, b, self.u, self._problem.F, self._problem.J, self.bcs)
+            if self.mass_terms is not None:
+                self.mass_terms.add_residual(b)
         for name, contribution in self.contributions:
             with self.timings(f"{name} residual"):
                 contribution.add_residual(b, self.bcs)
@@ -144,6 +151,8 @@ class NewtonSolver:
         with self.timings("assemble jacobian"):
             dolfinx.fem.petsc.assemble_matrix(A, self._problem.J, self.bcs, diag=1.0)
             A.assemble()
+            if self.mass_terms is not None:
+                self.mass_terms.add_jacobian(A)
         return A
 
     def solve(self, lag: int) -> tuple[str, bool, int, list[float]]:

@@ -49,7 +49,8 @@ WINDOW = 4
 #: Measured (case 1, published mesh, 60 steps): matrices built 65 / 9 / 9 / 3 / 1 times with margins
 #: 0 / 2 / 4 / 8 / 16, while the explicit zeros make each numeric LU dearer (16: the run 25 % slower than 2)
 PATTERN_MARGIN = 2
-#: a point is a candidate when closer than this to the master surface at the step start [R_i]
+#: a point is a candidate when closer than this to the master surface at the step start, or penetrating it
+#: where its spring acts (not beyond the fading past a free end) [R_i]
 SEARCH_RADIUS = 0.1
 #: a zona point counts as touching the blastocyst while its gap is below this [R_i] (5 % of the zona's
 #: thickness): with the viscous medium the shells stay a hair apart in places (gaps ~1e-4 R_i) long before
@@ -188,7 +189,7 @@ class PenaltyInterface:
         for slave, master, _ in self.passes:
             _, _, cp = self.evaluate(slave, master, u_nodes)
             S = len(self.surfaces[master].seg_nodes)
-            near = (cp.dist < SEARCH_RADIUS) | (cp.g < 0)
+            near = (cp.dist < SEARCH_RADIUS) | cp.active
             centre = np.clip(cp.seg, WINDOW, max(S - 1 - WINDOW, WINDOW))
             window = np.clip(centre[:, None] + np.arange(-WINDOW, WINDOW + 1)[None, :], 0, S - 1)
             self.candidates[(slave, master)] = (np.flatnonzero(near), window[near])
