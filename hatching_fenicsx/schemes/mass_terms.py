@@ -6,8 +6,8 @@ holds exactly in the dofs: the rates v, a of implicit.py (Newmark, or backward E
 of u, u_n, v_n, a_n in the same space, and M has the Gauss rule of the form (``numerics.mass_points``). M is
 assembled once. A residual adds one product M w, w = c v + rho a; a Jacobian adds (dw/du) M, w being linear
 in u, from a copy of M in the Jacobian's own sparsity pattern (made again when newton.py rebuilds that
-matrix). Measured on case 1 at V/V0 = 2, one core: the product 0.1 ms against 1.2 ms for the form's kernel,
-the matrix 0.1 ms against 6.4 ms.
+matrix): 0.1 ms each. Measured on case 1 at V/V0 = 2, one core: a Jacobian (with the contact's) 13.2-13.8 ms
+against 16.1-16.4 ms with these terms an integral of the form, a residual 2.3-2.5 ms against 2.9-3.2 ms.
 
 M's rows and columns at the Dirichlet dofs are zero: the axis condition is homogeneous, so u, u_n, v_n, a_n
 and hence w vanish there, and the Jacobian's unit diagonal there is the form assembly's.
@@ -46,11 +46,11 @@ class MassTerms:
         return self.c * v + (self.rho * a if a is not None else 0.0)
 
     def coefficient(self) -> float:
-        """dw/du = c dv/du + rho da/du at the current step dt [1/t_i, scaled]: the Jacobian's factor of M."""
+        """dw/du = c dv/du + rho da/du at the current step dt [E_i^a / R_i^2]: the Jacobian's factor of M."""
         return float(self._combined(*self.rates(1.0, 0.0, 0.0, 0.0, float(self.forms.dt.value))))
 
     def add_residual(self, b: PETSc.Vec) -> None:
-        """b += M w at the current u (this rank's rows; Dirichlet rows get 0)."""
+        """b += M w at the current u, w = c v + rho a [E_i^a / R_i] (this rank's rows; Dirichlet rows get 0)."""
         s = self.state
         w = self._combined(*self.rates(s.u.x.array, s.u_n.x.array, s.v_n.x.array, s.a_n.x.array,
                                        float(self.forms.dt.value)))
