@@ -319,3 +319,29 @@ def test_stiffness_row_sums_bound_the_assembled_spring_jacobian(area):
     assert touched.sum() > 10
     assert (assembled[touched] <= bound[touched] * (1 + 1e-12)).all()
     assert bound.max() <= 2 * assembled.max()
+
+
+def test_the_candidates_hold_every_acting_spring_and_leave_out_the_points_beyond_the_fading():
+    """At a step's start the candidate points (begin_step) against every point projected onto every facet: each
+    point whose spring acts (penetrating, not beyond the fading past the zona's free end) is a candidate, and no
+    candidate is one beyond the fading farther than SEARCH_RADIUS from the surface - which exist once part of
+    the blastocyst has come out of the opening (case 1 at V/V0 = 3)."""
+    from hatching_fenicsx.mechanics.contact.interface import SEARCH_RADIUS
+
+    sim = Simulation(P.load("case1", ["mesh.n_meridian=46", "mesh.n_thickness=3"]))
+    while sim.observables.volume_ratio() < 3.0:
+        sim.step()
+    sim.scheme.predict(0.2)
+    itf = sim.interface
+    itf.begin_step()
+    u_nodes = itf.interface_displacements()
+    beyond_seen = 0
+    for slave, master, _ in itf.passes:
+        idx, _ = itf.candidates[(slave, master)]
+        _, _, every = itf.evaluate(slave, master, u_nodes)
+        candidate = np.isin(np.arange(len(every.g)), idx)
+        assert every.active.any() and candidate[every.active].all()
+        beyond = (every.phi == 0) & (every.g < 0) & (every.dist >= SEARCH_RADIUS)
+        assert not candidate[beyond].any()
+        beyond_seen += int(beyond.sum())
+    assert beyond_seen > 0
