@@ -139,7 +139,8 @@ def test_the_medium_and_inertia_terms_as_mass_matrix_times_rates_equal_their_for
     for bc in scheme.bcs:
         bc.set(s.u.x.array)
     v, a = scheme.rates(s.u, s.u_n, s.v_n, s.a_n, forms.dt)
-    work = (0.5 * ufl.dot(v, forms.du) + (float(rho) * ufl.dot(a, forms.du) if a is not None else 0)) \
+    c, density = params.medium.c, params.numerics.rho
+    work = (c * ufl.dot(v, forms.du) + (density * ufl.dot(a, forms.du) if a is not None else 0)) \
         * forms.w * forms.dx_mass
     expected = dolfinx.fem.petsc.assemble_vector(fem.form(work))
     expected.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
