@@ -198,7 +198,11 @@ class Numerics:
     #: reuses it in between (1: full Newton; > 1: modified Newton, a failed solve retried with full Newton;
     #: docs/numerical_method.md)
     jacobian_lag: int = 2
-    newton_rtol: float = 1e-5  #: Newton: residual norm relative to the step's first residual
+    #: Newton: residual norm relative to the step's first residual, together with newton_update_fraction
+    newton_rtol: float = 1e-3
+    #: ... once the last Newton update's largest component is below this fraction of error_tolerance (inf: the
+    #: residual alone; schemes/newton.py, docs/numerical_method.md)
+    newton_update_fraction: float = 0.03
     newton_atol: float = 1e-10  #: Newton: absolute residual norm
     newton_stol: float = 1e-10  #: Newton: update norm relative to the solution norm (roundoff floor at tiny dt)
     tau1_limit: float = 1.0  #: stop when tau_1 in a shell exceeds this times its current E
@@ -228,6 +232,9 @@ class Numerics:
                _finite(self.step_integral_gain) and 0 < self.step_integral_gain <= 1, "0 < gain <= 1")
         _check("numerics.newton_rtol", self.newton_rtol, self.newton_rtol < 1,
                "0 < newton_rtol < 1 (a fraction of the first residual)")
+        _check("numerics.newton_update_fraction", self.newton_update_fraction,
+               not math.isnan(self.newton_update_fraction) and self.newton_update_fraction > 0,
+               "> 0, a fraction of error_tolerance (inf: no condition on the update)")
         _check("numerics.dt_max", self.dt_max, self.dt_max >= self.dt_min, f"dt_max >= dt_min = {self.dt_min}")
         _check("numerics.dt_initial", self.dt_initial, self.dt_min <= self.dt_initial <= self.dt_max,
                f"dt_min = {self.dt_min} <= dt_initial <= dt_max = {self.dt_max}")
@@ -406,7 +413,8 @@ def _from_toml_data(data: dict[str, Any], label: str, overrides) -> Parameters:
 
 #: parameters added after runs could be stored, each with the value that reproduces a run stored without it
 #: (a fully resolved parameter set written before the key existed ran with that value, not today's default)
-VALUE_BEFORE_ADDED = {"contact.end_facet": "quadratic", "numerics.step_integral_gain": 0.7, "numerics.jacobian_lag": 1}
+VALUE_BEFORE_ADDED = {"contact.end_facet": "quadratic", "numerics.step_integral_gain": 0.7, "numerics.jacobian_lag": 1,
+                      "numerics.newton_update_fraction": math.inf}
 
 
 def loads_stored(text: str, label: str) -> Parameters:

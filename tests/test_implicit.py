@@ -214,6 +214,33 @@ def test_a_failed_lagged_solve_is_retried_with_full_newton_from_the_same_predict
     assert np.abs(u_retried - u_full).max() <= 1e-12 * np.abs(u_full).max()
 
 
+def test_newton_stops_on_the_residual_only_once_its_update_is_below_its_share_of_the_error_tolerance():
+    """A step of case 1 in contact (t = 24 t_i, dt = 1 t_i), from the same state: with a loose residual drop
+    (newton_rtol = 0.5) the solution still agrees with a solve to 1e-12 within newton_update_fraction x
+    error_tolerance, because the last update must be that small (newton.py's StoppingRule); without that
+    condition (fraction inf) the same rtol stops after fewer iterations, farther from the solution than that."""
+    params = P.load("case1", [*COARSE, "run.t_end=30"])
+    sim = Simulation(params)
+    while sim.t < 24:
+        sim.step()
+    state, newton, dt = sim.state.snapshot(), sim.scheme.newton, 1.0
+
+    def step(rtol, update_tolerance):
+        sim.state.restore(state)
+        newton.snes.setTolerances(rtol=rtol, atol=1e-14 if rtol < 1e-6 else params.numerics.newton_atol)
+        newton.update_tolerance = update_tolerance
+        outcome = sim.scheme.solve_step(sim.t + dt, dt)
+        assert outcome.converged, outcome
+        return sim.state.u.x.array.copy(), outcome.newton_iterations
+
+    bound = params.numerics.newton_update_fraction * params.numerics.error_tolerance
+    exact, _ = step(1e-12, math.inf)
+    guarded, its_guarded = step(0.5, bound)
+    residual_alone, its_alone = step(0.5, math.inf)
+    assert np.abs(guarded - exact).max() <= bound
+    assert its_alone < its_guarded and np.abs(residual_alone - exact).max() > bound
+
+
 @pytest.mark.parametrize("norm", ["max", "rms"])
 def test_the_error_indicator_is_the_chosen_norm_of_the_correction_to_the_predictor(norm):
     """The error of a converged step, recomputed here from u and the predictor u_n + dt v_n + dt^2/2 a_n: each
@@ -238,8 +265,10 @@ def test_the_error_indicator_is_the_chosen_norm_of_the_correction_to_the_predict
 
 
 def test_failed_step_is_cut_and_restores_the_pre_step_state_exactly(tmp_path):
-    params = P.load("free-blastocyst", [*COARSE, "numerics.max_newton_iterations=2", "numerics.dt_initial=2.0",
-                                        "run.t_end=6"])
+    """A first step of 2 t_i that two Newton iterations cannot bring to a residual drop of 1e-5 fails, leaves the
+    committed state as it was, and the run goes on with smaller steps."""
+    params = P.load("free-blastocyst", [*COARSE, "numerics.max_newton_iterations=2", "numerics.newton_rtol=1e-5",
+                                        "numerics.dt_initial=2.0", "run.t_end=6"])
     sim = Simulation(params)
     before = sim.state.snapshot()
     outcome = sim.scheme.solve_step(2.0, 2.0)

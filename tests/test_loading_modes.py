@@ -116,10 +116,11 @@ def test_volume_control_of_case_1_returns_the_pressure_of_the_pressure_controlle
     """Published case 1 (viscous, dynamic, with the zona and contact), coarse 23 x 2, on its rising branch up to
     p = 0.012: the volume history V(t) of the pressure-driven run, prescribed as a volume table, gives back
     the prescribed p = pdot t at every step (the same equilibria, reached from the other side).  Both with full
-    Newton (numerics.jacobian_lag = 1), whose quadratic last iterate lands far below the Newton tolerance; with
-    a lag of 2 the two agreed to 2.1e-7, the order of numerics.newton_rtol's effect."""
+    Newton (numerics.jacobian_lag = 1) and the residual to fall by 1e-5 (numerics.newton_rtol), whose quadratic
+    last iterate lands far below that; with a lag of 2 the two agreed to 2.1e-7, and with the default
+    newton_rtol = 1e-3 to 3.6e-7: the order of Newton's own error."""
     out = shared_dir(tmp_path)
-    mesh = ["mesh.n_meridian=23", "mesh.n_thickness=2", "numerics.jacobian_lag=1"]
+    mesh = ["mesh.n_meridian=23", "mesh.n_thickness=2", "numerics.jacobian_lag=1", "numerics.newton_rtol=1e-5"]
     driven = run(P.load("case1", [*mesh, "run.p_end=0.012"]), out / "pressure", progress=False)
     assert driven.termination == "end pressure reached"
     table = out / "volume.csv"

@@ -21,9 +21,9 @@ With a lag > 1 (``numerics.jacobian_lag``) the matrix, g, G, b and the LU are re
 only (the first included); in between, one back-substitution K a = -R with the kept ones (modified Newton, as
 newton.py's Jacobian callback does for SNES).
 
-Convergence as the implicit scheme's SNES (same tolerances and reason names) on the residual norm
-sqrt(|R|^2 + (w C)^2), w = |g| / |G.b + c| fixed at the step's first iterate (w C is the load of the
-pressure change that closes the constraint), and |C| <= ``VOLUME_TOLERANCE``.
+Convergence by the SNES's rule (newton.py's StoppingRule: same tolerances and reason names) on the residual
+norm sqrt(|R|^2 + (w C)^2), w = |g| / |G.b + c| fixed at the step's first iterate (w C is the load of the
+pressure change that closes the constraint), the update's displacement part, and |C| <= ``VOLUME_TOLERANCE``.
 """
 
 from __future__ import annotations
@@ -31,8 +31,10 @@ from __future__ import annotations
 import math
 
 import dolfinx.fem.petsc
+from petsc4py import PETSc
 
 from .cavity_terms import CavityTerms
+from .newton import StoppingRule
 
 #: the volume law must hold to this (|C|, in units of V0) for a step to converge
 VOLUME_TOLERANCE = 1e-10
@@ -55,10 +57,10 @@ class BorderedNewton:
         """Newton from the current u and pressure p [E_i^a], the Jacobian rebuilt at every ``lag``-th iteration:
         (reason, iterations, residual norms, p)."""
         s = self.scheme
-        n = s.state.params.numerics
         x, R = self.newton.x, self.newton.b
         dolfinx.fem.petsc.assign(s.state.u, x)
-        residuals, step_norm, weight = [], math.inf, 0.0
+        rule = StoppingRule.of(self.newton.snes, self.newton.update_tolerance)
+        residuals, step_norm, step_max, weight = [], math.inf, math.inf, 0.0
         it = 0
         while True:
             s.forms.pressure.value = p
@@ -69,15 +71,11 @@ class BorderedNewton:
                 return "DIVERGED_FNORM_NAN", it, residuals + [norm], p
             if it > 0:
                 residuals.append(norm)
-            if it > 0 and abs(C) <= VOLUME_TOLERANCE:  # at least one update, as snes_force_iteration
-                if norm <= n.newton_atol:
-                    return "CONVERGED_FNORM_ABS", it, residuals, p
-                if norm <= n.newton_rtol * residuals[0]:
-                    return "CONVERGED_FNORM_RELATIVE", it, residuals, p
-                if step_norm <= n.newton_stol * x.norm():
-                    return "CONVERGED_SNORM_RELATIVE", it, residuals, p
-            if it == n.max_newton_iterations:
-                return "DIVERGED_MAX_IT", it, residuals, p
+                reason = rule.reason(it, residuals[0], norm, step_max, step_norm, x.norm())
+                if reason is not None and (reason.startswith("DIVERGED") or abs(C) <= VOLUME_TOLERANCE):
+                    return reason, it, residuals, p
+                if it == rule.max_it:
+                    return "DIVERGED_MAX_IT", it, residuals, p
             rebuild = it % lag == 0  # else the chord (modified Newton): K, g, G and b of the last rebuild
             if rebuild:
                 A = self.newton.assemble_jacobian(x)
@@ -103,5 +101,5 @@ class BorderedNewton:
             self.a.axpy(dp, self.b)  # du
             x.axpy(1.0, self.a)
             p += dp
-            step_norm = self.a.norm()
+            step_norm, step_max = self.a.norm(), self.a.norm(PETSc.NormType.NORM_INFINITY)
             it += 1

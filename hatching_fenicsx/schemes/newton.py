@@ -13,11 +13,20 @@ sparsity pattern; a contribution that couples other node pairs says so through
 :meth:`NewtonSolver.couple`, and the solver rebuilds its matrix only when they do not fit its
 pattern (then with the contribution's reserve, so that the new one lasts): a kept matrix keeps
 the LU's symbolic factorisation.
+
+The iteration stops (:class:`StoppingRule`, SNES's convergence test and the bordered loop's) on PETSc's
+default tests, except that the residual's relative drop (``rtol``) counts only once the last update's
+largest component is below ``numerics.newton_update_fraction`` x ``numerics.error_tolerance`` [R_i]: the
+Newton error is then a small fraction of the local time-discretisation error the step controller allows,
+and a residual that has fallen but still moves the solution (a contact point switching state) does not end
+the step.
 """
 
 from __future__ import annotations
 
 import logging
+import math
+from dataclasses import dataclass
 from typing import Callable, Protocol
 
 import dolfinx.fem.petsc
@@ -35,6 +44,46 @@ log = logging.getLogger(__name__)
 
 SNES_REASONS = {getattr(PETSc.SNES.ConvergedReason, k): k for k in dir(PETSc.SNES.ConvergedReason)
                 if not k.startswith("_") and isinstance(getattr(PETSc.SNES.ConvergedReason, k), int)}
+
+
+@dataclass(frozen=True)
+class StoppingRule:
+    """When Newton has converged or failed (module docstring): PETSc's SNESConvergedDefault with the update
+    condition on ``rtol``.  Residual norms are 2-norms; ``update_tolerance`` bounds the last update's largest
+    component [R_i]."""
+    rtol: float
+    atol: float
+    stol: float
+    divtol: float  #: a residual above divtol times the first one diverges (PETSc's -snes_divergence_tolerance)
+    max_it: int
+    update_tolerance: float
+
+    @classmethod
+    def of(cls, snes: PETSc.SNES, update_tolerance: float) -> "StoppingRule":
+        """The rule with the SNES's current tolerances (numerics, petsc.* options, or set directly)."""
+        rtol, atol, stol, max_it = snes.getTolerances()
+        return cls(rtol, atol, stol, snes.getDivergenceTolerance(), max_it, update_tolerance)
+
+    def reason(self, it: int, first: float, residual: float, update_max: float, update_norm: float,
+               solution_norm: float) -> str | None:
+        """The SNES reason name after iteration ``it`` (0: the initial guess, never converged), or None to go on:
+        ``first`` and ``residual`` the residual norms at the initial guess and now, the last update's largest
+        component and norm, and the solution's norm."""
+        if not math.isfinite(residual):
+            return "DIVERGED_FNORM_NAN"
+        if it == 0:
+            return None
+        if residual < self.atol:
+            return "CONVERGED_FNORM_ABS"
+        if residual <= self.rtol * first and update_max <= self.update_tolerance:
+            return "CONVERGED_FNORM_RELATIVE"
+        if update_norm < self.stol * solution_norm:
+            return "CONVERGED_SNORM_RELATIVE"
+        if self.divtol > 0 and residual > self.divtol * first:
+            return "DIVERGED_DTOL"
+        if it >= self.max_it:
+            return "DIVERGED_MAX_IT"
+        return None
 
 
 class Contribution(Protocol):
@@ -61,6 +110,12 @@ class NewtonSolver:
         self.snes = self._problem.solver  #: the PETSc SNES (its tolerances may be set directly)
         self.snes.setConvergenceHistory(reset=True)
         self.snes.setFunction(self._residual_callback, self._problem.b)
+        n = params.numerics
+        #: the largest component a Newton update may have for the step to converge on rtol [R_i]
+        self.update_tolerance = n.newton_update_fraction * n.error_tolerance
+        self.rule = StoppingRule.of(self.snes, self.update_tolerance)  #: renewed from the SNES at every solve
+        self._first_residual = math.nan
+        self.snes.setConvergenceTest(self._convergence_test)
         self.contributions: list[tuple[str, Contribution]] = []  #: (name, contribution), added in this order
         self.matrix: PETSc.Mat | None = None  #: the Jacobian matrix (replaced when coupled pairs fall outside its pattern)
         self._form_keys = None  #: keys of the form's node pairs (this rank's rows; pattern.py), at the first couple
@@ -121,6 +176,14 @@ class NewtonSolver:
             self.mass_terms.new_pattern()
         self.snes.setJacobian(self._jacobian_callback, A, None)
 
+    def _convergence_test(self, snes, it, norms):
+        solution_norm, update_norm, residual = norms
+        if it == 0:
+            self._first_residual = residual
+        update_max = snes.getSolutionUpdate().norm(PETSc.NormType.NORM_INFINITY) if it > 0 else math.inf
+        name = self.rule.reason(it, self._first_residual, residual, update_max, update_norm, solution_norm)
+        return PETSc.SNES.ConvergedReason.ITERATING if name is None else getattr(PETSc.SNES.ConvergedReason, name)
+
     def _residual_callback(self, snes, x, b):
         self.assemble_residual(x, b)
 
@@ -159,6 +222,7 @@ class NewtonSolver:
         """Newton from the current u with a Jacobian at every ``lag``-th iteration, the first included (1: full
         Newton): (SNES reason name, converged, iterations, residual norm per iteration)."""
         self._lag = lag
+        self.rule = StoppingRule.of(self.snes, self.update_tolerance)
         self._problem.solve()
         reason = self.snes.getConvergedReason()
         residuals = list(self.snes.getConvergenceHistory()[0])

@@ -17,7 +17,6 @@ PREFIX = "hatching_"
 DEFAULT_PETSC_OPTIONS = {
     "snes_type": "newtonls",
     "snes_linesearch_type": "basic",
-    "snes_force_iteration": True,  # never accept the predictor unchecked: one Newton update at least
     "ksp_type": "preonly",
     "pc_type": "lu",
     "pc_factor_mat_solver_type": "mumps",
