@@ -104,6 +104,10 @@ for params in models:
     out = OUT / params.name
     try:
         report = REPORT[params.name] = compare(params, out, comm, progress=False if QUICK else None, resume=FULL)
+    except P.ParameterError as exc:  # e.g. a folder holding a run of other parameters, which is kept
+        if comm.rank == 0:
+            print(f"{params.name}: {exc}")
+        raise SystemExit(2) from None
     except KeyboardInterrupt:  # SIGINT/SIGTERM: the running scheme wrote its checkpoint
         if comm.rank == 0:
             print(f"{params.name}: interrupted; the same command continues it" if FULL else f"{params.name}: interrupted")

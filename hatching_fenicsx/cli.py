@@ -143,7 +143,7 @@ def _resume_parameters(args) -> P.Parameters:
     base = stored
     if config.is_file():  # its run.* end criteria are taken (edited by a user, or by a resume killed early)
         base = P.load_stored(str(config))
-        edits = [d for d in checkpoint.differences(stored, base) if d.partition(":")[0] not in checkpoint.SAFE_ON_RESUME]
+        edits = [d for d in P.differences(stored, base) if d.partition(":")[0] not in checkpoint.SAFE_ON_RESUME]
         if edits:
             raise P.ParameterError(f"--resume {args.resume}: config.toml was edited since the checkpoint ({edits[0]}); "
                                    "a resume continues the checkpoint's parameters: change only run.* end criteria "

@@ -411,6 +411,37 @@ def _from_toml_data(data: dict[str, Any], label: str, overrides) -> Parameters:
     return params
 
 
+def flat(params: Parameters) -> dict:
+    """``section.key`` -> value (top-level keys and the petsc table as one value each)."""
+    out = {}
+    for section, values in params.to_dict().items():
+        if isinstance(values, dict) and section != FREE_SECTION:
+            out.update({f"{section}.{key}": value for key, value in values.items()})
+        else:
+            out[section] = values
+    return out
+
+
+def differences(old: Parameters, new: Parameters) -> list[str]:
+    """"key: old -> new" for every parameter that differs."""
+    a, b = flat(old), flat(new)
+    return [f"{key}: {a.get(key)!r} -> {b.get(key)!r}" for key in sorted(set(a) | set(b)) if a.get(key) != b.get(key)]
+
+
+#: the implicit solver's own parameters, which the explicit scheme never reads (schemes/explicit.py; it takes the
+#: stable step and reports no error, so the step controller's gain and tolerance do nothing there either)
+IMPLICIT_SOLVER_KEYS = (FREE_SECTION, *(f"numerics.{key}" for key in (
+    "newmark_beta", "newmark_gamma", "error_tolerance", "error_norm", "step_integral_gain", "max_newton_iterations",
+    "jacobian_lag", "newton_rtol", "newton_update_fraction", "newton_atol", "newton_stol")))
+
+
+def computes_the_same(a: Parameters, b: Parameters) -> bool:
+    """Whether runs of ``a`` and ``b`` compute the same: equal parameters, but for those their scheme does not
+    read (``IMPLICIT_SOLVER_KEYS`` when both run the explicit scheme)."""
+    unread = IMPLICIT_SOLVER_KEYS if a.run.scheme == b.run.scheme == "explicit" else ()
+    return all(d.partition(":")[0] in unread for d in differences(a, b))
+
+
 #: parameters added after runs could be stored, each with the value that reproduces a run stored without it
 #: (a fully resolved parameter set written before the key existed ran with that value, not today's default)
 VALUE_BEFORE_ADDED = {"contact.end_facet": "quadratic", "numerics.step_integral_gain": 0.7, "numerics.jacobian_lag": 1,

@@ -114,3 +114,32 @@ def test_an_interrupted_comparison_continues_where_it_was(tmp_path, monkeypatch)
     whole = continued["whole_curve"]
     assert whole["volume_ratio_range"][1] >= 1.03 and whole["max_relative_pressure_difference"] >= max(
         continued["relative_pressure_difference"].values()) * (1 - 1e-12)
+
+
+def test_a_resumed_comparison_reads_back_an_explicit_run_of_other_newton_settings_and_keeps_other_runs(tmp_path):
+    """The explicit scheme reads none of the implicit solver's parameters (P.IMPLICIT_SOLVER_KEYS): run with
+    other Newton settings it gives the same history, and compare(resume=True) reads its finished run back instead
+    of running it again; a folder holding an implicit run of other parameters is refused and kept as it was."""
+    import shutil
+    from dataclasses import replace
+
+    import hatching_fenicsx.studies.compare as C
+    from hatching_fenicsx.simulation.runner import run
+
+    params = P.load("case2", ["mesh.n_meridian=16", "mesh.n_thickness=1", "loading.pdot=3e-3", "run.volume_end=1.03"])
+    first = C.compare(params, tmp_path / "cmp")
+    kept = {s: (tmp_path / "cmp" / s / "history.csv").read_text() for s in ("implicit", "explicit")}
+    edited = P.apply_overrides(params, ["numerics.jacobian_lag=1", "numerics.newton_rtol=1e-6"])
+    with pytest.raises(P.ParameterError, match="implicit holds a run of other parameters .numerics.jacobian_lag"):
+        C.compare(edited, tmp_path / "cmp", resume=True)
+    assert all((tmp_path / "cmp" / s / "history.csv").read_text() == kept[s] for s in kept)
+
+    explicit_edited = replace(edited, run=replace(edited.run, scheme="explicit"))
+    run(explicit_edited, tmp_path / "explicit_edited", progress=False)
+    assert (tmp_path / "explicit_edited" / "history.csv").read_text() == kept["explicit"]
+    shutil.move(tmp_path / "cmp" / "implicit", tmp_path / "implicit_first")
+    summary = tmp_path / "cmp" / "explicit" / "summary.json"
+    written = summary.stat().st_mtime_ns
+    again = C.compare(edited, tmp_path / "cmp", resume=True)
+    assert summary.stat().st_mtime_ns == written
+    assert again["schemes"]["explicit"]["steps"] == first["schemes"]["explicit"]["steps"]

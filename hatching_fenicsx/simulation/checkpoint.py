@@ -89,10 +89,11 @@ def stored_parameters(out_dir: Path, meta: dict) -> P.Parameters:
 
 
 def holds_checkpoint_of(out_dir: Path, params: P.Parameters) -> bool:
-    """``out_dir`` holds a checkpoint of a run of exactly these parameters (``run --resume`` continues it)."""
+    """``out_dir`` holds a checkpoint of a run that computes what these parameters do (``run --resume`` continues
+    it)."""
     try:
         meta = read_meta(out_dir)
-        return stored_parameters(out_dir, meta) == params
+        return P.computes_the_same(stored_parameters(out_dir, meta), params)
     except P.ParameterError:
         return False
 
@@ -116,26 +117,9 @@ def load(out_dir: Path, comm, state) -> dict:
     return meta
 
 
-def _flat(params: P.Parameters) -> dict:
-    """``section.key`` -> value (the petsc table as one value)."""
-    out = {}
-    for section, values in params.to_dict().items():
-        if isinstance(values, dict) and section != "petsc":
-            out.update({f"{section}.{key}": value for key, value in values.items()})
-        else:
-            out[section] = values
-    return out
-
-
-def differences(old: P.Parameters, new: P.Parameters) -> list[str]:
-    """"key: old -> new" for every parameter that differs."""
-    a, b = _flat(old), _flat(new)
-    return [f"{key}: {a.get(key)!r} -> {b.get(key)!r}" for key in sorted(set(a) | set(b)) if a.get(key) != b.get(key)]
-
-
 def check_resumable(stored: P.Parameters, requested: P.Parameters) -> None:
     """Refuse a resume whose parameters differ from the stored ones other than in ``SAFE_ON_RESUME``."""
-    old, new = _flat(stored), _flat(requested)
+    old, new = P.flat(stored), P.flat(requested)
     for key in sorted(set(old) | set(new)):
         if old.get(key) != new.get(key) and key not in SAFE_ON_RESUME:
             raise P.ParameterError(f"--resume: {key} changed from {old.get(key)!r} to {new.get(key)!r}; "

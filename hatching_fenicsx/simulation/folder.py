@@ -25,7 +25,7 @@ def claim(out: Path, overwrite: bool, resume: bool) -> IO:
     except OSError:
         lock.close()
         raise P.ParameterError(f"{out}: another run is writing into this folder") from None
-    found = [path for pattern in RUN_FILES for path in out.glob(pattern)]
+    found = run_files(out)
     if found and not resume and not overwrite:
         lock.close()
         raise P.ParameterError(f"--out {out} holds a run ({found[0].name}, ...): give another --out, "
@@ -33,6 +33,11 @@ def claim(out: Path, overwrite: bool, resume: bool) -> IO:
     for path in found if not resume else ():
         shutil.rmtree(path) if path.is_dir() else path.unlink()
     return lock
+
+
+def run_files(out: Path) -> list[Path]:
+    """What of a run ``out`` holds (``RUN_FILES``)."""
+    return [path for pattern in RUN_FILES for path in Path(out).glob(pattern)]
 
 
 def holds_finished_run(out: Path) -> bool:
@@ -44,8 +49,9 @@ def holds_finished_run(out: Path) -> bool:
 
 
 def holds_finished_run_of(out: Path, params: P.Parameters) -> bool:
-    """``out`` holds a finished run of exactly these parameters (it need not be run again)."""
+    """``out`` holds a finished run that computed what these parameters do (it need not be run again)."""
     try:
-        return holds_finished_run(out) and P.load_stored(str(Path(out) / "config.toml")) == params
+        stored = P.load_stored(str(Path(out) / "config.toml"))
+        return holds_finished_run(out) and P.computes_the_same(stored, params)
     except (OSError, ValueError):
         return False

@@ -12,7 +12,7 @@ from mpi4py import MPI
 from .. import parameters as P
 from ..files import write_atomic
 from ..simulation import checkpoint
-from ..simulation.folder import holds_finished_run_of
+from ..simulation.folder import holds_finished_run_of, run_files
 from ..simulation.history import VOLUME_LEVELS, history_rows, pressure_at_volumes
 from ..simulation.runner import run
 
@@ -25,9 +25,11 @@ def compare(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD
             resume: bool = False) -> dict:
     """Run both schemes into out_dir/implicit and out_dir/explicit; write compare.json and compare.png.
 
-    ``resume``: a scheme's folder that holds a finished run of the same parameters is read, not run again,
-    and one that holds a checkpoint of them is continued (``hatching run --resume``); so a comparison that
-    takes hours can be interrupted (SIGINT/SIGTERM: KeyboardInterrupt after the checkpoint) and called again."""
+    ``resume``: a scheme's folder that holds a finished run of the same computation is read, not run again
+    (the explicit run's ignores the implicit solver's parameters, ``P.computes_the_same``), one that holds a
+    checkpoint of it is continued (``hatching run --resume``), and one that holds a run of other parameters is
+    refused (ParameterError) and kept; so a comparison that takes hours can be interrupted (SIGINT/SIGTERM:
+    KeyboardInterrupt after the checkpoint) and called again, also with other Newton settings."""
     out_dir = Path(out_dir)
     results, histories = {}, {}
     for scheme in ("implicit", "explicit"):
@@ -63,11 +65,23 @@ def _run_or_read(params: P.Parameters, folder: Path, comm: MPI.Comm, progress, r
     else run, continuing its checkpoint if there is one (``resume``)."""
     if resume and holds_finished_run_of(folder, params):
         return json.loads((folder / "summary.json").read_text()), history_rows(folder)
-    result = run(params, folder, comm, progress=progress,
-                 resume=resume and checkpoint.holds_checkpoint_of(folder, params))
+    continuing = resume and checkpoint.holds_checkpoint_of(folder, params)
+    if resume and not continuing and run_files(folder):
+        raise P.ParameterError(f"{folder} holds a run of other parameters ({_first_difference(folder, params)}): "
+                               "it is kept; compare into another folder, or remove it to run again")
+    result = run(params, folder, comm, progress=progress, resume=continuing)
     if result.status == "interrupted":
         raise KeyboardInterrupt
     return result.summary, result.history
+
+
+def _first_difference(folder: Path, params: P.Parameters) -> str:
+    """The first parameter in which the run in ``folder`` (its config.toml) differs from ``params``."""
+    try:
+        found = P.differences(P.load_stored(str(folder / "config.toml")), params)
+    except (OSError, ValueError):
+        return "no readable config.toml"
+    return found[0] if found else "the same parameters, but neither finished nor checkpointed"
 
 
 def _relative_differences(implicit: dict[str, float], explicit: dict[str, float]) -> dict[str, float]:
