@@ -119,8 +119,8 @@ def load(out_dir: Path, comm, state) -> dict:
 
 def check_resumable(stored: P.Parameters, requested: P.Parameters) -> None:
     """Refuse a resume whose parameters differ from the stored ones other than in ``SAFE_ON_RESUME``."""
-    old, new = P.flat(stored), P.flat(requested)
-    for key in sorted(set(old) | set(new)):
-        if old.get(key) != new.get(key) and key not in SAFE_ON_RESUME:
-            raise P.ParameterError(f"--resume: {key} changed from {old.get(key)!r} to {new.get(key)!r}; "
-                                   f"only {', '.join(SAFE_ON_RESUME)} may change on resume")
+    changed = [d for d in P.differences(stored, requested) if d.partition(":")[0] not in SAFE_ON_RESUME]
+    if changed:
+        key, _, change = changed[0].partition(": ")
+        raise P.ParameterError(f"--resume: {key} changed ({change}); only {', '.join(SAFE_ON_RESUME)} may change "
+                               "on resume")
