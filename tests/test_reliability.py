@@ -364,3 +364,41 @@ def test_ctrl_c_during_start_up_says_interrupted_without_a_traceback(tmp_path, d
     _, err = proc.communicate(timeout=120)
     assert "Traceback" not in err, err
     assert proc.returncode in (0, errors.EXIT_INTERRUPTED), (proc.returncode, err)
+
+
+def _communicators_left(comm) -> int:
+    """How many more communicators this process can create (MPICH: ~2000 context ids in all)."""
+    from mpi4py import MPI
+
+    made = []
+    try:
+        while len(made) < 100_000:
+            made.append(comm.Dup())
+    except MPI.Exception:
+        pass
+    for c in made:
+        c.Free()
+    return len(made)
+
+
+def test_runs_in_one_process_give_back_their_mpi_communicators(tmp_path):
+    """A notebook or a script may run many cases in one process: a finished run, once dropped, leaves no
+    MPI communicator behind (before, the SNES's callbacks kept every run's mesh alive, ~20 communicators a
+    run, and the 100th run in a process aborted in MPI_Comm_dup with MPI_ERR_OTHER)."""
+    import gc
+    import weakref
+
+    from mpi4py import MPI
+
+    from hatching_fenicsx import Simulation, run
+
+    params = P.load("case1", ["mesh.n_meridian=8", "mesh.n_thickness=1", "run.max_steps=3"])
+    run(params, tmp_path / "first", progress=False)  # what stays for the process (caches) is made once
+    gc.collect()
+    left = _communicators_left(MPI.COMM_WORLD)
+    sim = Simulation(params)
+    assert run(params, tmp_path / "second", progress=False, sim=sim).summary["steps"] == 3
+    kept = weakref.ref(sim)
+    del sim
+    gc.collect()
+    assert kept() is None and _communicators_left(MPI.COMM_WORLD) == left
