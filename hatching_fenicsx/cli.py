@@ -74,12 +74,28 @@ def _run_folder(args, params: P.Parameters) -> tuple[Path | None, str | None]:
     """(folder, None) ready for the run, or (None, the reason it is refused)."""
     try:
         out = args.resume if args.resume is not None else _out_dir(args, params)
-        _held_locks.append(claim_folder(out, args.overwrite, args.resume is not None))
-        return out, None
     except P.ParameterError as exc:
         return None, str(exc)
-    except OSError as exc:
-        return None, f"--out {args.out}: {exc.strerror or exc}"
+    refused = _claim([out], args.overwrite, args.resume is not None)
+    return (None, refused) if refused else (out, None)
+
+
+def _claim(folders: list[Path], overwrite: bool, resume: bool) -> str | None:
+    """Lock each folder for this process (``_held_locks``; folder.claim): None, or the reason one is refused."""
+    for folder in folders:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            _held_locks.append(claim_folder(folder, overwrite, resume))
+        except P.ParameterError as exc:
+            return str(exc)
+        except OSError as exc:
+            return f"{folder}: {exc.strerror or exc}"
+    return None
+
+
+def _release_folders() -> None:
+    while _held_locks:
+        _held_locks.pop().close()
 
 
 def cmd_presets(args) -> int:
@@ -183,8 +199,7 @@ def cmd_run(args) -> int:
                          snapshot_pressures=tuple(args.snapshot_pressures), snapshot_last=args.snapshot_last,
                          resume=args.resume is not None)
     finally:
-        while _held_locks:
-            _held_locks.pop().close()
+        _release_folders()
     if args.movie and comm.rank == 0:
         from .simulation.snapshots import write_movie
 
@@ -218,10 +233,18 @@ def cmd_compare(args) -> int:
     from .studies.compare import compare
 
     comm = MPI.COMM_WORLD
-    out = _out_dir(args, params) if comm.rank == 0 else None
-    out = comm.bcast(out, root=0)
-    with every_rank_ends_on_error(comm):
-        report = compare(params, out, comm)
+    if comm.rank == 0:
+        out = _out_dir(args, params)
+        refused = _claim([out / scheme for scheme in P.SCHEMES], args.overwrite, args.resume)
+    out, refused = comm.bcast((out, refused) if comm.rank == 0 else None, root=0)
+    if refused:  # decided on rank 0, raised on every rank
+        _release_folders()
+        raise P.ParameterError(refused)
+    try:
+        with every_rank_ends_on_error(comm):
+            report = compare(params, out, comm, resume=args.resume)
+    finally:
+        _release_folders()
     if comm.rank == 0:
         print(f"{'':10s} {'wall s':>9s} {'steps':>9s} {'residuals':>10s}  termination")
         for scheme, r in report["schemes"].items():
@@ -409,6 +432,11 @@ def _add_study_commands(sub, common: argparse.ArgumentParser) -> None:
     _add_model_arguments(cmp)
     cmp.add_argument("--until-volume", type=float, default=None, metavar="X", help="stop both at V/V0 = X")
     cmp.add_argument("--until-time", type=float, default=None, metavar="T", help="stop both at time T [t_i]")
+    cmp.add_argument("--overwrite", action="store_true",
+                     help="replace the runs in --out/implicit and --out/explicit")
+    cmp.add_argument("--resume", action="store_true",
+                     help="read back a scheme's finished run in --out and continue a checkpointed one (a run of "
+                          "other parameters is refused): an explicit run of hours can be interrupted and resumed")
     cmp.set_defaults(func=cmd_compare)
     ref = sub.add_parser("refine", parents=[common], help="mesh-refinement study: run refine = 1, 2, 4 ..., write refine.json/png")
     _add_model_arguments(ref)

@@ -28,7 +28,7 @@ def claim(out: Path, overwrite: bool, resume: bool) -> IO:
     found = run_files(out)
     if found and not resume and not overwrite:
         lock.close()
-        raise P.ParameterError(f"--out {out} holds a run ({found[0].name}, ...): give another --out, "
+        raise P.ParameterError(f"{out} holds a run ({found[0].name}, ...): give another --out, "
                              "--overwrite to replace it, or --resume to continue it")
     for path in found if not resume else ():
         shutil.rmtree(path) if path.is_dir() else path.unlink()
