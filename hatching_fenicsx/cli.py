@@ -227,6 +227,8 @@ def _until_overrides(args) -> list[str]:
 
 def cmd_compare(args) -> int:
     """``hatching compare``: the implicit and the explicit scheme on the same case, compare.json/png."""
+    if args.overwrite and args.resume:
+        raise P.ParameterError("compare: --overwrite (run both anew) and --resume (continue them) exclude each other")
     params = _parameters(args)
     from mpi4py import MPI
 

@@ -120,7 +120,8 @@ def test_a_used_folder_is_refused_unless_overwrite_and_variants_get_their_own(tm
 
 def test_a_comparison_into_a_used_folder_is_refused_unless_overwrite_or_resume(tmp_path, capsys):
     """hatching compare as hatching run: a second comparison into the same --out is refused in one line before
-    any work (both runs kept); --resume reads the finished runs back (not run again); --overwrite runs anew."""
+    any work (both runs kept); --resume reads the finished runs back (not run again); --overwrite runs anew
+    (not together with --resume)."""
     args = ["compare", "case2", "--set", "mesh.n_meridian=8", "--set", "mesh.n_thickness=1", "--set",
             "loading.pdot=1e-2", "--until-volume", "1.02", "--out", str(tmp_path)]
     assert cli.main(args) == 0
@@ -132,6 +133,8 @@ def test_a_comparison_into_a_used_folder_is_refused_unless_overwrite_or_resume(t
     assert "implicit holds a run" in err and "--resume" in err and err.count("\n") == 1
     assert cli.main([*args, "--resume"]) == 0
     assert {s: path.stat().st_mtime_ns for s, path in summaries.items()} == written
+    assert cli.main([*args, "--overwrite", "--resume"]) == errors.EXIT_BAD_INPUT
+    assert "exclude each other" in capsys.readouterr().err
     assert cli.main([*args, "--overwrite"]) == 0
     assert all(path.stat().st_mtime_ns > written[s] for s, path in summaries.items())
 
