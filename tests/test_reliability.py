@@ -382,9 +382,10 @@ def _communicators_left(comm) -> int:
 
 
 def test_runs_in_one_process_give_back_their_mpi_communicators(tmp_path):
-    """A notebook or a script may run many cases in one process: a finished run, once dropped, leaves no
-    MPI communicator behind (before, the SNES's callbacks kept every run's mesh alive, ~20 communicators a
-    run, and the 100th run in a process aborted in MPI_Comm_dup with MPI_ERR_OTHER)."""
+    """A notebook or a script may run many cases in one process: a finished run (and a Simulation closed at the
+    end of its with block) leaves no MPI communicator behind, once dropped (before, the SNES's callbacks kept
+    every run's mesh alive, ~20 communicators a run, and the ~100th run of the test suite's process aborted in
+    MPI_Comm_dup with MPI_ERR_OTHER)."""
     import gc
     import weakref
 
@@ -396,9 +397,10 @@ def test_runs_in_one_process_give_back_their_mpi_communicators(tmp_path):
     run(params, tmp_path / "first", progress=False)  # what stays for the process (caches) is made once
     gc.collect()
     left = _communicators_left(MPI.COMM_WORLD)
-    sim = Simulation(params)
-    assert run(params, tmp_path / "second", progress=False, sim=sim).summary["steps"] == 3
-    kept = weakref.ref(sim)
+    assert run(params, tmp_path / "second", progress=False).summary["steps"] == 3
+    with Simulation(params) as sim:
+        assert run(params, tmp_path / "third", progress=False, sim=sim).summary["steps"] == 3
+    kept = weakref.ref(sim.scheme)
     del sim
     gc.collect()
     assert kept() is None and _communicators_left(MPI.COMM_WORLD) == left

@@ -171,6 +171,10 @@ class ImplicitScheme(TimeScheme):
         n = self.state.params.numerics
         return residuals[-1] <= max(SMALL_UPDATE_RESIDUAL_DROP * residuals[0], 1e3 * n.newton_atol)
 
+    def close(self) -> None:
+        """Destroy the Newton solver's PETSc objects (NewtonSolver.close; collective)."""
+        self.newton.close()
+
     def checkpoint_state(self) -> dict:
         """The counters and the pressure state a checkpoint keeps (JSON-serialisable)."""
         return {"newton_iterations": self.newton_iterations, "residual_assemblies": self.residual_assemblies,

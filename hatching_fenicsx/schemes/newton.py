@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import logging
 import math
-import weakref
 from dataclasses import dataclass
 from typing import Callable, Protocol
 
@@ -87,17 +86,6 @@ class StoppingRule:
         return None
 
 
-def _weakly(method: Callable) -> Callable:
-    """A SNES callback calling ``method`` without keeping its object alive.  PETSc keeps its callbacks where
-    Python's garbage collector cannot see them: a bound method would tie solver and SNES into a cycle that is
-    never freed, and with it the run's mesh and its MPI communicators (~20 a run; MPICH has ~2000)."""
-    method = weakref.WeakMethod(method)
-
-    def callback(*args):
-        return method()(*args)
-    return callback
-
-
 class Contribution(Protocol):
     """Terms of the residual and Jacobian that are not forms (added on this rank's rows)."""
 
@@ -121,13 +109,13 @@ class NewtonSolver:
             petsc_options_prefix=solver_options.PREFIX, petsc_options=solver_options.solver_options(params))
         self.snes = self._problem.solver  #: the PETSc SNES (its tolerances may be set directly)
         self.snes.setConvergenceHistory(reset=True)
-        self.snes.setFunction(_weakly(self._residual_callback), self._problem.b)
+        self.snes.setFunction(self._residual_callback, self._problem.b)
         n = params.numerics
         #: the largest component a Newton update may have for the step to converge on rtol [R_i]
         self.update_tolerance = n.newton_update_fraction * n.error_tolerance
         self.rule = StoppingRule.of(self.snes, self.update_tolerance)  #: renewed from the SNES at every solve
         self._first_residual = math.nan
-        self.snes.setConvergenceTest(_weakly(self._convergence_test))
+        self.snes.setConvergenceTest(self._convergence_test)
         self.contributions: list[tuple[str, Contribution]] = []  #: (name, contribution), added in this order
         self.matrix: PETSc.Mat | None = None  #: the Jacobian matrix (replaced when coupled pairs fall outside its pattern)
         self._form_keys = None  #: keys of the form's node pairs (this rank's rows; pattern.py), at the first couple
@@ -186,7 +174,7 @@ class NewtonSolver:
         self.matrix = A
         if self.mass_terms is not None:
             self.mass_terms.new_pattern()
-        self.snes.setJacobian(_weakly(self._jacobian_callback), A, None)
+        self.snes.setJacobian(self._jacobian_callback, A, None)
 
     def _convergence_test(self, snes, it, norms):
         solution_norm, update_norm, residual = norms
@@ -229,6 +217,16 @@ class NewtonSolver:
             if self.mass_terms is not None:
                 self.mass_terms.add_jacobian(A)
         return A
+
+    def close(self) -> None:
+        """Destroy the SNES (its LU with it) and the matrices and vectors; collective: every rank together.
+
+        Needed to free a run: PETSc holds the SNES's callbacks (bound methods of this solver) where Python's
+        garbage collector cannot see them, so the solver, its mesh and their MPI communicators (~20 a run;
+        MPICH has ~2000) stay alive until the SNES is destroyed.  Destroying it when the collector happens to
+        run instead (callbacks held weakly) would make MUMPS's collective clean-up hang under MPI."""
+        for obj in (self.snes, self.matrix, self._problem.A, self._problem.b, self._problem.x):
+            obj.destroy()
 
     def solve(self, lag: int) -> tuple[str, bool, int, list[float]]:
         """Newton from the current u with a Jacobian at every ``lag``-th iteration, the first included (1: full

@@ -84,6 +84,9 @@ class TimeScheme(abc.ABC):
         """History columns of the scheme's energy account (none unless the scheme keeps one)."""
         return {}
 
+    def close(self) -> None:
+        """Free what the scheme holds outside Python (collective; the scheme cannot step afterwards)."""
+
     def stall_threshold(self, numerics) -> tuple[float, str]:
         """(time [t_i], what it is): a run has stalled when ``numerics.stall_steps`` accepted steps advance
         the time by less (0: never).  Here ``numerics.stall_time``: adaptive steps that no longer grow."""

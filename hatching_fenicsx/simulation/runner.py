@@ -132,7 +132,8 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD,
         snapshot_last: bool = False, resume: bool = False) -> RunResult:
     """Run to a stopping criterion, writing the results contract into ``out_dir``.
 
-    ``sim``: a fresh :class:`Simulation` of ``params`` to use (it is left in the final state);
+    ``sim``: a fresh :class:`Simulation` of ``params`` to use (it is left in the final state, open: close it,
+    or use it in a ``with`` block, to free it); without, the run's own is closed at the end;
     ``on_step(sim, row)``: called after every recorded step; ``snapshots``: V/V0 values at which
     to draw snapshot_XXX.png and write the fields (the first recorded step at or beyond each);
     ``snapshot_pressures``: p values [E_i^a] at which to do the same (the stepper lands on them);
@@ -143,7 +144,11 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     """
     options = _Options(progress, on_step, snapshots, snapshot_pressures, snapshot_last, resume)
     with _Interruption(comm) as interruption:
-        return _Run(params, Path(out_dir), comm, sim, options, interruption).to_the_end()
+        job = _Run(params, Path(out_dir), comm, sim, options, interruption)
+        result = job.to_the_end()
+    if sim is None:  # the run's own Simulation is freed with it (Simulation.close, every rank together)
+        job.sim.close()
+    return result
 
 
 class _Run:

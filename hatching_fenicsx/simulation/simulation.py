@@ -90,6 +90,19 @@ class Simulation:
         #: when the run ends at the latest [t_i] (inf: only an observed criterion ends it)
         self.end_time = min([t for t in (p_end_time, r.t_end) if t is not None] + [self.drive.end_time()])
 
+    def close(self) -> None:
+        """Free the solver's PETSc objects, so that the Simulation, its mesh and their MPI communicators go
+        with its last reference (newton.NewtonSolver.close); collective.  It cannot step afterwards; its
+        state can still be read.  ``with Simulation(params) as sim:`` closes it at the end of the block."""
+        self.scheme.close()
+
+    def __enter__(self) -> "Simulation":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if exc[0] is None:  # after an error under MPI the other ranks may not get here: no collective call
+            self.close()
+
     # ------------------------------------------------------------ stepping
     def step(self, must_hit: list[float] = ()) -> AcceptedStep:
         """Advance the committed state by one accepted step, landing on the next of ``landing_times`` and of
