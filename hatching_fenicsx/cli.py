@@ -80,6 +80,16 @@ def _run_folder(args, params: P.Parameters) -> tuple[Path | None, str | None]:
     return (None, refused) if refused else (out, None)
 
 
+def _compare_folder(args, params: P.Parameters) -> tuple[Path | None, str | None]:
+    """(folder, None) with its implicit/ and explicit/ claimed for the comparison, or (None, the reason)."""
+    try:
+        out = _out_dir(args, params)
+    except P.ParameterError as exc:
+        return None, str(exc)
+    refused = _claim([out / scheme for scheme in P.SCHEMES], args.overwrite, args.resume)
+    return (None, refused) if refused else (out, None)
+
+
 def _claim(folders: list[Path], overwrite: bool, resume: bool) -> str | None:
     """Lock each folder for this process (``_held_locks``; folder.claim): None, or the reason one is refused."""
     for folder in folders:
@@ -235,10 +245,7 @@ def cmd_compare(args) -> int:
     from .studies.compare import compare
 
     comm = MPI.COMM_WORLD
-    if comm.rank == 0:
-        out = _out_dir(args, params)
-        refused = _claim([out / scheme for scheme in P.SCHEMES], args.overwrite, args.resume)
-    out, refused = comm.bcast((out, refused) if comm.rank == 0 else None, root=0)
+    out, refused = comm.bcast(_compare_folder(args, params) if comm.rank == 0 else None, root=0)
     if refused:  # decided on rank 0, raised on every rank
         _release_folders()
         raise P.ParameterError(refused)

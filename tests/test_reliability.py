@@ -384,8 +384,8 @@ def _communicators_left(comm) -> int:
 def test_runs_in_one_process_give_back_their_mpi_communicators(tmp_path):
     """A notebook or a script may run many cases in one process: a finished run (and a Simulation closed at the
     end of its with block) leaves no MPI communicator behind, once dropped (before, the SNES's callbacks kept
-    every run's mesh alive, ~20 communicators a run, and the ~100th run of the test suite's process aborted in
-    MPI_Comm_dup with MPI_ERR_OTHER)."""
+    every run's mesh alive, ~20 communicators a run of ~2000, and the test suite's process, ~100 runs, ended
+    with exit 15 when they ran out)."""
     import gc
     import weakref
 
