@@ -67,40 +67,22 @@ def _out_dir(args, params: P.Parameters) -> Path:
     return out
 
 
-_held_locks = []  # open lock files of the folders this process writes into (released by cmd_run)
+_held_locks = []  # open lock files of the folders this process writes into (released by _release_folders)
 
 
-def _run_folder(args, params: P.Parameters) -> tuple[Path | None, str | None]:
-    """(folder, None) ready for the run, or (None, the reason it is refused)."""
+def _claimed_folder(locate, subfolders, overwrite: bool, resume: bool) -> tuple[Path | None, str | None]:
+    """(folder, None) once each of ``subfolders`` of the folder ``locate()`` gives is locked for this process
+    (``_held_locks``; folder.claim), or (None, the reason it is refused)."""
     try:
-        out = args.resume if args.resume is not None else _out_dir(args, params)
+        out = locate()
+        for sub in subfolders:
+            (out / sub).mkdir(parents=True, exist_ok=True)
+            _held_locks.append(claim_folder(out / sub, overwrite, resume))
     except P.ParameterError as exc:
         return None, str(exc)
-    refused = _claim([out], args.overwrite, args.resume is not None)
-    return (None, refused) if refused else (out, None)
-
-
-def _compare_folder(args, params: P.Parameters) -> tuple[Path | None, str | None]:
-    """(folder, None) with its implicit/ and explicit/ claimed for the comparison, or (None, the reason)."""
-    try:
-        out = _out_dir(args, params)
-    except P.ParameterError as exc:
-        return None, str(exc)
-    refused = _claim([out / scheme for scheme in P.SCHEMES], args.overwrite, args.resume)
-    return (None, refused) if refused else (out, None)
-
-
-def _claim(folders: list[Path], overwrite: bool, resume: bool) -> str | None:
-    """Lock each folder for this process (``_held_locks``; folder.claim): None, or the reason one is refused."""
-    for folder in folders:
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            _held_locks.append(claim_folder(folder, overwrite, resume))
-        except P.ParameterError as exc:
-            return str(exc)
-        except OSError as exc:
-            return f"{folder}: {exc.strerror or exc}"
-    return None
+    except OSError as exc:
+        return None, f"{exc.filename}: {exc.strerror or exc}"
+    return out, None
 
 
 def _release_folders() -> None:
@@ -195,7 +177,9 @@ def cmd_run(args) -> int:
 
     solver_options.check(params)
     comm = MPI.COMM_WORLD
-    out, refused = comm.bcast(_run_folder(args, params) if comm.rank == 0 else None, root=0)
+    out, refused = comm.bcast(_claimed_folder(
+        lambda: args.resume if args.resume is not None else _out_dir(args, params), ["."], args.overwrite,
+        args.resume is not None) if comm.rank == 0 else None, root=0)
     if refused:  # decided on rank 0, raised on every rank
         raise P.ParameterError(refused)
     snapshots = tuple(args.snapshots)
@@ -245,7 +229,8 @@ def cmd_compare(args) -> int:
     from .studies.compare import compare
 
     comm = MPI.COMM_WORLD
-    out, refused = comm.bcast(_compare_folder(args, params) if comm.rank == 0 else None, root=0)
+    out, refused = comm.bcast(_claimed_folder(lambda: _out_dir(args, params), P.SCHEMES, args.overwrite,
+                                              args.resume) if comm.rank == 0 else None, root=0)
     if refused:  # decided on rank 0, raised on every rank
         _release_folders()
         raise P.ParameterError(refused)
