@@ -209,6 +209,9 @@ class Numerics:
     #: a run has stalled (and ends, "failed") when this many accepted steps advance the time by less than stall_time
     stall_steps: int = 1000
     stall_time: float = 0.01  #: see stall_steps [t_i] (implicit; the explicit scheme: schemes/explicit.py)
+    #: the lowest eigenvalues of the quasi-static tangent at every stability_every-th step (0: never; implicit
+    #: scheme; schemes/stability.py, docs/numerical_method.md)
+    stability_every: int = 0
 
     def check(self) -> None:
         """ParameterError for a density, element, rule, Newmark pair, step, tolerance or limit out of range."""
@@ -243,6 +246,8 @@ class Numerics:
                ">= 0 t_i (0: never stalled)")
         _check("numerics.max_newton_iterations", self.max_newton_iterations, 1 <= self.max_newton_iterations <= 200,
                "1 to 200")
+        _check("numerics.stability_every", self.stability_every, 0 <= self.stability_every <= MAX_WHOLE_NUMBER,
+               "0 (never) to 1e15 steps")
         _check("numerics.jacobian_lag", self.jacobian_lag, 1 <= self.jacobian_lag <= self.max_newton_iterations,
                f"1 to max_newton_iterations = {self.max_newton_iterations} (1: full Newton)")
 
@@ -445,7 +450,7 @@ def computes_the_same(a: Parameters, b: Parameters) -> bool:
 #: parameters added after runs could be stored, each with the value that reproduces a run stored without it
 #: (a fully resolved parameter set written before the key existed ran with that value, not today's default)
 VALUE_BEFORE_ADDED = {"contact.end_facet": "quadratic", "numerics.step_integral_gain": 0.7, "numerics.jacobian_lag": 1,
-                      "numerics.newton_update_fraction": math.inf}
+                      "numerics.newton_update_fraction": math.inf, "numerics.stability_every": 0}
 
 
 def loads_stored(text: str, label: str) -> Parameters:
@@ -612,6 +617,8 @@ def validate(p: Parameters) -> None:
         _check("numerics.rho", n.rho, n.rho > 0, '> 0 with run.scheme = "explicit" (central differences need a mass)')
         _check("loading.mode", p.loading.mode, p.loading.mode != "volume",
                '"pressure" or "influx" with run.scheme = "explicit" (a prescribed volume needs "implicit")')
+        _check("numerics.stability_every", n.stability_every, n.stability_every == 0,
+               '0 with run.scheme = "explicit" (the tangent analysed is the implicit scheme\'s)')
     _validate_drive(p)
 
 

@@ -50,6 +50,13 @@ def membrane_pressure(strain: float, E: float, h0_over_R0: float) -> float:
     return 2.0 * h0_over_R0 * 2.0 * E * strain / lam**3
 
 
+def mean_membrane_stress(pressure: float, volume_ratio: float, R_i: float, R_s: float) -> float:
+    """The blastocyst's average membrane stress [Eq. 14] sigma = p (V/V0) R_0 / (2 h_0) [units of p]: a membrane
+    of mid-surface radius R_0 = (R_i + R_s)/2 and thickness h_0 = R_s - R_i [R_i], incompressible
+    (a = lambda R_0, h = h_0 / lambda^2, lambda^3 = V/V0), in equilibrium sigma = p a / (2 h)."""
+    return pressure * volume_ratio * 0.5 * (R_i + R_s) / (2.0 * (R_s - R_i))
+
+
 def viscous_membrane_stress(t: float, strain_rate: float, mu: float, E: float) -> float:
     """sigma(t) = 3 mu eps_dot (1 - exp(-t/t_c)), t_c = 3 mu/(2E) [Eq. 24]."""
     return 3.0 * mu * strain_rate * (1.0 - math.exp(-t / (1.5 * mu / E)))

@@ -201,8 +201,9 @@ class NewtonSolver:
             with self.timings(f"{name} residual"):
                 contribution.add_residual(b, self.bcs)
 
-    def assemble_jacobian(self, x: PETSc.Vec, A: PETSc.Mat | None = None) -> PETSc.Mat:
-        """The Jacobian at the unknowns x into A (default: the solver's matrix), which is returned."""
+    def assemble_jacobian(self, x: PETSc.Vec, A: PETSc.Mat | None = None, mass_terms: bool = True) -> PETSc.Mat:
+        """The Jacobian at the unknowns x into A (default: the solver's matrix), which is returned; without the
+        mass terms' (dw/du) M when ``mass_terms`` is False (the quasi-static tangent, stability.py)."""
         A = self.matrix if A is None else A
         with self.timings("assemble jacobian"):
             x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
@@ -214,7 +215,7 @@ class NewtonSolver:
         with self.timings("assemble jacobian"):
             dolfinx.fem.petsc.assemble_matrix(A, self._problem.J, self.bcs, diag=1.0)
             A.assemble()
-            if self.mass_terms is not None:
+            if self.mass_terms is not None and mass_terms:
                 self.mass_terms.add_jacobian(A)
         return A
 

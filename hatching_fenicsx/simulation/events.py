@@ -14,6 +14,9 @@
   reached even when the calculation ends before the escape is complete)
 * ``nearly_escaped``: the escaped fraction first reaches 90 % ("hatching essentially complete")
 * ``escape_complete``: no contact left and an escaped fraction of at least 90 %
+* ``bifurcation``: the lowest eigenvalue of the quasi-static tangent (``numerics.stability_every``,
+  schemes/stability.py) first at or below 0 after a positive one: a limit point or a bifurcation of the
+  path; with the mean membrane stress sigma/E_i^a of the row [Eq. 14]
 * ``termination``: the last accepted step
 """
 
@@ -48,7 +51,15 @@ def detect(history: list[dict]) -> list[dict]:
             events.append(_event(name, row))
 
     best_contact, slope0, top = 0.0, None, 0.0
+    stable = bool(history) and _finite(history[0], "lowest_eigenvalue") and history[0]["lowest_eigenvalue"] > 0
     for prev, row in zip(history, history[1:]):
+        if _finite(row, "lowest_eigenvalue"):
+            if row["lowest_eigenvalue"] > 0:
+                stable = True
+            elif stable and "bifurcation" not in found:
+                mark("bifurcation", row)
+                events[-1].update(membrane_stress=row.get("membrane_stress", math.nan),
+                                  lowest_eigenvalue=row["lowest_eigenvalue"])
         if _finite(row, "escaped_fraction") and row["escaped_fraction"] > BULGING_FRACTION:
             mark("bulging_onset", row)
             if row["escaped_fraction"] >= HALF_ESCAPED_FRACTION:

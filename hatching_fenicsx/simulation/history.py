@@ -20,6 +20,7 @@ HISTORY_COLUMNS = [
     "stiffened_fraction",
     "tau1_blastocyst", "tau1_zona",
     "eps_max_blastocyst", "eps_max_zona", "kinetic_energy", "stress_work", "external_work", "energy_error",
+    "membrane_stress", "element_quality", "smallest_angle", "lowest_eigenvalue",
 ]
 #: the columns that hold whole numbers
 WHOLE_NUMBER_COLUMNS = ("step", "newton_its", "rejected")

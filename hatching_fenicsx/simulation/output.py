@@ -16,6 +16,10 @@
   ``body``                      0 blastocyst, 1 zona (exact: the shells share no node)
   ``contact_pressure``          the springs' pressure (K/delta_n) <-g> [E_i^a] on each shell's interface nodes
                                 (that of the nearest spring point of the shell's own pass), 0 elsewhere
+  ``element_quality``           the worst quality (element_quality.py: min/max det J over a cell) of the cells
+                                sharing the node [-]
+  ``stability_mode``            the tangent's lowest mode of the last analysis (schemes/stability.py; max
+                                |phi| = 1; zero when not analysed) [-]
   ============================  =====================================================================
 
   When: with ``run.output_interval`` > 0 at the times the runner asks for; with 0 (the default) at a recorded
@@ -41,6 +45,7 @@ from petsc4py import PETSc
 from .. import parameters as P
 from ..files import write_atomic
 from .history import HISTORY_COLUMNS, format_row, read_rows
+from ..mechanics.element_quality import ElementQuality
 from ..mechanics.mesh import ShellMesh
 from ..mechanics.state import MechanicsState
 
@@ -81,10 +86,11 @@ def _all_ranks(comm, action) -> None:
 class Recorder:
     """The results contract of a run folder (module docstring): config.toml, history.csv, fields, summary.json."""
     def __init__(self, out_dir: Path, params: P.Parameters, state: MechanicsState,
-                 resume_rows: int | None = None, first_step: int = 0, interface=None):
+                 resume_rows: int | None = None, first_step: int = 0, interface=None, mode=None):
         """``resume_rows``: continue a run whose checkpoint had that many history rows (later rows are dropped,
         history.csv is rewritten by write-and-rename); its fields then go to fields_from_step<first_step>.bp.
-        ``interface``: the contact springs, whose pressure is written with the fields (None: no zona)."""
+        ``interface``: the contact springs, whose pressure is written with the fields (None: no zona);
+        ``mode``: the Function of the tangent's lowest mode (None: not analysed)."""
         self.out_dir = Path(out_dir)
         self.comm = state.shell_mesh.comm
         self.root = self.comm.rank == 0
@@ -104,7 +110,7 @@ class Recorder:
         self._history_file = None
         _all_ranks(self.comm, lambda: self._open_history(params) if self.root else None)
         self.fields_name = "fields.bp" if resume_rows is None else f"fields_from_step{first_step}.bp"
-        self._fields = _FieldOutput(state, self.out_dir / self.fields_name, interface)
+        self._fields = _FieldOutput(state, self.out_dir / self.fields_name, interface, mode)
         self.schedule = FieldSchedule(params.run.output_interval)
 
     def _open_history(self, params: P.Parameters) -> None:
@@ -275,7 +281,8 @@ class StressPointProjection:
 #: the Kirchhoff stress components in the order tau_n stores them, as named in fields.bp
 STRESS_NAMES = ("tau_rr", "tau_zz", "tau_thetatheta", "tau_rz")
 #: every Function of fields.bp, in the order written
-FIELD_NAMES = ("displacement", *STRESS_NAMES, "tau1", "eps1", "stiffened", "body", "contact_pressure")
+FIELD_NAMES = ("displacement", *STRESS_NAMES, "tau1", "eps1", "stiffened", "body", "contact_pressure",
+               "element_quality", "stability_mode")
 #: the value of ``body`` per shell
 BODY_IDS = {"blastocyst": 0.0, "zona": 1.0}
 
@@ -300,9 +307,9 @@ class _FieldOutput:
     The displacement is interpolated; every stress-point field (the four stress components, tau_1, the max
     principal log strain of u_n, the stiffening flag) is L2-projected by one ``StressPointProjection``."""
 
-    def __init__(self, state: MechanicsState, path: Path, interface=None):
+    def __init__(self, state: MechanicsState, path: Path, interface=None, mode=None):
         msh = state.shell_mesh.mesh
-        self.state, self.interface = state, interface
+        self.state, self.interface, self.mode = state, interface, mode
         S = fem.functionspace(msh, ("Lagrange", 2))
         self.displacement = fem.Function(fem.functionspace(msh, ("Lagrange", 2, (2,))), name="displacement")
         self.stress = [fem.Function(S, name=name) for name in STRESS_NAMES]
@@ -315,8 +322,15 @@ class _FieldOutput:
             self.body.x.array[S.dofmap.list[cells].ravel()] = value
         self.contact_pressure = fem.Function(S, name="contact_pressure")
         self._pressure_nodes = _nearest_spring_points(state, S, interface) if interface is not None else {}
+        self.element_quality = fem.Function(S, name="element_quality")
+        self._quality = ElementQuality(state)
+        tdim = msh.topology.dim
+        self._local_cells = np.arange(msh.topology.index_map(tdim).size_local + msh.topology.index_map(tdim).num_ghosts,
+                                      dtype=np.int32)
+        self._cell_dofs = S.dofmap.list[self._local_cells]
+        self.stability_mode = fem.Function(self.displacement.function_space, name="stability_mode")
         self.functions = [self.displacement, *self.stress, self.tau1, self.eps1, self.stiffened, self.body,
-                          self.contact_pressure]
+                          self.contact_pressure, self.element_quality, self.stability_mode]
         assert tuple(f.name for f in self.functions) == FIELD_NAMES
         projected = [*self.stress, self.tau1, self.eps1, self.stiffened]
         self._points = [fem.Function(state.stress_points.Q_scalar) for _ in projected]
@@ -337,6 +351,11 @@ class _FieldOutput:
         self._points[6].x.array[:] = sp.stiff_n.x.array
         self._project()
         np.clip(self.stiffened.x.array, 0.0, 1.0, out=self.stiffened.x.array)
+        quality, _ = self._quality.cell_values(self._local_cells)
+        self.element_quality.x.array[:] = np.inf
+        np.minimum.at(self.element_quality.x.array, self._cell_dofs, quality[:, None])
+        if self.mode is not None:
+            self.stability_mode.interpolate(self.mode)
         if self._pressure_nodes:
             pressures = self.interface.contact_pressures()
             for body, (dofs, points) in self._pressure_nodes.items():

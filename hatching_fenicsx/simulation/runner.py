@@ -176,7 +176,8 @@ class _Run:
             self.loop = LoopState(**{k: v for k, v in meta["loop"].items() if k in LoopState.__dataclass_fields__})
             previous_rows = meta["history_rows"]
         self.recorder = Recorder(out_dir, params, sim.state, resume_rows=previous_rows, first_step=sim.steps,
-                                 interface=sim.interface)
+                                 interface=sim.interface,
+                                 mode=sim.stability.mode if sim.stability is not None else None)
         self.display = Progress(comm, self.title, options.progress, sim.end_time)
         self.history_interval = r.history_interval or sim.scheme.history_interval
         self.row = self._first_row()
@@ -320,6 +321,18 @@ def _snapshot_due(loop: LoopState, row: dict) -> bool:
     return due
 
 
+def _worst_element(rows: list[dict]) -> dict | None:
+    """The recorded state of the lowest element quality (element_quality.py): where and when (None: no row
+    measured it)."""
+    measured = [r for r in rows if math.isfinite(r.get("element_quality", math.nan))]
+    if not measured:
+        return None
+    row = min(measured, key=lambda r: r["element_quality"])
+    body, polar = row.get("element_quality_at", (None, math.nan))
+    return {"quality": row["element_quality"], "smallest_angle_deg": row["smallest_angle"], "body": body,
+            "polar_angle_deg": polar, **{k: row[k] for k in ("step", "time", "hours", "pressure", "volume_ratio")}}
+
+
 def provenance(comm: MPI.Comm) -> dict:
     """What produced a run: package, DOLFINx and PETSc versions, command line, date (UTC), host, MPI ranks."""
     import datetime
@@ -360,6 +373,7 @@ def _summary(sim: Simulation, params: P.Parameters, status: str, termination: st
         "residual_assemblies": sim.scheme.residual_assemblies,
         "wall_seconds": wall,
         "timings": sim.timings.as_dict(),
+        "worst_element": _worst_element(rows),
         "final": {"time": last["time"], "hours": last["hours"], "pressure": last["pressure"],
                   "volume_ratio": last["volume_ratio"], "tau1_max": last["tau1_max"],
                   # reference polar angle from +z [deg] of each body's tau_1 maximum (0: the north pole)

@@ -19,6 +19,8 @@ from mpi4py import MPI
 
 from .. import parameters as P
 from ..mechanics import mesh as M
+from ..mechanics.closed_forms import mean_membrane_stress
+from ..mechanics.element_quality import ElementQuality
 from ..mechanics.forms import VirtualWork
 from ..mechanics.observables import Observables
 from ..mechanics.state import MechanicsState
@@ -26,6 +28,7 @@ from ..schemes import solver_options
 from ..schemes.explicit import ExplicitScheme
 from ..schemes.implicit import ImplicitScheme
 from ..schemes.scheme import StepOutcome, TimeScheme
+from ..schemes.stability import TangentSpectrum
 from ..schemes.stepping import StepController
 from ..timing import Timings
 from . import checkpoint
@@ -76,6 +79,9 @@ class Simulation:
                 self.interface = PenaltyInterface(self.state, self.timings)
             self.scheme = SCHEMES[params.run.scheme](self.state, self.forms, self.observables, self.interface,
                                                      self.timings)
+            self.element_quality = ElementQuality(self.state)
+            #: the tangent's spectrum every numerics.stability_every steps (None: not analysed)
+            self.stability = TangentSpectrum(self.scheme) if params.numerics.stability_every > 0 else None
         self.drive = self.scheme.drive
         self.controller = StepController(params.numerics)
         self.t = 0.0  #: time of the committed state [t_i]
@@ -94,6 +100,8 @@ class Simulation:
         """Free the solver's PETSc objects, so that the Simulation, its mesh and their MPI communicators go
         with its last reference (newton.NewtonSolver.close); collective.  It cannot step afterwards; its
         state can still be read.  ``with Simulation(params) as sim:`` closes it at the end of the block."""
+        if self.stability is not None:
+            self.stability.close()
         self.scheme.close()
 
     def __enter__(self) -> "Simulation":
@@ -179,8 +187,23 @@ class Simulation:
             row.update(self.interface.observables())
             row["escaped_fraction"] = ob.escaped_fraction()
         row["stiffened_fraction"] = extremes["blastocyst"].stiffened_fraction
+        g = p.geometry
+        row["membrane_stress"] = mean_membrane_stress(row["pressure"], row["volume_ratio"], g.R_i, g.R_s)
+        worst = self.element_quality.worst()
+        row["element_quality"], row["smallest_angle"] = worst.quality, worst.smallest_angle
+        row["element_quality_at"] = (worst.body, worst.polar_angle)
+        row["lowest_eigenvalue"] = self._lowest_eigenvalue()
         row.update(self.scheme.energies())
         return row
+
+    def _lowest_eigenvalue(self) -> float:
+        """The tangent's lowest eigenvalue [E_i^a / R_i^2] at a step numerics.stability_every divides (its
+        mode kept for fields.bp), NaN at other steps or when not analysed."""
+        every = self.params.numerics.stability_every
+        if self.stability is None or self.steps % every:
+            return math.nan
+        with self.timings("stability"):
+            return self.stability.compute().lowest
 
     def stop_reason(self, row: dict | None = None) -> str | None:
         """The physical end criterion the committed state meets (``row``: its history row, for the criteria on

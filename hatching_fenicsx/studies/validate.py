@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import parameters as P
-from ..mechanics.closed_forms import membrane_pressure
+from ..mechanics.closed_forms import mean_membrane_stress, membrane_pressure
 from ..simulation.events import detect
 from ..simulation.folder import holds_finished_run, holds_finished_run_of
 from ..simulation.history import first_crossing, read_history
@@ -198,8 +198,8 @@ class _Run:
 
     def membrane_stress(self, p: float) -> float:
         """sigma / E_i^a = p (V/V0) R_0 / (2 h_0) at the pressure p [Eq. 14, see NOTES]."""
-        R_0, h_0 = _membrane(self.params)
-        return p * self.volume_at(p) * R_0 / (2 * h_0)
+        g = self.params.geometry
+        return mean_membrane_stress(p, self.volume_at(p), g.R_i, g.R_s)
 
     def tau1_end_pressure(self) -> float:
         """The final pressure [E_i^a] if the run ended with tau_1 reaching E in the blastocyst, else NaN."""
