@@ -146,7 +146,7 @@ class TangentSpectrum:
         K.axpy(-SHIFT, self.mass, PETSc.Mat.Structure.SUBSET_NONZERO_PATTERN)
         cavity = None
         if self.cavity is not None:
-            g, G = K.createVecLeft(), K.createVecLeft()
+            g, G = x.duplicate(), x.duplicate()  # ghosted, as the cavity's assembly needs
             self.cavity.load(g)
             self.cavity.volume_derivative(G)
             cavity = (g, G)
