@@ -17,8 +17,9 @@
 # element counts), each level a separate process (JOBS of them at a time;
 # RANKS > 1 makes each an MPI run).  For the pressure at which V/V0 reaches
 # 1.5, 2 and 3 the study reports the observed order of convergence from the
-# three levels and the Richardson-extrapolated value (see
-# `hatching_fenicsx/studies/refine.py`), in `refine.json` and `refine.png`.  The same
+# three levels, the Richardson-extrapolated value and Roache's grid convergence index
+# (see `hatching_fenicsx/studies/refine.py`) of every reported quantity (events, p at
+# V/V0 levels, peak tau1, the end), in `refine.json` and `refine.png`.  The same
 # study from the command line: `hatching refine case1 --levels 3 --until-volume 3`.
 #
 # The default base mesh is the published one halved (23 x 2 elements: the
@@ -95,18 +96,14 @@ REPORT = refinement_study(model, overrides, LEVELS, OUT, jobs=JOBS, ranks=RANKS)
 
 # %%
 if is_writer():
-    levels = REPORT["volume_levels_common"]
     print(f"{model}: " + " ".join(overrides))
-    print(f"{'refine':>6s} {'cells':>7s} {'dofs':>7s} {'steps':>6s} {'wall s':>8s} "
-          + " ".join(f"{'p@V/V0=' + v:>12s}" for v in levels))
+    print(f"{'refine':>6s} {'cells':>7s} {'dofs':>7s} {'steps':>6s} {'wall s':>8s}  termination")
     for row in REPORT["levels"]:
         print(f"{row['refine']:6d} {row['cells'] or 0:7d} {row['dofs'] or 0:7d} {row['steps'] or 0:6d} "
-              f"{row['wall_seconds'] or 0:8.1f} " + " ".join(f"{row['pressure_at_volume'][v]:12.6g}" for v in levels))
-    for v in levels:
-        conv = REPORT["convergence"].get(v, {})
-        if conv.get("order") is not None:
-            print(f"V/V0 = {v}: observed order {conv['order']:.2f}, Richardson p = {conv['richardson']:.6g} E_i^a")
-        else:
-            print(f"V/V0 = {v}: {conv.get('note', 'no order')}")
+              f"{row['wall_seconds'] or 0:8.1f}  {row['termination']}")
+    for q in REPORT["quantities"]:
+        values = " ".join("-" if v is None else f"{v:.6g}" for v in q["values"])
+        bar = f"GCI {100 * q['gci']:.2g} %, order {q['order']:.2f}" if q["order"] is not None else q["note"]
+        print(f"{q['name']} [{q['unit']}]: {values}  ({bar})")
     print(f"wrote {OUT}/refine.json, refine.png")
 MPI.COMM_WORLD.Barrier()  # the other ranks go on once rank 0 has written the pictures

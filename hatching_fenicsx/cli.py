@@ -252,7 +252,7 @@ def cmd_compare(args) -> int:
 
 def cmd_refine(args) -> int:
     """``hatching refine``: a mesh-refinement study, refine.json/png and the observed order."""
-    from .studies.refine import refine_levels, refinement_study
+    from .studies.refine import comparable, refine_levels, refinement_study
     from .studies.sweep import check_jobs
 
     if args.refine is not None:
@@ -263,21 +263,23 @@ def cmd_refine(args) -> int:
     for r in levels:  # every level's input is checked (incl. its memory estimate) before anything runs
         params = _parameters(args, refine=r)
     out = args.out if args.out is not None else Path("results") / f"{params.name}_refine"
-    report = refinement_study(args.model, overrides, levels, out, jobs=args.jobs, ranks=args.ranks)
-    print(f"{'refine':>6s} {'cells':>7s} {'dofs':>7s} {'steps':>6s} {'wall s':>8s}  "
-          + " ".join(f"p@V/V0={v:<5s}" for v in report["volume_levels_common"]) + "  termination")
+    report = refinement_study(args.model, overrides, levels, out, jobs=args.jobs, ranks=args.ranks,
+                              scale_time_tolerance=not args.same_time_tolerance)
+    print(f"{'refine':>6s} {'cells':>7s} {'dofs':>7s} {'steps':>6s} {'wall s':>8s}  termination")
     for row in report["levels"]:
-        pv = row["pressure_at_volume"]
         print(f"{row['refine']:6d} {row['cells'] or 0:7d} {row['dofs'] or 0:7d} {row['steps'] or 0:6d} "
-              f"{row['wall_seconds'] or 0:8.1f}  " + " ".join(f"{pv[v]:12.6g}" for v in report["volume_levels_common"])
-              + f"  {row['termination']} (exit {row['exit_status']})")
-    for level, conv in report["convergence"].items():
-        if isinstance(conv, dict) and conv["order"] is not None:
-            print(f"V/V0 = {level}: observed order {conv['order']:.2f}, Richardson p = {conv['richardson']:.6g}")
-        elif isinstance(conv, dict):
-            print(f"V/V0 = {level}: {conv['note']}")
-        else:
-            print(conv)
+              f"{row['wall_seconds'] or 0:8.1f}  {row['termination']} (exit {row['exit_status']})")
+    shown = comparable(report)
+    if not shown:
+        print(f"refine: no quantity was reached on two levels (see each level's run.log in {out}/refine_N)",
+              file=sys.stderr)
+        return EXIT_NUMERICAL_FAILURE
+    width = max(len(q["name"]) for q in shown)
+    for q in shown:
+        values = " ".join("           -" if v is None else f"{v:12.6g}" for v in q["values"])
+        bar = f"GCI {100 * q['gci']:.2g} %" if q["gci"] is not None else q["note"]
+        order = f", order {q['order']:.2f}" if q["order"] is not None else ""
+        print(f"{q['name']:<{width}s} [{q['unit']}] {values}  {bar}{order}")
     print(f"wrote {out}/refine.json, refine.png (each level's run in {out}/refine_N)")
     return 0 if all(row["exit_status"] == 0 for row in report["levels"]) else EXIT_NUMERICAL_FAILURE
 
@@ -432,7 +434,7 @@ def _add_study_commands(sub, common: argparse.ArgumentParser) -> None:
                      help="read back a scheme's finished run in --out and continue a checkpointed one (a run of "
                           "other parameters is refused): an explicit run of hours can be interrupted and resumed")
     cmp.set_defaults(func=cmd_compare)
-    ref = sub.add_parser("refine", parents=[common], help="mesh-refinement study: run refine = 1, 2, 4 ..., write refine.json/png")
+    ref = sub.add_parser("refine", parents=[common], help="mesh-refinement study of whole runs: every event, p at V/V0 levels, peak tau1, the end, with GCI error bars; refine.json/png")
     _add_model_arguments(ref)
     ref.add_argument("--levels", type=int, nargs="+", default=[3], metavar="N",
                      help="one number N: refine 1, 2, 4 ... (N levels, default 3); several: those refine factors")
@@ -440,6 +442,8 @@ def _add_study_commands(sub, common: argparse.ArgumentParser) -> None:
     ref.add_argument("--until-time", type=float, default=None, metavar="T", help="stop every level at time T [t_i]")
     ref.add_argument("--jobs", type=int, default=1, metavar="N", help="levels run at the same time (processes)")
     ref.add_argument("--ranks", type=int, default=1, metavar="N", help="MPI ranks of each level's run")
+    ref.add_argument("--same-time-tolerance", action="store_true",
+                     help="the same numerics.error_tolerance on every level (default: divided by refine)")
     ref.set_defaults(func=cmd_refine)
     swp = sub.add_parser("sweep", parents=[common], help="a run for every combination of the --vary values, "
                                                          "write sweep.csv/json/png")

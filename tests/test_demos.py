@@ -130,9 +130,10 @@ def check_implicit_vs_explicit(g, out):
 
 
 def check_mesh_refinement(g, out):
-    report = g["REPORT"]
-    assert "1.5" in report["convergence"], f"V/V0 = 1.5 not crossed on every level: {report['levels']}"
-    assert report["convergence"]["1.5"]["order"] > 3
+    quantities = {q["name"]: q for q in g["REPORT"]["quantities"]}
+    at = quantities.get("pressure_at_volume.1.5")
+    assert at is not None and None not in at["values"], f"V/V0 = 1.5 not crossed on every level: {g['REPORT']['levels']}"
+    assert at["order"] > 3
 
 
 def check_opening_sweep(g, out):

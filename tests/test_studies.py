@@ -7,7 +7,8 @@ import pytest
 
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.mechanics.closed_forms import compressible_hencky_sphere_pressure
-from hatching_fenicsx.studies.refine import check_same_opening, observed_order, refine_levels, refinement_study
+from hatching_fenicsx.studies.refine import (check_same_opening, convergence, observed_order, refine_levels,
+                                             refinement_study)
 from hatching_fenicsx.studies.sweep import Case, check_jobs, run_cases
 
 TINY = ["mesh.n_meridian=8", "mesh.n_thickness=1"]
@@ -19,12 +20,15 @@ def test_refinement_study_converges_to_the_closed_form(tmp_path):
     report = refinement_study("closed", [*TINY, "run.volume_end=1.5"], [1, 2, 4], tmp_path, jobs=2)
     assert [row["exit_status"] for row in report["levels"]] == [0, 0, 0]
     assert (tmp_path / "refine.png").is_file()
-    assert json.loads((tmp_path / "refine.json").read_text())["volume_levels_common"] == ["1.5"]
+    quantities = {q["name"]: q for q in json.loads((tmp_path / "refine.json").read_text())["quantities"]}
+    at = quantities["pressure_at_volume.1.5"]
     exact = compressible_hencky_sphere_pressure(1.5, [1.0, 1.2, 1.4], [1.0, 4.286], [0.499, 0.499], penalty=3.0)
-    errors = [abs(row["pressure_at_volume"]["1.5"] - exact) for row in report["levels"]]
+    errors = [abs(v - exact) for v in at["values"]]
     assert errors[0] / errors[1] > 8, errors  # at least third order from refine 1 to 2
-    assert report["convergence"]["1.5"]["order"] > 3
+    assert at["order"] > 3
+    assert abs(at["values"][-1] - exact) <= at["gci"] * exact  # the error bar holds the closed form
     assert report["levels"][2]["cells"] == 16 * report["levels"][0]["cells"]
+    assert [row["error_tolerance"] for row in report["levels"]] == pytest.approx([1e-3, 5e-4, 2.5e-4])
 
 
 def test_observed_order_and_richardson_of_a_known_sequence():
@@ -32,6 +36,17 @@ def test_observed_order_and_richardson_of_a_known_sequence():
     result = observed_order(values, 2.0)
     assert result["order"] == pytest.approx(2.0) and result["richardson"] == pytest.approx(1.0)
     assert observed_order([1.0, 1.1, 1.0], 2.0)["order"] is None  # oscillating: no order
+    # Roache's GCI of the finest value: 1.25 |(f2 - f1)/f1| / (r^p - 1) = 1.25 (0.25^2 - 0.125^2) / (1 + 0.125^2) / 3
+    assert result["gci"] == pytest.approx(1.25 * (0.25**2 - 0.125**2) / (1 + 0.125**2) / 3)
+
+
+def test_two_levels_give_an_error_bar_with_the_assumed_order():
+    """Two levels: the GCI takes order 2 and F_s = 3; a quantity not reached on the finest level has none."""
+    two = convergence([1 + 0.5**2, 1 + 0.25**2], [1, 2])
+    assert two["gci"] == pytest.approx(3 * (0.5**2 - 0.25**2) / (1 + 0.25**2) / 3)
+    assert two["relative_changes"] == pytest.approx([(0.25**2 - 0.5**2) / (1 + 0.25**2)])
+    assert convergence([1.0, None], [1, 2])["gci"] is None
+    assert convergence([1.0, 1.1, 1.3], [1, 2, 3])["order"] is None  # 1, 2, 3: not a geometric sequence
 
 
 def test_a_failed_case_does_not_stop_the_sweep(tmp_path):
