@@ -84,6 +84,9 @@ class Shell:
     #: measure of the maximum principal strain compared with eps_s: "nominal" (lambda_max - 1),
     #: "log" (ln lambda_max) or "green" ((lambda_max^2 - 1)/2); see docs/validation.md for the default
     strain_measure: str = "nominal"
+    #: "reversible": the *_b values hold while the strain exceeds eps_s (Eqs. 10-11 read literally: a point whose
+    #: strain falls back below eps_s returns to *_a); "permanent": once beyond, always (docs/model.md §8)
+    stiffening: str = "reversible"
     nu: float = 0.49  #: Poisson's ratio of the elastic part (not given in the publication)
 
     def check(self, body: str) -> None:
@@ -98,12 +101,16 @@ class Shell:
         _check(f"{body}.strain_measure", self.strain_measure, self.strain_measure in STRAIN_MEASURES,
                " or ".join(f'"{m}"' for m in STRAIN_MEASURES))
         _check(f"{body}.nu", self.nu, _finite(self.nu) and 0 <= self.nu < 0.5, "0 <= nu < 0.5")
+        _check(f"{body}.stiffening", self.stiffening, self.stiffening in STIFFENING_RULES,
+               " or ".join(f'"{m}"' for m in STIFFENING_RULES))
 
 
 #: the time integration schemes (run.scheme)
 SCHEMES = ("implicit", "explicit")
 #: readings of the "maximum principal strain" of Eqs. 10-11 (the publication does not name the measure)
 STRAIN_MEASURES = ("nominal", "log", "green")
+#: whether a stiffened point may return to the *_a values (Shell.stiffening)
+STIFFENING_RULES = ("reversible", "permanent")
 
 
 def _zona_default() -> Shell:
@@ -210,7 +217,7 @@ class Numerics:
     stall_steps: int = 1000
     stall_time: float = 0.01  #: see stall_steps [t_i] (implicit; the explicit scheme: schemes/explicit.py)
     #: the lowest eigenvalues of the quasi-static tangent at every stability_every-th step (0: never; implicit
-    #: scheme; schemes/stability.py, docs/numerical_method.md)
+    #: scheme; schemes/stability.py, docs/instability.md)
     stability_every: int = 0
 
     def check(self) -> None:
@@ -450,7 +457,8 @@ def computes_the_same(a: Parameters, b: Parameters) -> bool:
 #: parameters added after runs could be stored, each with the value that reproduces a run stored without it
 #: (a fully resolved parameter set written before the key existed ran with that value, not today's default)
 VALUE_BEFORE_ADDED = {"contact.end_facet": "quadratic", "numerics.step_integral_gain": 0.7, "numerics.jacobian_lag": 1,
-                      "numerics.newton_update_fraction": math.inf, "numerics.stability_every": 0}
+                      "numerics.newton_update_fraction": math.inf, "numerics.stability_every": 0,
+                      "blastocyst.stiffening": "reversible", "zona.stiffening": "reversible"}
 
 
 def loads_stored(text: str, label: str) -> Parameters:

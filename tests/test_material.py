@@ -121,3 +121,24 @@ def test_stiffening_switch_changes_the_rate_not_the_stress(measure):
     expected = 3 * (K_a * increments[:n_a].sum() + K_b * increments[n_a:].sum())
     assert np.trace(tau) == pytest.approx(expected, rel=1e-12)
     assert principal_log_strains(driver.F)[-1] == pytest.approx(0.2)
+
+
+@pytest.mark.parametrize("rule, modulus", [("reversible", 1.0), ("permanent", 3.0)])
+def test_unloading_below_the_stiffening_strain(rule, modulus):
+    """Stretched beyond eps_s and brought back below it, an elastic point unloads with E_a if the switch is
+    reversible and with E_b if it is permanent: the stress increment of a small isochoric step is
+    proportional to E (the same kinematics, the same state otherwise)."""
+    def isochoric(lam):
+        return np.diag([lam, lam**-0.5, lam**-0.5])
+
+    increments = {}
+    for E_a, key in ((1.0, "a"), (3.0, "b"), (1.0, rule)):  # E_a alone; 3 E_a alone; E_a stiffening to 3 E_a
+        shell = Shell(E_a=E_a, E_b=3.0, mu_a=math.inf, mu_b=math.inf, eps_s=0.3 if key == rule else math.inf,
+                      nu=0.45, stiffening=rule)
+        driver = PointDriver(shell)
+        for lam in (1.2, 1.4, 1.5, 1.2, 1.15):  # beyond 1.3 (nominal 0.3), then back below it
+            before = driver.tau.copy()
+            driver.step(isochoric(lam), 0.1)
+        increments[key] = driver.tau[0, 0] - before[0, 0]
+    assert increments["b"] == pytest.approx(3 * increments["a"], rel=1e-12)  # no spin: the increment is 2G D'
+    assert increments[rule] == pytest.approx(modulus * increments["a"], rel=1e-12)

@@ -22,7 +22,8 @@ One step n -> n+1 (``kirchhoff_update``), objective by construction:
   so tr tau = 3K ln J whenever K has not changed.
 
 Stiffening [Eqs. 10, 11]: E, mu switch from the *_a to the *_b values at a
-material point while its maximum principal strain eps_mx exceeds eps_s.  The
+material point while its maximum principal strain eps_mx exceeds eps_s (``Shell.stiffening`` "reversible":
+back to *_a when it falls below, the equations read literally; "permanent": *_b once beyond).  The
 publication does not name the strain measure; ``Shell.strain_measure`` chooses
 it.  All three readings are increasing functions of the largest principal
 stretch lambda_max, so the switch is a threshold on ln lambda_max
@@ -172,5 +173,6 @@ class PointDriver:
         m = shell_moduli(self.shell, dt, self.stiff)
         self.tau = kirchhoff_update(self.F, F_new, self.tau, m, NUMPY_ALGEBRA)
         self.F = np.array(F_new, dtype=float)
-        self.stiff = bool(principal_log_strains(self.F)[-1] > log_strain_threshold(self.shell))
+        beyond = bool(principal_log_strains(self.F)[-1] > log_strain_threshold(self.shell))
+        self.stiff = beyond or (self.stiff and self.shell.stiffening == "permanent")
         return self.tau

@@ -129,8 +129,10 @@ class StressPoints:
         self.tau_n.x.array[:] = self._tau_new.x.array
         flags = self.stiff_n.x.array.reshape(-1, self.npts)
         for body, cells in self.cells.items():
-            if len(cells) and math.isfinite(getattr(self.params, body).eps_s):
-                flags[cells] = self.stiffening_flags(body, cells)
+            shell = getattr(self.params, body)
+            if len(cells) and math.isfinite(shell.eps_s):
+                new = self.stiffening_flags(body, cells)
+                flags[cells] = np.maximum(flags[cells], new) if shell.stiffening == "permanent" else new
 
     def stiffening_flags(self, body: str, cells: np.ndarray) -> np.ndarray:
         """(cells, points) 0/1: whether the max principal strain of ``u``, in the body's ``strain_measure``,
