@@ -146,3 +146,42 @@ def test_quality_sees_shear_and_folding(quality_state):
     assert np.all(q2 < 0)
     worst = quality.worst()
     assert worst.quality < 0 and worst.body in ("blastocyst", "zona") and 0 <= worst.polar_angle <= 180
+
+
+def _global_mode_path(params: P.Parameters, from_volume: float) -> tuple[np.ndarray, np.ndarray]:
+    """(V/V0, lambda) of the lowest global mode (nonzero over 90 % of the nodes: not a mode localised in a few
+    elements) of the volume-constrained tangent at each step of a volume-driven run from V/V0 = from_volume."""
+    import dolfinx.fem as fem
+
+    volumes, eigenvalues = [], []
+    with Simulation(params, MPI.COMM_SELF) as sim:
+        spectrum = TangentSpectrum(sim.scheme)
+        nodal = fem.Function(fem.functionspace(sim.state.shell_mesh.mesh, ("Lagrange", 2, (2,))))
+        mode = fem.Function(sim.state.V)
+        while sim.stop_reason(sim.observe()) is None:
+            sim.step()
+            v = sim.observables.volume_ratio()
+            if v < from_volume:
+                continue
+            result = spectrum.compute(4)
+            for lam, values in zip(result.eigenvalues, result.modes):
+                mode.x.array[:] = values
+                nodal.interpolate(mode)
+                amplitude = np.linalg.norm(nodal.x.array.reshape(-1, 2), axis=1)
+                if np.mean(amplitude > 0.2 * amplitude.max()) > 0.9:
+                    volumes.append(v)
+                    eigenvalues.append(lam)
+                    break
+        spectrum.close()
+    return np.array(volumes), np.array(eigenvalues)
+
+
+@pytest.mark.slow
+def test_thin_sphere_bifurcates_near_the_membrane_prediction():
+    """Thin elastic sphere B/A = 1.05 under prescribed volume: the first non-uniform bifurcation of a global mode
+    (local thinning at a pole) is where the membrane theory puts it, sigma_c = E [Eq. 18], principal log strain
+    1/2, V/V0 = e^1.5, within 10 % (measured: 4.75 against 4.48, an O(h/R) departure: docs/instability.md)."""
+    V, lam = _global_mode_path(_volume_driven_sphere(46, 2, 5.3, "geometry.R_s=1.05"), 3.5)
+    k = int(np.flatnonzero(lam <= 0)[0])
+    crossing = V[k - 1] + (0 - lam[k - 1]) * (V[k] - V[k - 1]) / (lam[k] - lam[k - 1])
+    assert crossing == pytest.approx(math.exp(1.5), rel=0.10)

@@ -103,6 +103,13 @@ class ImplicitScheme(TimeScheme):
         self._pattern_facet_pairs = facet_pairs if held is None else [np.union1d(h, f)
                                                                       for h, f in zip(held, facet_pairs)]
 
+    def prepare_tangent(self) -> None:
+        """Fix the contact's candidates at the current state and make the Jacobian's pattern hold them, so that
+        a Jacobian can be assembled between steps (stability.py); the next step fixes its own again."""
+        if self.interface is not None:
+            self.interface.begin_step()
+            self._couple_candidates()
+
     def predict(self, dt: float) -> None:
         """Explicit predictor, used as Newton's initial guess and for the error indicator."""
         s = self.state

@@ -111,8 +111,10 @@ class TangentSpectrum:
     """The eigenproblem of the module docstring on an implicit scheme's Newton solver, at its committed state."""
 
     def __init__(self, scheme, constrained: bool | None = None):
-        """``scheme``: an ImplicitScheme (its NewtonSolver, boundary conditions, mass terms, bodies);
+        """``scheme``: an ImplicitScheme (its NewtonSolver, boundary conditions, mass terms, bodies, and
+        ``prepare_tangent``);
         ``constrained``: bordered by the cavity constraint (default: unless the pressure is prescribed)."""
+        self.scheme = scheme
         self.newton = scheme.newton
         self.state = scheme.state
         self.mass = self.newton.mass_terms.matrix
@@ -139,6 +141,7 @@ class TangentSpectrum:
     def compute(self, count: int = 3) -> Spectrum:
         """The ``count`` lowest eigenvalues at the committed state (u = u_n) and the lowest one's mode."""
         newton = self.newton
+        self.scheme.prepare_tangent()
         x = newton.x
         dolfinx.fem.petsc.assign(self.state.u, x)
         newton.assemble_residual(x, newton.b)  # the contact's projections at this state
