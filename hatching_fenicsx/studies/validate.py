@@ -188,6 +188,10 @@ class _Run:
         """V/V0 when the pressure first reaches p (NaN if it never does)."""
         return first_crossing(self.h["pressure"], self.h["volume_ratio"], p)
 
+    def at_time(self, key: str, t: float) -> float:
+        """The history column ``key`` at time t [t_i] (linear between rows; NaN if the run ends before)."""
+        return first_crossing(self.h["time"], self.h[key], t)
+
     def pressure_at_volume(self, v: float) -> float:
         """Pressure [E_i^a] when V/V0 first reaches v (NaN if it never does)."""
         return first_crossing(self.h["volume_ratio"], self.h["pressure"], v)
@@ -253,25 +257,36 @@ def _kinetic_share(run: _Run) -> float:
     return float(np.max(run.h["kinetic_energy"][late] / np.abs(run.h["stress_work"][late])))
 
 
+def _tau1_before_separation(run: _Run) -> float:
+    """The blastocyst's largest tau_1 [E_i^a] up to the start of separation (the whole run if none)."""
+    before = run.h["time"] <= run.event("separation_onset") if "separation_onset" in run.events else slice(None)
+    return float(np.max(run.h["tau1_blastocyst"][before]))
+
+
 def _elastic_membrane_maximum(run: _Run) -> float:
     """p_m = 4/(3e) (h_0/R_0) E [Eq. 17] of the run's blastocyst, R_0 the mid-surface radius."""
     R_0, h_0 = _membrane(run.params)
     return membrane_pressure(1.0 / 3.0, run.params.blastocyst.E_a, h_0 / R_0)
 
 
+#: V/V0 at which statement 2's pressure shifts are compared (the medium's effect at equal volume)
+SHIFT_VOLUMES = (2.0, 5.0)
 #: statement 9's kinetic-energy share: the peak of a fluctuating quantity, left out of the largest changes
 KINETIC_SHARE = "case 1: largest kinetic energy over stress work late in the run (p > 0.013; up to 6 %)"
 #: (statement, quantity, publication's value, kind (see _compare), runs needed, solver's value from them, unit)
 STATEMENTS = (
-    *((1, f"cases 1-4: p up to which V/V0 agree within {round(100 * tol)} % ('essentially the same')", 0.0125,
+    *((1, f"cases 1-4: p up to which V/V0 agree within {round(100 * tol)} % ('essentially the same'; "
+          "the tolerance is ours)", 0.0125,
        "value", ("case1", "case2", "case3", "case4"), lambda *c, tol=tol: _agreement_limit(list(c), tol), "E_i^a")
       for tol in (0.02, 0.05)),
     *((1, f"case {k}: p at the start of separation (none before p ~ 0.0125)", 0.0125, "lower", (f"case{k}",),
        lambda c: c.event("separation_onset", "pressure"), "E_i^a") for k in (1, 2, 3, 4)),
-    (2, "medium, no stiffening: V/V0 of case 2 over case 1 at p = 0.0135 (small effect)", "small", "words",
-     ("case1", "case2"), lambda c1, c2: c2.volume_at(0.0135) / c1.volume_at(0.0135), ""),
-    (2, "medium, stiffening: V/V0 of case 4 over case 3 at p = 0.01382 (large effect)", "large", "words",
-     ("case3", "case4"), lambda c3, c4: c4.volume_at(0.01382) / c3.volume_at(0.01382), ""),
+    *((2, f"medium, no stiffening: p of case 2 over case 1 at equal V/V0 = {v:g} (small effect)", "small", "words",
+       ("case1", "case2"), lambda c1, c2, v=v: c2.pressure_at_volume(v) / c1.pressure_at_volume(v), "")
+      for v in SHIFT_VOLUMES),
+    *((2, f"medium, stiffening: p of case 4 over case 3 at equal V/V0 = {v:g} (large effect)", "large", "words",
+       ("case3", "case4"), lambda c3, c4, v=v: c4.pressure_at_volume(v) / c3.pressure_at_volume(v), "")
+      for v in SHIFT_VOLUMES),
     (2, "medium, stiffening: hatching time of case 4 over case 3 (slow expansion)", "large", "words",
      ("case3", "case4"), lambda c3, c4: c4.event("nearly_escaped") / c3.event("nearly_escaped"), ""),
     (3, "case 1: p of the rapid volume growth (mean of p at V/V0 = 4 and 12)", 0.014, "value", ("case1",),
@@ -280,8 +295,8 @@ STATEMENTS = (
      lambda c: c.event("nearly_escaped", "pressure"), "E_i^a"),
     (3, "case 1: average membrane stress sigma/E at p = 0.0135 [Eq. 14]", 0.24, "value", ("case1",),
      lambda c: c.membrane_stress(0.0135), ""),
-    (3, "case 2: average membrane stress sigma/E at p = 0.0143 [Eq. 14]", 0.37, "value", ("case2",),
-     lambda c: c.membrane_stress(0.0143), ""),
+    (3, "case 2: average membrane stress sigma/E at its figure time t = 38.0 (p = 0.01425) [Eq. 14]", 0.37,
+     "value", ("case2",), lambda c: c.at_time("membrane_stress", 38.0), ""),
     (3, "case 2: p where tau_1 reaches E and the run ends ('shortly after' 0.0143)", 0.0143, "lower", ("case2",),
      _Run.tau1_end_pressure, "E_i^a"),
     (3, "case 2: polar angle of the blastocyst's tau_1 maximum at the end (0: on the z-axis)", 0.0, "value",
@@ -310,14 +325,37 @@ STATEMENTS = (
      "h"),
     (7, "hatching time, 21.5 deg (case 6)", 35.8, "value", ("case6",), lambda c: c.event("nearly_escaped", "hours"),
      "h"),
-    (8, "free blastocyst: p at the limit point (slope of p-V below 1 % of its initial value)", 0.012, "value",
-     ("free-blastocyst",), lambda c: c.event("limit_point", "pressure"), "E_i^a"),
+    (8, "free blastocyst: p at the limit point (slope of p-V below 1 % of its initial value; the threshold is ours)",
+     0.012, "value", ("free-blastocyst",), lambda c: c.event("limit_point", "pressure"), "E_i^a"),
+    (8, "free blastocyst: p of the rapid volume growth, as statement 3 measures it (mean of p at V/V0 = 4 and 12)",
+     0.012, "value", ("free-blastocyst",), lambda c: 0.5 * (c.pressure_at_volume(4.0) + c.pressure_at_volume(12.0)),
+     "E_i^a"),
     (8, "free blastocyst: highest pressure, where tau_1 reaches E", 0.012, "value", ("free-blastocyst",),
      _Run.tau1_end_pressure, "E_i^a"),
     (8, "elastic membrane estimate of p_m [Eq. 17], R_0 = (R_i + R_s)/2 (closed form)", 0.09, "value",
      ("free-blastocyst",), _elastic_membrane_maximum, "E_i^a"),
-    (9, "case 1 with inertia: p at V/V0 = 16", 0.0136, "value", ("case1",), lambda c: c.pressure_at_volume(16.0),
-     "E_i^a"),
+    (9, "case 1 with inertia: p at V/V0 = 16 (the publication's reference run is not identified: case 1 assumed)",
+     0.0136, "value", ("case1",), lambda c: c.pressure_at_volume(16.0), "E_i^a"),
+    (10, "case 1: p at the end of the run (the publication: unstable shortly after 0.0135)", 0.0135, "lower",
+     ("case1",), lambda c: c.final["pressure"], "E_i^a"),
+    (10, "case 3: tau_1 / E_i^b in the blastocyst at the end of the run (its end: tau_1 >= E_i^b)", 1.0, "lower",
+     ("case3",), lambda c: c.h["tau1_blastocyst"][-1] / c.params.blastocyst.E_b, ""),
+    (10, "case 6: largest tau_1 / E_i^b in the blastocyst at t = 107.6 (of the order of 1)", 1.0, "value",
+     ("case6",), lambda c: c.at_time("tau1_blastocyst", 107.6) / c.params.blastocyst.E_b, ""),
+    (12, "medium, soft blastocyst: time of the start of separation, case 2 over case 1 (> 1: retarded)", 1.0,
+     "lower", ("case1", "case2"), lambda c1, c2: c2.event("separation_onset") / c1.event("separation_onset"), ""),
+    (12, "medium, soft blastocyst: largest tau_1 in the blastocyst up to separation, case 2 over case 1 (> 1)",
+     1.0, "lower", ("case1", "case2"), lambda c1, c2: _tau1_before_separation(c2) / _tau1_before_separation(c1),
+     ""),
+    (12, "medium, stiffening: V/V0 at the start of separation, case 4 over case 3 (< 1: separation favoured)",
+     1.0, "upper", ("case3", "case4"),
+     lambda c3, c4: c4.event("separation_onset", "volume_ratio") / c3.event("separation_onset", "volume_ratio"), ""),
+    (13, "V/V0 of case 2 at t = 35.5 over case 1 at t = 33.3 ('nearly the same' configuration)", 1.0, "value",
+     ("case1", "case2"), lambda c1, c2: c2.at_time("volume_ratio", 35.5) / c1.at_time("volume_ratio", 33.3), ""),
+    (14, "case 4: time of the start of separation ('shortly after' 35.5, about 37.8)", 37.8, "value", ("case4",),
+     lambda c: c.event("separation_onset"), "t_i"),
+    (15, "V/V0 of case 6 at t = 62.7 over case 5 at t = 59.0 ('deforms much like')", 1.0, "value",
+     ("case5", "case6"), lambda c5, c6: c6.at_time("volume_ratio", 62.7) / c5.at_time("volume_ratio", 59.0), ""),
     (9, KINETIC_SHARE, 0.06, "upper", ("case1",), _kinetic_share, ""),
 )
 
@@ -405,6 +443,10 @@ NOTES = """\
   and h_0 = R_s - R_i (the thin incompressible membrane of Eq. 13); the same R_0 enters Eq. 17.
 * A bound ("none before", "below", "up to") is reported as holding or violated, with the margin; a
   publication's value given in words has no difference.
+* Statement 2 is read as the publication's figures show it: the pressure shift of the p-V curve at equal
+  V/V0 (the medium lowers the effective pressure, Eq. 26), not the volume at equal pressure.
+* Statements 11 (the open question: mechanical or numerical end), 16 (the viscous membrane estimate of
+  Eq. 25) and 17 (the figure times: the snapshots below) have no row: 11 is answered in docs/instability.md.
 * Statement 9's run without inertia is not reproduced: case 1 has no medium (c = 0), so without inertia
   nothing but `numerics.drag_regularisation` resists the snap of the escape, and the implicit quasi-static
   run crawls there (24 x 2 mesh: dt ~ 1e-6 t_i at V/V0 = 3.0, p = 0.01269, after 10,500 steps).
