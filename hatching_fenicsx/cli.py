@@ -1,5 +1,5 @@
-"""The ``hatching`` command line: ``presets``, ``show``, ``mesh``, ``run``, ``compare``, ``plot``, ``refine``,
-``sweep``, ``validate``.
+"""The ``hatching`` command line: ``presets``, ``show``, ``mesh``, ``run``, ``compare``, ``plot``, ``render``,
+``refine``, ``sweep``, ``validate``.
 
 Exit status: 0 success or a physical stop, 2 bad input (one-line message, no
 traceback, nothing computed), 3 a numerical failure of the solve, 4 interrupted
@@ -326,6 +326,15 @@ def cmd_plot(args) -> int:
     return 0
 
 
+def cmd_render(args) -> int:
+    """``hatching render``: a 3-D picture of a run's fields.bp, the meridian section revolved (pyvista)."""
+    from .render import render
+
+    out = render(args.run, time=args.time, volume=args.volume, out=args.out, field=args.field, cut=args.cut)
+    print(f"wrote {out}")
+    return 0
+
+
 def cmd_validate(args) -> int:
     """``hatching validate``: the published cases against the publication's statements, validation.md/json."""
     from .simulation.folder import holds_finished_run
@@ -391,8 +400,30 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("--out", type=Path, default=Path("pv.png"), help="picture to write (default pv.png)")
     plot.add_argument("--label", nargs="+", default=None, metavar="TEXT", help="legend labels, one per run folder")
     plot.set_defaults(func=cmd_plot)
+    _add_render_command(sub, common)
     _add_study_commands(sub, common)
     return parser
+
+
+def _add_render_command(sub, common: argparse.ArgumentParser) -> None:
+    """``hatching render`` and its options."""
+    render = sub.add_parser("render", parents=[common], help="a 3-D picture of a run's fields.bp: the deformed "
+                                                            "shells revolved about the axis (pyvista)")
+    render.add_argument("run", type=Path, help="run folder (with fields.bp)")
+    when = render.add_mutually_exclusive_group()
+    when.add_argument("--time", type=float, default=None, metavar="T",
+                      help="the written state nearest to time T [t_i]")
+    when.add_argument("--volume", type=float, default=None, metavar="X",
+                      help="the written state nearest to where V/V0 first reaches X")
+    when.add_argument("--last", action="store_true", help="the last written state (the default)")
+    render.add_argument("--out", type=Path, default=None,
+                        help="PNG to write (default RUN/render.png, with --cut RUN/render_cut.png)")
+    render.add_argument("--field", default="tau1_ratio",
+                        help="the colour: tau1_ratio (tau_1 over each shell's current E, the default) or an "
+                             "array of fields.bp (tau1, eps1, stiffened, displacement, ...)")
+    render.add_argument("--cut", action="store_true",
+                        help="a cut-away (revolved through 270 degrees) showing the walls and the opening")
+    render.set_defaults(func=cmd_render)
 
 
 def _add_run_command(sub, common: argparse.ArgumentParser) -> None:

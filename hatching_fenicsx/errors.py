@@ -20,6 +20,8 @@ EXIT_NUMERICAL_FAILURE = 3
 EXIT_INTERRUPTED = 4
 #: modules of the solver stack: without them only presets and plot work
 SOLVER_MODULES = ("dolfinx", "dolfinx_solver", "petsc4py", "mpi4py", "ufl", "basix", "ffcx")
+#: modules of the fields reader and the 3-D pictures (the extra "view"): without them ``hatching render`` says so
+VIEW_MODULES = ("pyvista", "vtk", "vtkmodules", "adios2")
 #: seconds a failing rank waits after printing its message before MPI_Abort: the launcher forwards a
 #: process's output asynchronously and may drop what is still in flight when the abort ends the job
 ABORT_DRAIN_SECONDS = 1.0
@@ -32,6 +34,8 @@ def exit_status(exc: BaseException, command: str = "run") -> tuple[int, str] | N
     if isinstance(exc, ModuleNotFoundError) and exc.name in SOLVER_MODULES:
         return EXIT_BAD_INPUT, (f"'hatching {command}' needs DOLFINx 0.11 ({exc.name} is missing): pip install "
                                 "'hatching-fenicsx[dolfinx]', or use conda-forge's fenics-dolfinx=0.11")
+    if isinstance(exc, ModuleNotFoundError) and exc.name in VIEW_MODULES:
+        return EXIT_BAD_INPUT, f"'hatching {command}' needs {exc.name}: pip install 'hatching-fenicsx[view]'"
     output = sys.modules.get("hatching_fenicsx.simulation.output")  # only loaded (its error only raised) by a solve
     if output is not None and isinstance(exc, output.OutputError):
         return EXIT_BAD_INPUT, str(exc)

@@ -40,6 +40,7 @@ from petsc4py import PETSc
 
 from .. import parameters as P
 from ..files import write_atomic
+from .field_names import BODY_IDS, FIELD_NAMES, STRESS_NAMES
 from .history import HISTORY_COLUMNS, format_row, read_rows
 from ..mechanics.mesh import ShellMesh
 from ..mechanics.state import MechanicsState
@@ -270,14 +271,6 @@ class StressPointProjection:
         self._ksp.destroy()
         self._mass.destroy()
         self._rhs.destroy()
-
-
-#: the Kirchhoff stress components in the order tau_n stores them, as named in fields.bp
-STRESS_NAMES = ("tau_rr", "tau_zz", "tau_thetatheta", "tau_rz")
-#: every Function of fields.bp, in the order written
-FIELD_NAMES = ("displacement", *STRESS_NAMES, "tau1", "eps1", "stiffened", "body", "contact_pressure")
-#: the value of ``body`` per shell
-BODY_IDS = {"blastocyst": 0.0, "zona": 1.0}
 
 
 def _nearest_spring_points(state: MechanicsState, S, interface) -> dict:

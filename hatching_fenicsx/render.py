@@ -1,0 +1,233 @@
+"""3-D pictures of a run (``hatching render``): the meridian half-plane of fields.bp revolved about the z axis.
+
+The deformed shells (the reference mesh of ``results.Fields`` moved by its displacement, the curved 9-node
+cells subdivided) are swept about the axis by pyvista's ``extrude_rotate``: the whole body (360°), or a
+cut-away (``CUT_ANGLE``) whose two cut faces show the walls and the zona's opening.  The undeformed zona is
+drawn faint around them.  Colour: one field of fields.bp (default τ1 over each shell's current Young's
+modulus), on a range fixed for the run (its smallest and largest value over every written state), and the
+camera is fixed for the run (it frames every written state): pictures of one run at different times
+compare.  Lengths in µm (``units.R_i_um``), time in hours (``units.t_i_minutes``), pressure in Pa.
+
+Rendered off-screen by VTK (EGL or OSMesa; no display needed); needs pyvista (``pip install
+'hatching-fenicsx[view]'``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from . import parameters as P
+from . import results
+from .results import TAU1_RATIO
+
+log = logging.getLogger(__name__)
+
+#: picture size [pixels]
+WINDOW_SIZE = (1600, 1200)
+#: segments of the revolved body per full turn
+SEGMENTS_PER_TURN = 96
+#: the angle [degrees] a cut-away is revolved through: the quarter left out shows the section
+CUT_ANGLE = 270.0
+#: subdivisions of each curved cell's edges (VTK's nonlinear subdivision level)
+SUBDIVISION = 3
+#: the camera's direction from the body [degrees]: the azimuth of the middle of the cut-away's missing
+#: quarter (-45: between the x and the -y axis) and an elevation above the equator
+CAMERA_AZIMUTH, CAMERA_ELEVATION = -45.0, 22.0
+#: where the body goes in the picture (fractions of its width and height): the scalar bar is on the right
+BODY_AREA = ((0.03, 0.80), (0.07, 0.91))
+#: where the scale bar (one R_i) starts (fractions of the picture's width and height)
+SCALE_BAR_AT = (0.82, 0.10)
+#: colour map of the field, and the look of the undeformed zona
+COLOUR_MAP = "viridis"
+REFERENCE_COLOUR, REFERENCE_OPACITY = "#7f8a94", 0.25
+#: the scalar bar's title of each field (lengths converted to µm)
+FIELD_LABELS = {TAU1_RATIO: "τ1 / E", "tau1": "τ1 / E_i^a", "tau_rr": "τ_rr / E_i^a", "tau_zz": "τ_zz / E_i^a",
+                "tau_thetatheta": "τ_θθ / E_i^a", "tau_rz": "τ_rz / E_i^a", "eps1": "ε1 (log strain)",
+                "stiffened": "stiffened", "body": "body (0 blastocyst, 1 zona)",
+                "contact_pressure": "contact pressure / E_i^a", "displacement": "|u| / µm"}
+#: VTK's cell type of the written 9-node Lagrange quadrilaterals
+VTK_LAGRANGE_QUADRILATERAL = 70
+
+
+def _font() -> str:
+    """A TrueType font with Greek letters and µ (matplotlib's DejaVu Sans): VTK's own fonts have none."""
+    import matplotlib
+
+    return str(Path(matplotlib.get_data_path()) / "fonts" / "ttf" / "DejaVuSans.ttf")
+
+
+def _values(fields: results.Fields | dict, field: str, um: float) -> np.ndarray:
+    """The colour values of ``field``: its array, the displacement's magnitude in µm (``um`` µm per R_i)."""
+    arrays = fields.arrays if isinstance(fields, results.Fields) else fields
+    if field == "displacement":
+        return np.linalg.norm(arrays["displacement"], axis=-1) * um
+    return arrays[field]
+
+
+def _revolved(points_rz: np.ndarray, cells: np.ndarray, angle: float, scalars: np.ndarray | None = None):
+    """The meridian cells (points (r, z), already in µm) swept about the z axis through ``angle`` degrees:
+    their boundary as a surface of revolution, and with ``angle`` < 360 the cut faces at both ends."""
+    import pyvista as pv
+
+    xyz = np.column_stack([points_rz[:, 0], np.zeros(len(points_rz)), points_rz[:, 1]])
+    grid = pv.UnstructuredGrid(np.column_stack([np.full(len(cells), cells.shape[1]), cells]).ravel(),
+                               np.full(len(cells), VTK_LAGRANGE_QUADRILATERAL, dtype=np.uint8), xyz)
+    if scalars is not None:
+        grid.point_data["values"] = scalars
+    section = grid.extract_surface(nonlinear_subdivision=SUBDIVISION, algorithm="dataset_surface").clean()
+    segments = max(4, round(SEGMENTS_PER_TURN * angle / 360.0))
+    body = section.extrude_rotate(resolution=segments, angle=angle, capping=angle < 360.0)
+    return body, section
+
+
+def _camera(run: results.Run, um: float, window_size: tuple[int, int]) -> dict:
+    """A camera fixed for the run: from ``CAMERA_AZIMUTH``/``CAMERA_ELEVATION``, a parallel projection that
+    fits the body's largest extent over every written state into ``BODY_AREA`` of the picture.  Returns the
+    position, focal point and up vector, ``right`` (the screen's x direction), ``scale`` (half the picture's
+    height in µm) and the picture's aspect ratio."""
+    times, u = run.field_series("displacement")
+    reference = run.fields(time=float(times[0])).points
+    current = (reference[None] + u).reshape(-1, 2) * um
+    r, z_low, z_high = current[:, 0].max(), current[:, 1].min(), current[:, 1].max()
+    a, e = np.radians(CAMERA_AZIMUTH), np.radians(CAMERA_ELEVATION)
+    direction = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+    up = np.array([0.0, 0.0, 1.0]) - direction * direction[2]
+    up /= np.linalg.norm(up)
+    right = np.cross(up, direction)
+    corners = np.array([[x, y, z] for x in (-r, r) for y in (-r, r) for z in (z_low, z_high)])
+    centre = 0.5 * (corners.min(axis=0) + corners.max(axis=0))
+    half_width, half_height = np.abs((corners - centre) @ right).max(), np.abs((corners - centre) @ up).max()
+    aspect = window_size[0] / window_size[1]
+    (x0, x1), (y0, y1) = BODY_AREA
+    scale = max(half_height / (y1 - y0), half_width / ((x1 - x0) * aspect))  # half the picture's height [µm]
+    focal = centre - right * (x0 + x1 - 1.0) * scale * aspect - up * (y0 + y1 - 1.0) * scale
+    return {"position": focal + direction * 10.0 * (r + z_high - z_low), "focal": focal, "up": up,
+            "right": right, "scale": scale, "aspect": aspect}
+
+
+def _on_screen(camera: dict, x: float, y: float) -> np.ndarray:
+    """The point in the focal plane seen at (``x``, ``y``), fractions of the picture's width and height."""
+    s = camera["scale"]
+    return (camera["focal"] + camera["right"] * (2 * x - 1) * s * camera["aspect"]
+            + camera["up"] * (2 * y - 1) * s)
+
+
+def colour_range(run: results.Run, field: str) -> tuple[float, float]:
+    """The colour range of ``field`` for every picture of ``run``: its smallest (at most 0) and largest value
+    over the written states, 0 if it is below by less than 1 % of the range (units of the field;
+    displacement magnitude in µm)."""
+    um = run.params.units.R_i_um
+    _, series = run.field_series(field)
+    values = np.linalg.norm(series, axis=-1) * um if field == "displacement" else series
+    low, high = min(0.0, float(values.min())), float(values.max())
+    if high <= low:
+        return low, low + 1.0
+    return (0.0 if -low < 1e-2 * (high - low) else low), high  # the projection's undershoot of a value >= 0
+
+
+@contextlib.contextmanager
+def _vtk_quiet():
+    """VTK's warnings off (its 'bad X server connection' before it falls back to EGL/OSMesa), then back."""
+    import vtk
+
+    shown = vtk.vtkObject.GetGlobalWarningDisplay()
+    vtk.vtkObject.GlobalWarningDisplayOff()
+    try:
+        yield
+    finally:
+        vtk.vtkObject.SetGlobalWarningDisplay(shown)
+
+
+def _title(run: results.Run, time: float) -> str:
+    """Case, scheme, time in hours, pressure in Pa and E_i^a, V/V0 at ``time`` [t_i]."""
+    row, units = run.at(time), run.params.units
+    case = run.summary.get("case", run.params.name)
+    scheme = run.summary.get("scheme", run.params.run.scheme)
+    return (f"{case} [{scheme}]   t = {run.hours(time):.2f} h   "
+            f"p = {row['pressure'] * units.E_kPa * 1e3:.0f} Pa ({row['pressure']:.4f} E_i^a)   "
+            f"V/V0 = {row['volume_ratio']:.2f}")
+
+
+def render(run_dir, time: float | None = None, volume: float | None = None, out=None, field: str = TAU1_RATIO,
+           cut: bool = False, window_size: tuple[int, int] = WINDOW_SIZE) -> Path:
+    """Draw the run in ``run_dir`` at the written state nearest to ``time`` [t_i], or to where V/V0 first
+    reaches ``volume``, or the last state (both None), into the PNG ``out`` (default RUN/render.png or
+    render_cut.png); ``field``: an array of fields.bp or ``tau1_ratio``; ``cut``: a cut-away instead of the
+    whole body.  ParameterError (one line) for a folder, field, time or file name that does not fit."""
+    run = results.open(run_dir)
+    out = Path(out) if out is not None else run.folder / ("render_cut.png" if cut else "render.png")
+    if out.suffix.lower() != ".png":
+        raise P.ParameterError(f"render --out {out}: give a picture file ending in .png")
+    if field not in run.field_names():
+        raise P.ParameterError(f"render --field {field}: not in {run.folder}'s fields (" +
+                               ", ".join(run.field_names()) + ")")
+    fields = run.fields(time=time, volume=volume)
+    import pyvista as pv
+    from vtkmodules.vtkCommonCore import VTK_FONT_FILE
+
+    um = run.params.units.R_i_um
+    angle = CUT_ANGLE if cut else 360.0
+    font = _font()
+    low, high = colour_range(run, field)
+    camera = _camera(run, um, window_size)
+    body, section = _revolved(fields.current_points * um, fields.cells, angle, _values(fields, field, um))
+    zona = np.isclose(fields.arrays["body"][fields.cells[:, 0]], results.BODY_IDS["zona"])
+    with _vtk_quiet():
+        plotter = pv.Plotter(off_screen=True, window_size=list(window_size))
+        plotter.set_background("white")
+        plotter.enable_depth_peeling()
+        label = FIELD_LABELS.get(field, field)
+        plotter.add_mesh(body, scalars="values", cmap=COLOUR_MAP, clim=(low, high), smooth_shading=True,
+                         split_sharp_edges=True,
+                         scalar_bar_args=dict(title=label, n_labels=6, fmt="%.2f", color="black", vertical=True,
+                                              position_x=0.84, position_y=0.25, width=0.07, height=0.55))
+        outlines = [(section, "black")]
+        if zona.any():
+            reference, reference_section = _revolved(fields.points * um, fields.cells[zona], angle)
+            plotter.add_mesh(reference, color=REFERENCE_COLOUR, opacity=REFERENCE_OPACITY, smooth_shading=True)
+            outlines.append((reference_section, REFERENCE_COLOUR))
+        if cut:  # the outlines of the shells' sections (and of the undeformed zona's) on both cut faces
+            for cells, colour in outlines:
+                edges = cells.extract_feature_edges(boundary_edges=True, feature_edges=False,
+                                                    manifold_edges=False, non_manifold_edges=False)
+                for turn in (0.0, angle):
+                    plotter.add_mesh(edges.rotate_z(turn, inplace=False), color=colour, line_width=2)
+        bar = plotter.scalar_bars[label]
+        for prop in (bar.GetTitleTextProperty(), bar.GetLabelTextProperty()):
+            prop.SetFontFamily(VTK_FONT_FILE)
+            prop.SetFontFile(font)
+        bar.GetTitleTextProperty().SetFontSize(26)
+        bar.GetLabelTextProperty().SetFontSize(20)
+        plotter.add_text(_title(run, fields.time), position="upper_edge", font_size=14, color="black",
+                         font_file=font)
+        note = (f"lengths: R_i = {um:g} µm (units.R_i_um)   grey: the undeformed zona"
+                + ("   cut away: a quarter" if cut else ""))
+        plotter.add_text(note, position="lower_left", font_size=10, color="#404040", font_file=font)
+        _scale_bar(plotter, camera, um, font)
+        plotter.camera.position = camera["position"]
+        plotter.camera.focal_point = camera["focal"]
+        plotter.camera.up = camera["up"]
+        plotter.enable_parallel_projection()
+        plotter.camera.parallel_scale = camera["scale"]
+        plotter.renderer.ResetCameraClippingRange()
+        out.parent.mkdir(parents=True, exist_ok=True)
+        plotter.screenshot(str(out))
+        plotter.close()
+    log.debug("rendered %s at t = %g t_i (%s, %s)", out, fields.time, field, "cut-away" if cut else "whole body")
+    return out
+
+
+def _scale_bar(plotter, camera: dict, um: float, font: str) -> None:
+    """A bar one R_i long (``um`` µm) at ``SCALE_BAR_AT`` of the picture, facing the camera (exact: the
+    projection is parallel), labelled in µm."""
+    x, y = SCALE_BAR_AT
+    start = _on_screen(camera, x, y)
+    plotter.add_lines(np.array([start, start + camera["right"] * um]), color="black", width=6)
+    width = um / (2 * camera["scale"] * camera["aspect"])  # of the picture
+    size = plotter.window_size
+    plotter.add_text(f"{um:g} µm", position=(size[0] * (x + width / 2) - 30, size[1] * (y + 0.015)), font_size=12,
+                     color="black", font_file=font)
