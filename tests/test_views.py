@@ -1,0 +1,151 @@
+"""A run folder read back (results.open) and drawn in 3-D (hatching render), on one coarse case 4 run."""
+
+import json
+
+import numpy as np
+import pytest
+
+from hatching_fenicsx import cli, errors, results
+from hatching_fenicsx import parameters as P
+
+
+@pytest.fixture(scope="module")
+def case4(tmp_path_factory):
+    """Case 4 on a coarse mesh to V/V0 = 1.6, with a snapshot at 1.3 (fields.bp, summary.json, history.csv)."""
+    out = tmp_path_factory.mktemp("case4")
+    argv = ["run", "case4", "--set", "mesh.n_meridian=23", "--set", "mesh.n_thickness=2", "--until-volume", "1.6",
+            "--snapshots", "1.3", "--out", str(out), "-q"]
+    assert cli.main(argv) == 0
+    return out
+
+
+def test_results_reader_gives_history_summary_and_fields(case4):
+    pytest.importorskip("adios2")
+    run = results.open(case4)
+    summary = json.loads((case4 / "summary.json").read_text())
+    for key in ("time", "hours", "pressure", "volume_ratio", "tau1_max"):
+        assert run.history[key][-1] == summary["final"][key], key  # history.csv keeps floats exactly (repr)
+    assert run.summary == summary and run.events == summary["events"]
+    assert run.events[-1]["name"] == "termination"
+    assert [p.name for p in run.snapshots] == [s["file"] for s in summary["snapshots"]]
+    assert run.hours(run.history["time"][-1]) == pytest.approx(summary["final"]["hours"], rel=1e-12)
+
+    last = run.fields()
+    assert last.time == run.history["time"][-1] == run.field_times[-1]
+    assert len(run.field_times) == summary["fields"]["steps"]
+    # the Q2 nodes: the S2 solution's nodes (dofs / 2) and a centre node in each cell
+    cells = sum(summary["cells"].values())
+    assert last.points.shape == (summary["dofs"] // 2 + cells, 2)
+    assert last.cells.shape == (cells, 9) and np.unique(last.cells).size == len(last.points)
+    for name, values in last.arrays.items():
+        assert values.shape[0] == len(last.points), name
+    assert last.arrays["displacement"].shape == (len(last.points), 2)
+    assert np.abs(run.fields(time=0.0).arrays["displacement"]).max() == 0.0
+    assert np.array_equal(last.current_points, last.points + last.arrays["displacement"])
+    # the blastocyst bulges out of the opening (+z): its top moved up; the zona's nodes have body = 1
+    zona = last.arrays["body"] == 1.0
+    assert 0 < zona.sum() < len(zona)
+    assert last.current_points[~zona, 1].max() > last.points[~zona, 1].max() + 0.05
+    # tau_1 / E: each shell's own modulus (nothing stiffened by V/V0 = 1.6 in case 4)
+    assert np.abs(last.arrays["stiffened"]).max() < 1e-6
+    params = P.load_stored(str(case4 / "config.toml"))
+    E = np.where(zona, params.zona.E_a, params.blastocyst.E_a)
+    assert np.allclose(last.arrays["tau1_ratio"], last.arrays["tau1"] / E, rtol=1e-5)
+
+    snapshot = summary["snapshots"][0]
+    assert run.fields(volume=snapshot["volume_ratio"]).time == snapshot["time"]  # a snapshot's state is written
+    assert run.fields(time=snapshot["time"] + 1e-6).time == snapshot["time"]  # the nearest written state
+    times, tau1 = run.field_series("tau1")
+    assert np.array_equal(times, run.field_times) and tau1.shape == (len(times), len(last.points))
+    assert np.array_equal(tau1[-1], last.arrays["tau1"])
+
+
+@pytest.mark.parametrize("request_", [{"time": -1.0}, {"time": 1e3}, {"volume": 2.5}])
+def test_results_reader_refuses_a_state_outside_the_run(case4, request_):
+    pytest.importorskip("adios2")
+    with pytest.raises(P.ParameterError, match="outside the fields written|is not reached"):
+        results.open(case4).fields(**request_)
+
+
+def test_results_frame(case4):
+    pytest.importorskip("pandas")
+    frame = results.open(case4).frame()
+    assert list(frame.columns)[:6] == ["step", "time", "hours", "dt", "pressure", "volume_ratio"]
+
+
+def test_results_reader_refuses_a_folder_without_a_run(tmp_path):
+    with pytest.raises(P.ParameterError, match="no such run folder"):
+        results.open(tmp_path / "missing")
+    with pytest.raises(P.ParameterError, match="no history.csv"):
+        results.open(tmp_path)
+
+
+def picture(path):
+    """The PNG as an (h, w, 3) array."""
+    from PIL import Image
+
+    return np.asarray(Image.open(path).convert("RGB"))
+
+
+def test_render_draws_the_shells(case4, tmp_path):
+    pytest.importorskip("pyvista")
+    pytest.importorskip("adios2")
+    from hatching_fenicsx import render
+
+    whole = render.render(case4, out=tmp_path / "whole.png")
+    assert cli.main(["render", str(case4), "--volume", "1.3", "--cut", "--out", str(tmp_path / "cut.png")]) == 0
+    for path in (whole, tmp_path / "cut.png"):
+        image = picture(path)
+        assert image.shape == (render.WINDOW_SIZE[1], render.WINDOW_SIZE[0], 3)
+        drawn = (image < 240).any(axis=-1)  # not the white background
+        assert 0.08 < drawn.mean() < 0.6, drawn.mean()
+        assert len(np.unique(image[drawn].reshape(-1, 3), axis=0)) > 200  # shaded and coloured, not flat
+    # the body (left of the scalar bar) is coloured by the field: viridis' greens and purples, not grey
+    body = picture(tmp_path / "cut.png")[:, : int(0.8 * render.WINDOW_SIZE[0])].astype(int)
+    spread = body.max(axis=-1) - body.min(axis=-1)
+    assert (spread > 60).mean() > 0.05
+    assert not np.array_equal(picture(whole), picture(tmp_path / "cut.png"))
+
+
+def test_colour_range_and_camera_are_fixed_for_the_run(case4):
+    pytest.importorskip("pyvista")
+    pytest.importorskip("adios2")
+    from hatching_fenicsx import render
+
+    run = results.open(case4)
+    _, series = run.field_series("tau1_ratio")
+    low, high = render.colour_range(run, "tau1_ratio")
+    assert high == series.max() and low <= max(0.0, series.min())
+    camera = render._camera(run, run.params.units.R_i_um, render.WINDOW_SIZE)
+    # every written state's shells fit into the picture: each point's screen position within BODY_AREA
+    (x0, x1), (y0, y1) = render.BODY_AREA
+    _, u = run.field_series("displacement")
+    for displacement in u[[0, len(u) // 2, -1]]:
+        rz = (run.fields(time=0.0).points + displacement) * run.params.units.R_i_um
+        for turn in np.radians([0.0, 90.0, 180.0, 270.0]):
+            xyz = np.column_stack([rz[:, 0] * np.cos(turn), rz[:, 0] * np.sin(turn), rz[:, 1]]) - camera["focal"]
+            x = 0.5 + xyz @ camera["right"] / (2 * camera["scale"] * camera["aspect"])
+            y = 0.5 + xyz @ camera["up"] / (2 * camera["scale"])
+            assert x0 - 1e-9 <= x.min() and x.max() <= x1 + 1e-9 and y0 - 1e-9 <= y.min() and y.max() <= y1 + 1e-9
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--time", "1000"], "outside the fields written"),
+    (["--field", "nonsense"], "render --field nonsense"),
+    (["--out", "x.jpg"], "ending in .png"),
+])
+def test_render_refuses_in_one_line(case4, argv, message, capsys):
+    pytest.importorskip("adios2")
+    assert cli.main(["render", str(case4), *argv]) == errors.EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+
+
+def test_render_refuses_a_folder_without_fields(case4, tmp_path, capsys):
+    assert cli.main(["render", str(tmp_path / "missing")]) == errors.EXIT_BAD_INPUT
+    assert "no such run folder" in capsys.readouterr().err
+    for name in ("history.csv", "config.toml", "summary.json"):
+        (tmp_path / name).write_bytes((case4 / name).read_bytes())
+    assert cli.main(["render", str(tmp_path)]) == errors.EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert "has no fields.bp" in err and len(err.strip().splitlines()) == 1
