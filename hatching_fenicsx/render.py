@@ -23,6 +23,7 @@ import numpy as np
 from . import parameters as P
 from . import results
 from .results import TAU1_RATIO
+from .simulation.field_names import BODY_IDS
 
 log = logging.getLogger(__name__)
 
@@ -39,8 +40,10 @@ SUBDIVISION = 3
 CAMERA_AZIMUTH, CAMERA_ELEVATION = -45.0, 22.0
 #: where the body goes in the picture (fractions of its width and height): the scalar bar is on the right
 BODY_AREA = ((0.03, 0.80), (0.07, 0.91))
-#: where the scale bar (one R_i) starts (fractions of the picture's width and height)
-SCALE_BAR_AT = (0.82, 0.10)
+#: where the scale bar (one R_i) ends (fractions of the picture's width and height)
+SCALE_BAR_END = (0.95, 0.10)
+#: about this many steps between the colour bar's labels; a smallest value above -UNDERSHOOT of the range is 0
+COLOUR_INTERVALS, UNDERSHOOT = 5, 0.05
 #: colour map of the field, and the look of the undeformed zona
 COLOUR_MAP = "viridis"
 REFERENCE_COLOUR, REFERENCE_OPACITY = "#7f8a94", 0.25
@@ -49,6 +52,8 @@ FIELD_LABELS = {TAU1_RATIO: "τ1 / E", "tau1": "τ1 / E_i^a", "tau_rr": "τ_rr /
                 "tau_thetatheta": "τ_θθ / E_i^a", "tau_rz": "τ_rz / E_i^a", "eps1": "ε1 (log strain)",
                 "stiffened": "stiffened", "body": "body (0 blastocyst, 1 zona)",
                 "contact_pressure": "contact pressure / E_i^a", "displacement": "|u| / µm"}
+#: what the default colour means, under the picture
+TAU1_RATIO_NOTE = "τ1 / E: the largest principal Kirchhoff stress over the shell's current Young's modulus"
 #: VTK's cell type of the written 9-node Lagrange quadrilaterals
 VTK_LAGRANGE_QUADRILATERAL = 70
 
@@ -91,21 +96,23 @@ def _camera(run: results.Run, um: float, window_size: tuple[int, int]) -> dict:
     height in µm) and the picture's aspect ratio."""
     times, u = run.field_series("displacement")
     reference = run.fields(time=float(times[0])).points
-    current = (reference[None] + u).reshape(-1, 2) * um
-    r, z_low, z_high = current[:, 0].max(), current[:, 1].min(), current[:, 1].max()
+    rho, z = ((reference[None] + u).reshape(-1, 2) * um).T
     a, e = np.radians(CAMERA_AZIMUTH), np.radians(CAMERA_ELEVATION)
     direction = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
     up = np.array([0.0, 0.0, 1.0]) - direction * direction[2]
     up /= np.linalg.norm(up)
-    right = np.cross(up, direction)
-    corners = np.array([[x, y, z] for x in (-r, r) for y in (-r, r) for z in (z_low, z_high)])
-    centre = 0.5 * (corners.min(axis=0) + corners.max(axis=0))
-    half_width, half_height = np.abs((corners - centre) @ right).max(), np.abs((corners - centre) @ up).max()
+    right = np.cross(up, direction)  # horizontal
+    # a point's circle of revolution (radius rho at height z) seen from the camera: across within +-rho,
+    # along within z up_z +- rho |up_xy|
+    tilt = np.hypot(up[0], up[1])
+    along_low, along_high = (z * up[2] - rho * tilt).min(), (z * up[2] + rho * tilt).max()
+    half_width, half_height = rho.max(), 0.5 * (along_high - along_low)
+    centre = up * 0.5 * (along_low + along_high)  # on the axis, in the middle of the body's height on screen
     aspect = window_size[0] / window_size[1]
     (x0, x1), (y0, y1) = BODY_AREA
     scale = max(half_height / (y1 - y0), half_width / ((x1 - x0) * aspect))  # half the picture's height [µm]
     focal = centre - right * (x0 + x1 - 1.0) * scale * aspect - up * (y0 + y1 - 1.0) * scale
-    return {"position": focal + direction * 10.0 * (r + z_high - z_low), "focal": focal, "up": up,
+    return {"position": focal + direction * 10.0 * (half_width + half_height), "focal": focal, "up": up,
             "right": right, "scale": scale, "aspect": aspect}
 
 
@@ -116,17 +123,24 @@ def _on_screen(camera: dict, x: float, y: float) -> np.ndarray:
             + camera["up"] * (2 * y - 1) * s)
 
 
-def colour_range(run: results.Run, field: str) -> tuple[float, float]:
-    """The colour range of ``field`` for every picture of ``run``: its smallest (at most 0) and largest value
-    over the written states, 0 if it is below by less than 1 % of the range (units of the field;
-    displacement magnitude in µm)."""
+def colour_range(run: results.Run, field: str) -> tuple[float, float, float]:
+    """The colour range of ``field`` for every picture of ``run`` and its label step: from its smallest value
+    (0 if that is above -``UNDERSHOOT`` of the range: the projection's undershoot of a value >= 0) to its
+    largest over the written states, both widened to a whole number of round steps (1, 2, 2.5, 5 x 10^k,
+    about ``COLOUR_INTERVALS`` of them).  Units of the field; the displacement's magnitude in µm."""
     um = run.params.units.R_i_um
     _, series = run.field_series(field)
     values = np.linalg.norm(series, axis=-1) * um if field == "displacement" else series
     low, high = min(0.0, float(values.min())), float(values.max())
     if high <= low:
-        return low, low + 1.0
-    return (0.0 if -low < 1e-2 * (high - low) else low), high  # the projection's undershoot of a value >= 0
+        return low, low + 1.0, 0.2
+    if -low < UNDERSHOOT * (high - low):
+        low = 0.0
+    raw = (high - low) / COLOUR_INTERVALS
+    magnitude = 10.0 ** np.floor(np.log10(raw))
+    step = min(m * magnitude for m in (1.0, 2.0, 2.5, 5.0, 10.0) if m * magnitude >= raw * (1 - 1e-9))
+    return (float(f"{np.floor(low / step + 1e-9) * step:.12g}"), float(f"{np.ceil(high / step - 1e-9) * step:.12g}"),
+            float(step))
 
 
 @contextlib.contextmanager
@@ -167,46 +181,22 @@ def render(run_dir, time: float | None = None, volume: float | None = None, out=
                                ", ".join(run.field_names()) + ")")
     fields = run.fields(time=time, volume=volume)
     import pyvista as pv
-    from vtkmodules.vtkCommonCore import VTK_FONT_FILE
 
     um = run.params.units.R_i_um
     angle = CUT_ANGLE if cut else 360.0
     font = _font()
-    low, high = colour_range(run, field)
     camera = _camera(run, um, window_size)
-    body, section = _revolved(fields.current_points * um, fields.cells, angle, _values(fields, field, um))
-    zona = np.isclose(fields.arrays["body"][fields.cells[:, 0]], results.BODY_IDS["zona"])
     with _vtk_quiet():
         plotter = pv.Plotter(off_screen=True, window_size=list(window_size))
         plotter.set_background("white")
         plotter.enable_depth_peeling()
-        label = FIELD_LABELS.get(field, field)
-        plotter.add_mesh(body, scalars="values", cmap=COLOUR_MAP, clim=(low, high), smooth_shading=True,
-                         split_sharp_edges=True,
-                         scalar_bar_args=dict(title=label, n_labels=6, fmt="%.2f", color="black", vertical=True,
-                                              position_x=0.84, position_y=0.25, width=0.07, height=0.55))
-        outlines = [(section, "black")]
-        if zona.any():
-            reference, reference_section = _revolved(fields.points * um, fields.cells[zona], angle)
-            plotter.add_mesh(reference, color=REFERENCE_COLOUR, opacity=REFERENCE_OPACITY, smooth_shading=True)
-            outlines.append((reference_section, REFERENCE_COLOUR))
-        if cut:  # the outlines of the shells' sections (and of the undeformed zona's) on both cut faces
-            for cells, colour in outlines:
-                edges = cells.extract_feature_edges(boundary_edges=True, feature_edges=False,
-                                                    manifold_edges=False, non_manifold_edges=False)
-                for turn in (0.0, angle):
-                    plotter.add_mesh(edges.rotate_z(turn, inplace=False), color=colour, line_width=2)
-        bar = plotter.scalar_bars[label]
-        for prop in (bar.GetTitleTextProperty(), bar.GetLabelTextProperty()):
-            prop.SetFontFamily(VTK_FONT_FILE)
-            prop.SetFontFile(font)
-        bar.GetTitleTextProperty().SetFontSize(26)
-        bar.GetLabelTextProperty().SetFontSize(20)
+        _add_shells(plotter, fields, field, colour_range(run, field), um, angle, font)
         plotter.add_text(_title(run, fields.time), position="upper_edge", font_size=14, color="black",
                          font_file=font)
-        note = (f"lengths: R_i = {um:g} µm (units.R_i_um)   grey: the undeformed zona"
-                + ("   cut away: a quarter" if cut else ""))
-        plotter.add_text(note, position="lower_left", font_size=10, color="#404040", font_file=font)
+        note = "\n".join([*([TAU1_RATIO_NOTE] if field == TAU1_RATIO else []),
+                           f"grey: the undeformed zona{', cut away: a quarter' if cut else ''}; "
+                           f"lengths: R_i = {um:g} µm (units.R_i_um)"])
+        plotter.add_text(note, position="lower_left", font_size=11, color="#404040", font_file=font)
         _scale_bar(plotter, camera, um, font)
         plotter.camera.position = camera["position"]
         plotter.camera.focal_point = camera["focal"]
@@ -221,13 +211,48 @@ def render(run_dir, time: float | None = None, volume: float | None = None, out=
     return out
 
 
+def _add_shells(plotter, fields: results.Fields, field: str, scale: tuple[float, float, float], um: float,
+                angle: float, font: str) -> None:
+    """The deformed shells revolved through ``angle`` degrees, coloured by ``field`` on ``scale`` (low, high,
+    label step) with its scalar bar; the undeformed zona faint; on a cut-away's faces the sections' outlines."""
+    from vtkmodules.vtkCommonCore import VTK_FONT_FILE
+
+    low, high, step = scale
+    label = FIELD_LABELS.get(field, field)
+    decimals = len(f"{step:.10f}".rstrip("0").partition(".")[2])  # the step's own decimals: labels print exactly
+    body, section = _revolved(fields.current_points * um, fields.cells, angle, _values(fields, field, um))
+    plotter.add_mesh(body, scalars="values", cmap=COLOUR_MAP, clim=(low, high), smooth_shading=True,
+                     split_sharp_edges=True,
+                     scalar_bar_args=dict(title=label, n_labels=round((high - low) / step) + 1,
+                                          fmt=f"%.{decimals}f", color="black", vertical=True,
+                                          position_x=0.84, position_y=0.25, width=0.07, height=0.55))
+    bar = plotter.scalar_bars[label]
+    for prop, size in ((bar.GetTitleTextProperty(), 26), (bar.GetLabelTextProperty(), 20)):
+        prop.SetFontFamily(VTK_FONT_FILE)
+        prop.SetFontFile(font)
+        prop.SetFontSize(size)
+    outlines = [(section, "black")]
+    zona = np.isclose(fields.arrays["body"][fields.cells[:, 0]], BODY_IDS["zona"])
+    if zona.any():
+        reference, reference_section = _revolved(fields.points * um, fields.cells[zona], angle)
+        plotter.add_mesh(reference, color=REFERENCE_COLOUR, opacity=REFERENCE_OPACITY, smooth_shading=True)
+        outlines.append((reference_section, REFERENCE_COLOUR))
+    if angle < 360.0:
+        for cells, colour in outlines:
+            edges = cells.extract_feature_edges(boundary_edges=True, feature_edges=False, manifold_edges=False,
+                                                non_manifold_edges=False)
+            for turn in (0.0, angle):
+                plotter.add_mesh(edges.rotate_z(turn, inplace=False), color=colour, line_width=2)
+
+
 def _scale_bar(plotter, camera: dict, um: float, font: str) -> None:
-    """A bar one R_i long (``um`` µm) at ``SCALE_BAR_AT`` of the picture, facing the camera (exact: the
-    projection is parallel), labelled in µm."""
-    x, y = SCALE_BAR_AT
-    start = _on_screen(camera, x, y)
+    """A bar one R_i long (``um`` µm) ending at ``SCALE_BAR_END`` of the picture, facing the camera (exact:
+    the projection is parallel), labelled in µm above its middle."""
+    x, y = SCALE_BAR_END
+    width = um / (2 * camera["scale"] * camera["aspect"])  # of the picture's width
+    start = _on_screen(camera, x - width, y)
     plotter.add_lines(np.array([start, start + camera["right"] * um]), color="black", width=6)
-    width = um / (2 * camera["scale"] * camera["aspect"])  # of the picture
+    label = f"{um:g} µm"
     size = plotter.window_size
-    plotter.add_text(f"{um:g} µm", position=(size[0] * (x + width / 2) - 30, size[1] * (y + 0.015)), font_size=12,
-                     color="black", font_file=font)
+    plotter.add_text(label, position=(size[0] * (x - width / 2) - 7 * len(label), size[1] * (y + 0.015)),
+                     font_size=12, color="black", font_file=font)

@@ -114,8 +114,9 @@ def test_colour_range_and_camera_are_fixed_for_the_run(case4):
 
     run = results.open(case4)
     _, series = run.field_series("tau1_ratio")
-    low, high = render.colour_range(run, "tau1_ratio")
-    assert high == series.max() and low <= max(0.0, series.min())
+    low, high, step = render.colour_range(run, "tau1_ratio")
+    assert low == 0.0 and series.max() <= high < series.max() + step  # a whole number of round steps
+    assert step in (0.01, 0.02, 0.025, 0.05, 0.1) and (high / step) == pytest.approx(round(high / step), abs=1e-9)
     camera = render._camera(run, run.params.units.R_i_um, render.WINDOW_SIZE)
     # every written state's shells fit into the picture: each point's screen position within BODY_AREA
     (x0, x1), (y0, y1) = render.BODY_AREA
