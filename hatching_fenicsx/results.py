@@ -216,9 +216,7 @@ class _FieldFile:
         self.keep = np.ones(len(self.times), dtype=bool)  #: the steps not written again by a later file
 
     def _open(self):
-        import adios2
-
-        return adios2.FileReader(str(self.path))
+        return _adios2().FileReader(str(self.path))
 
     def read(self, names, step: int) -> dict[str, np.ndarray]:
         """The point arrays ``names`` at ``step``: (n,) each, or (n, 2) for a vector (its in-plane components)."""
@@ -231,6 +229,19 @@ class _FieldFile:
                     values[index, :block.shape[1]] = block
                 out[name] = values[:, 0].copy() if block.shape[1] == 1 else values[:, :2].copy()
         return out
+
+
+def _adios2():
+    """ADIOS2's Python bindings, loaded after DOLFINx if DOLFINx is installed.  The DOLFINx wheel has its own
+    ADIOS2 libraries under the same names (libadios2_core.so.2.12, ...) and the one loaded first serves both:
+    DOLFINx's (built with HDF5 and MPI) serves the bindings, while the bindings' would not serve DOLFINx."""
+    try:
+        import dolfinx  # noqa: F401
+    except ImportError:
+        pass
+    import adios2
+
+    return adios2
 
 
 def _block(reader, name: str, block: int, step: int) -> np.ndarray:

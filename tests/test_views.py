@@ -1,12 +1,16 @@
 """A run folder read back (results.open) and drawn in 3-D (hatching render), on one coarse case 4 run."""
 
 import json
+from importlib.util import find_spec
 
 import numpy as np
 import pytest
 
 from hatching_fenicsx import cli, errors, results
 from hatching_fenicsx import parameters as P
+
+#: the fields reader's ADIOS2 bindings, not imported here: they must load after DOLFINx (results._adios2)
+needs_adios2 = pytest.mark.skipif(find_spec("adios2") is None, reason="needs adios2 (the extra 'view')")
 
 
 @pytest.fixture(scope="module")
@@ -19,8 +23,8 @@ def case4(tmp_path_factory):
     return out
 
 
+@needs_adios2
 def test_results_reader_gives_history_summary_and_fields(case4):
-    pytest.importorskip("adios2")
     run = results.open(case4)
     summary = json.loads((case4 / "summary.json").read_text())
     for key in ("time", "hours", "pressure", "volume_ratio", "tau1_max"):
@@ -60,9 +64,9 @@ def test_results_reader_gives_history_summary_and_fields(case4):
     assert np.array_equal(tau1[-1], last.arrays["tau1"])
 
 
+@needs_adios2
 @pytest.mark.parametrize("request_", [{"time": -1.0}, {"time": 1e3}, {"volume": 2.5}])
 def test_results_reader_refuses_a_state_outside_the_run(case4, request_):
-    pytest.importorskip("adios2")
     with pytest.raises(P.ParameterError, match="outside the fields written|is not reached"):
         results.open(case4).fields(**request_)
 
@@ -87,9 +91,9 @@ def picture(path):
     return np.asarray(Image.open(path).convert("RGB"))
 
 
+@needs_adios2
 def test_render_draws_the_shells(case4, tmp_path):
     pytest.importorskip("pyvista")
-    pytest.importorskip("adios2")
     from hatching_fenicsx import render
 
     whole = render.render(case4, out=tmp_path / "whole.png")
@@ -107,9 +111,9 @@ def test_render_draws_the_shells(case4, tmp_path):
     assert not np.array_equal(picture(whole), picture(tmp_path / "cut.png"))
 
 
+@needs_adios2
 def test_colour_range_and_camera_are_fixed_for_the_run(case4):
     pytest.importorskip("pyvista")
-    pytest.importorskip("adios2")
     from hatching_fenicsx import render
 
     run = results.open(case4)
@@ -130,13 +134,13 @@ def test_colour_range_and_camera_are_fixed_for_the_run(case4):
             assert x0 - 1e-9 <= x.min() and x.max() <= x1 + 1e-9 and y0 - 1e-9 <= y.min() and y.max() <= y1 + 1e-9
 
 
+@needs_adios2
 @pytest.mark.parametrize("argv, message", [
     (["--time", "1000"], "outside the fields written"),
     (["--field", "nonsense"], "render --field nonsense"),
     (["--out", "x.jpg"], "ending in .png"),
 ])
 def test_render_refuses_in_one_line(case4, argv, message, capsys):
-    pytest.importorskip("adios2")
     assert cli.main(["render", str(case4), *argv]) == errors.EXIT_BAD_INPUT
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1
@@ -150,3 +154,33 @@ def test_render_refuses_a_folder_without_fields(case4, tmp_path, capsys):
     assert cli.main(["render", str(tmp_path)]) == errors.EXIT_BAD_INPUT
     err = capsys.readouterr().err
     assert "has no fields.bp" in err and len(err.strip().splitlines()) == 1
+
+
+@needs_adios2
+@pytest.mark.mpi
+def test_fields_of_a_parallel_run_are_those_of_a_serial_one(coarse, tmp_path):
+    """fields.bp written by every rank (a block each, ghost nodes twice) reads as one mesh: the serial run's
+    points, cells and values (the points in another order: matched by body and position)."""
+    from conftest import shared_dir
+    from mpi4py import MPI
+
+    from hatching_fenicsx.simulation.runner import run
+
+    params = coarse("case4", "run.volume_end=1.05", n_meridian=23)
+    world = shared_dir(tmp_path) / "world"
+    run(params, world, MPI.COMM_WORLD, progress=False)
+    alone = tmp_path / f"self{MPI.COMM_WORLD.rank}"
+    run(params, alone, MPI.COMM_SELF, progress=False)
+    a, b = results.open(world).fields(), results.open(alone).fields()
+
+    def order(f):
+        return np.lexsort((np.round(f.points[:, 1], 9), np.round(f.points[:, 0], 9), f.arrays["body"]))
+
+    ka, kb = order(a), order(b)
+    assert a.points.shape == b.points.shape and a.cells.shape == b.cells.shape
+    assert np.abs(a.points[ka] - b.points[kb]).max() < 1e-12
+    for name in ("displacement", "tau1", "body"):
+        assert np.abs(a.arrays[name][ka] - b.arrays[name][kb]).max() < 1e-8, name
+    renumber = np.empty(len(kb), dtype=np.int64)
+    renumber[ka] = kb  # a's point -> b's point at the same place
+    assert sorted(map(tuple, np.sort(renumber[a.cells], axis=1))) == sorted(map(tuple, np.sort(b.cells, axis=1)))
