@@ -44,14 +44,16 @@ BODY_AREA = ((0.03, 0.80), (0.07, 0.91))
 SCALE_BAR_END = (0.95, 0.10)
 #: about this many steps between the colour bar's labels; a smallest value above -UNDERSHOOT of the range is 0
 COLOUR_INTERVALS, UNDERSHOOT = 5, 0.05
-#: colour map of the field, and the look of the undeformed zona
+#: colour map of the field, the share of unshaded colour (so that the far side keeps it), the look of the
+#: undeformed zona
+AMBIENT = 0.3
 COLOUR_MAP = "viridis"
 REFERENCE_COLOUR, REFERENCE_OPACITY = "#7f8a94", 0.25
 #: the scalar bar's title of each field (lengths converted to µm)
 FIELD_LABELS = {TAU1_RATIO: "τ1 / E", "tau1": "τ1 / E_i^a", "tau_rr": "τ_rr / E_i^a", "tau_zz": "τ_zz / E_i^a",
                 "tau_thetatheta": "τ_θθ / E_i^a", "tau_rz": "τ_rz / E_i^a", "eps1": "ε1 (log strain)",
                 "stiffened": "stiffened", "body": "body (0 blastocyst, 1 zona)",
-                "contact_pressure": "contact pressure / E_i^a", "displacement": "|u| / µm"}
+                "contact_pressure": "contact pressure / E_i^a", "displacement": "displacement / µm"}
 #: what the default colour means, under the picture
 TAU1_RATIO_NOTE = "τ1 / E: the largest principal Kirchhoff stress over the shell's current Young's modulus"
 #: VTK's cell type of the written 9-node Lagrange quadrilaterals
@@ -222,7 +224,7 @@ def _add_shells(plotter, fields: results.Fields, field: str, scale: tuple[float,
     decimals = len(f"{step:.10f}".rstrip("0").partition(".")[2])  # the step's own decimals: labels print exactly
     body, section = _revolved(fields.current_points * um, fields.cells, angle, _values(fields, field, um))
     plotter.add_mesh(body, scalars="values", cmap=COLOUR_MAP, clim=(low, high), smooth_shading=True,
-                     split_sharp_edges=True,
+                     split_sharp_edges=True, ambient=AMBIENT, specular=0.2, specular_power=20,
                      scalar_bar_args=dict(title=label, n_labels=round((high - low) / step) + 1,
                                           fmt=f"%.{decimals}f", color="black", vertical=True,
                                           position_x=0.84, position_y=0.25, width=0.07, height=0.55))
