@@ -328,9 +328,12 @@ def cmd_plot(args) -> int:
 
 def cmd_render(args) -> int:
     """``hatching render``: a 3-D picture of a run's fields.bp, the meridian section revolved (pyvista)."""
-    from .render import render
+    from .render import movie, render
 
-    out = render(args.run, time=args.time, volume=args.volume, out=args.out, field=args.field, cut=args.cut)
+    if args.movie:
+        out = movie(args.run, out=args.out, field=args.field, cut=args.cut, frames=args.frames)
+    else:
+        out = render(args.run, time=args.time, volume=args.volume, out=args.out, field=args.field, cut=args.cut)
     print(f"wrote {out}")
     return 0
 
@@ -416,8 +419,12 @@ def _add_render_command(sub, common: argparse.ArgumentParser) -> None:
     when.add_argument("--volume", type=float, default=None, metavar="X",
                       help="the written state nearest to where V/V0 first reaches X")
     when.add_argument("--last", action="store_true", help="the last written state (the default)")
+    when.add_argument("--movie", action="store_true",
+                      help="an animated GIF of the written states (at most --frames of them, evenly spread)")
+    render.add_argument("--frames", type=int, default=40, metavar="N", help="a movie's most frames (default 40)")
     render.add_argument("--out", type=Path, default=None,
-                        help="PNG to write (default RUN/render.png, with --cut RUN/render_cut.png)")
+                        help="PNG (a movie: GIF) to write (default RUN/render.png or .gif, with --cut "
+                             "RUN/render_cut.png or .gif)")
     render.add_argument("--field", default="tau1_ratio",
                         help="the colour: tau1_ratio (tau_1 over each shell's current E, the default) or an "
                              "array of fields.bp (tau1, eps1, stiffened, displacement, ...)")

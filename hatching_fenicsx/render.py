@@ -27,8 +27,8 @@ from .simulation.field_names import BODY_IDS
 
 log = logging.getLogger(__name__)
 
-#: picture size [pixels]
-WINDOW_SIZE = (1600, 1200)
+#: picture size [pixels], of a movie's frames, and a movie's most frames
+WINDOW_SIZE, MOVIE_SIZE, MOVIE_FRAMES = (1600, 1200), (960, 720), 40
 #: segments of the revolved body per full turn
 SEGMENTS_PER_TURN = 96
 #: the angle [degrees] a cut-away is revolved through: the quarter left out shows the section
@@ -168,55 +168,108 @@ def _title(run: results.Run, time: float) -> str:
             f"V/V0 = {row['volume_ratio']:.2f}")
 
 
+def _checked_run(run_dir, field: str) -> results.Run:
+    """The run folder, refused (ParameterError, one line) if ``field`` is not among its fields."""
+    run = results.open(run_dir)
+    if field not in run.field_names():
+        raise P.ParameterError(f"render --field {field}: not in {run.folder}'s fields (" +
+                               ", ".join(run.field_names()) + ")")
+    return run
+
+
+def _picture_file(out, default: Path, suffix: str) -> Path:
+    """``out`` (default ``default``), refused unless it ends in ``suffix``."""
+    out = Path(out) if out is not None else default
+    if out.suffix.lower() != suffix:
+        raise P.ParameterError(f"render --out {out}: give a file ending in {suffix}")
+    return out
+
+
 def render(run_dir, time: float | None = None, volume: float | None = None, out=None, field: str = TAU1_RATIO,
            cut: bool = False, window_size: tuple[int, int] = WINDOW_SIZE) -> Path:
     """Draw the run in ``run_dir`` at the written state nearest to ``time`` [t_i], or to where V/V0 first
     reaches ``volume``, or the last state (both None), into the PNG ``out`` (default RUN/render.png or
     render_cut.png); ``field``: an array of fields.bp or ``tau1_ratio``; ``cut``: a cut-away instead of the
     whole body.  ParameterError (one line) for a folder, field, time or file name that does not fit."""
-    run = results.open(run_dir)
-    out = Path(out) if out is not None else run.folder / ("render_cut.png" if cut else "render.png")
-    if out.suffix.lower() != ".png":
-        raise P.ParameterError(f"render --out {out}: give a picture file ending in .png")
-    if field not in run.field_names():
-        raise P.ParameterError(f"render --field {field}: not in {run.folder}'s fields (" +
-                               ", ".join(run.field_names()) + ")")
+    run = _checked_run(run_dir, field)
+    out = _picture_file(out, run.folder / ("render_cut.png" if cut else "render.png"), ".png")
     fields = run.fields(time=time, volume=volume)
-    import pyvista as pv
-
-    um = run.params.units.R_i_um
-    angle = CUT_ANGLE if cut else 360.0
-    font = _font()
-    camera = _camera(run, um, window_size)
-    with _vtk_quiet():
-        plotter = pv.Plotter(off_screen=True, window_size=list(window_size))
-        plotter.set_background("white")
-        plotter.enable_depth_peeling()
-        _add_shells(plotter, fields, field, colour_range(run, field), um, angle, font)
-        plotter.add_text(_title(run, fields.time), position="upper_edge", font_size=14, color="black",
-                         font_file=font)
-        note = "\n".join([*([TAU1_RATIO_NOTE] if field == TAU1_RATIO else []),
-                           f"grey: the undeformed zona{', cut away: a quarter' if cut else ''}; "
-                           f"lengths: R_i = {um:g} µm (units.R_i_um)"])
-        plotter.add_text(note, position="lower_left", font_size=11, color="#404040", font_file=font)
-        _scale_bar(plotter, camera, um, font)
-        plotter.camera.position = camera["position"]
-        plotter.camera.focal_point = camera["focal"]
-        plotter.camera.up = camera["up"]
-        plotter.enable_parallel_projection()
-        plotter.camera.parallel_scale = camera["scale"]
-        plotter.renderer.ResetCameraClippingRange()
-        out.parent.mkdir(parents=True, exist_ok=True)
-        plotter.screenshot(str(out))
-        plotter.close()
-    log.debug("rendered %s at t = %g t_i (%s, %s)", out, fields.time, field, "cut-away" if cut else "whole body")
+    _Scene(run, field, cut, window_size).draw(fields, out)
     return out
 
 
+def movie(run_dir, out=None, field: str = TAU1_RATIO, cut: bool = False, frames: int = MOVIE_FRAMES,
+          window_size: tuple[int, int] = MOVIE_SIZE, seconds_per_frame: float = 0.4) -> Path:
+    """An animated GIF ``out`` (default RUN/render.gif or render_cut.gif) of the run's written states, at most
+    ``frames`` of them evenly spread (the first and the last among them), each drawn as :func:`render` does,
+    with the run's one camera and colour range."""
+    import tempfile
+
+    from .simulation.pictures import write_gif
+
+    if frames < 2:
+        raise P.ParameterError(f"render --frames {frames}: a movie needs at least 2")
+    run = _checked_run(run_dir, field)
+    out = _picture_file(out, run.folder / ("render_cut.gif" if cut else "render.gif"), ".gif")
+    times = run.field_times
+    picked = times[np.unique(np.round(np.linspace(0, len(times) - 1, min(frames, len(times)))).astype(int))]
+    scene = _Scene(run, field, cut, window_size)
+    with tempfile.TemporaryDirectory(prefix="hatching-render-") as scratch:
+        paths = [scene.draw(run.fields(time=float(t)), Path(scratch) / f"frame_{k:04d}.png")
+                 for k, t in enumerate(picked)]
+        write_gif(paths, out, seconds_per_frame)
+    return out
+
+
+class _Scene:
+    """What every picture of one run shares: the field, whole or cut away, the colour range and the camera."""
+
+    def __init__(self, run: results.Run, field: str, cut: bool, window_size: tuple[int, int]):
+        self.run, self.field, self.cut, self.window_size = run, field, cut, tuple(window_size)
+        self.um = run.params.units.R_i_um
+        self.angle = CUT_ANGLE if cut else 360.0
+        self.font = _font()
+        self.scale = colour_range(run, field)
+        self.camera = _camera(run, self.um, self.window_size)
+        self.zoom = self.window_size[1] / WINDOW_SIZE[1]  #: text and lines grow with the picture
+
+    def draw(self, fields: results.Fields, out: Path) -> Path:
+        """The picture of ``fields`` (a state of this run) into the PNG ``out``."""
+        import pyvista as pv
+
+        camera, zoom = self.camera, self.zoom
+        with _vtk_quiet():
+            plotter = pv.Plotter(off_screen=True, window_size=list(self.window_size))
+            plotter.set_background("white")
+            plotter.enable_depth_peeling()
+            _add_shells(plotter, fields, self.field, self.scale, self.um, self.angle, self.font, zoom)
+            plotter.add_text(_title(self.run, fields.time), position="upper_edge", font_size=round(14 * zoom),
+                             color="black", font_file=self.font)
+            note = "\n".join([*([TAU1_RATIO_NOTE] if self.field == TAU1_RATIO else []),
+                               f"grey: the undeformed zona{', cut away: a quarter' if self.cut else ''}; "
+                               f"lengths: R_i = {self.um:g} µm (units.R_i_um)"])
+            plotter.add_text(note, position="lower_left", font_size=round(11 * zoom), color="#404040",
+                             font_file=self.font)
+            _scale_bar(plotter, camera, self.um, self.font, zoom)
+            plotter.camera.position = camera["position"]
+            plotter.camera.focal_point = camera["focal"]
+            plotter.camera.up = camera["up"]
+            plotter.enable_parallel_projection()
+            plotter.camera.parallel_scale = camera["scale"]
+            plotter.renderer.ResetCameraClippingRange()
+            out.parent.mkdir(parents=True, exist_ok=True)
+            plotter.screenshot(str(out))
+            plotter.close()
+        log.debug("rendered %s at t = %g t_i (%s, %s)", out, fields.time, self.field,
+                  "cut-away" if self.cut else "whole body")
+        return out
+
+
 def _add_shells(plotter, fields: results.Fields, field: str, scale: tuple[float, float, float], um: float,
-                angle: float, font: str) -> None:
+                angle: float, font: str, zoom: float) -> None:
     """The deformed shells revolved through ``angle`` degrees, coloured by ``field`` on ``scale`` (low, high,
-    label step) with its scalar bar; the undeformed zona faint; on a cut-away's faces the sections' outlines."""
+    label step) with its scalar bar; the undeformed zona faint; on a cut-away's faces the sections' outlines
+    (text and lines ``zoom`` times their size in a picture of ``WINDOW_SIZE``)."""
     from vtkmodules.vtkCommonCore import VTK_FONT_FILE
 
     low, high, step = scale
@@ -232,7 +285,7 @@ def _add_shells(plotter, fields: results.Fields, field: str, scale: tuple[float,
     for prop, size in ((bar.GetTitleTextProperty(), 26), (bar.GetLabelTextProperty(), 20)):
         prop.SetFontFamily(VTK_FONT_FILE)
         prop.SetFontFile(font)
-        prop.SetFontSize(size)
+        prop.SetFontSize(round(size * zoom))
     outlines = [(section, "black")]
     zona = np.isclose(fields.arrays["body"][fields.cells[:, 0]], BODY_IDS["zona"])
     if zona.any():
@@ -244,17 +297,17 @@ def _add_shells(plotter, fields: results.Fields, field: str, scale: tuple[float,
             edges = cells.extract_feature_edges(boundary_edges=True, feature_edges=False, manifold_edges=False,
                                                 non_manifold_edges=False)
             for turn in (0.0, angle):
-                plotter.add_mesh(edges.rotate_z(turn, inplace=False), color=colour, line_width=2)
+                plotter.add_mesh(edges.rotate_z(turn, inplace=False), color=colour, line_width=max(1, 2 * zoom))
 
 
-def _scale_bar(plotter, camera: dict, um: float, font: str) -> None:
+def _scale_bar(plotter, camera: dict, um: float, font: str, zoom: float) -> None:
     """A bar one R_i long (``um`` µm) ending at ``SCALE_BAR_END`` of the picture, facing the camera (exact:
     the projection is parallel), labelled in µm above its middle."""
     x, y = SCALE_BAR_END
     width = um / (2 * camera["scale"] * camera["aspect"])  # of the picture's width
     start = _on_screen(camera, x - width, y)
-    plotter.add_lines(np.array([start, start + camera["right"] * um]), color="black", width=6)
+    plotter.add_lines(np.array([start, start + camera["right"] * um]), color="black", width=max(2, 6 * zoom))
     label = f"{um:g} µm"
     size = plotter.window_size
-    plotter.add_text(label, position=(size[0] * (x - width / 2) - 7 * len(label), size[1] * (y + 0.015)),
-                     font_size=12, color="black", font_file=font)
+    plotter.add_text(label, position=(size[0] * (x - width / 2) - 7 * zoom * len(label), size[1] * (y + 0.015)),
+                     font_size=round(12 * zoom), color="black", font_file=font)

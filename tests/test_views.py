@@ -112,6 +112,24 @@ def test_render_draws_the_shells(case4, tmp_path):
 
 
 @needs_adios2
+def test_render_movie_has_the_first_and_last_states(case4, tmp_path):
+    pytest.importorskip("pyvista")
+    from PIL import Image
+
+    from hatching_fenicsx import render
+
+    path = render.movie(case4, out=tmp_path / "movie.gif", frames=3, window_size=(320, 240))
+    gif = Image.open(path)
+    assert gif.n_frames == 3 and gif.size == (320, 240)
+    frames = []
+    for k in range(3):
+        gif.seek(k)
+        frames.append(np.asarray(gif.convert("RGB")))
+    assert not np.array_equal(frames[0], frames[-1])
+    assert cli.main(["render", str(case4), "--movie", "--out", str(tmp_path / "movie.png")]) == errors.EXIT_BAD_INPUT
+
+
+@needs_adios2
 def test_colour_range_and_camera_are_fixed_for_the_run(case4):
     pytest.importorskip("pyvista")
     from hatching_fenicsx import render
@@ -139,6 +157,7 @@ def test_colour_range_and_camera_are_fixed_for_the_run(case4):
     (["--time", "1000"], "outside the fields written"),
     (["--field", "nonsense"], "render --field nonsense"),
     (["--out", "x.jpg"], "ending in .png"),
+    (["--movie", "--frames", "1"], "at least 2"),
 ])
 def test_render_refuses_in_one_line(case4, argv, message, capsys):
     assert cli.main(["render", str(case4), *argv]) == errors.EXIT_BAD_INPUT

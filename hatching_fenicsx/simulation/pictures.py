@@ -169,3 +169,15 @@ def snapshot_picture(reference: dict, current: dict, values: dict, title: str, p
     fig.savefig(path, dpi=130)
     plt.close(fig)
     return used
+
+
+def write_gif(frames: list[Path], path: Path, seconds_per_frame: float) -> Path:
+    """An animated GIF of the pictures ``frames`` (Pillow, which matplotlib brings), each resized to the first's
+    size, ``seconds_per_frame`` each, looping."""
+    from PIL import Image
+
+    images = [Image.open(f).convert("RGB") for f in frames]
+    size = images[0].size
+    images = [im if im.size == size else im.resize(size) for im in images]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 * seconds_per_frame), loop=0)
+    return Path(path)

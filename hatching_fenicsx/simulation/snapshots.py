@@ -15,7 +15,7 @@ import dolfinx.fem as fem
 import numpy as np
 
 from ..mechanics import mesh as M
-from .pictures import snapshot_picture
+from .pictures import snapshot_picture, write_gif
 
 log = logging.getLogger(__name__)
 
@@ -77,15 +77,8 @@ def colour_ranges(params) -> dict[str, tuple[float, float]]:
 
 def write_movie(out_dir: Path, seconds_per_frame: float = 0.6) -> Path | None:
     """``movie.gif`` from the run's snapshot_XXX.png (Pillow, which matplotlib brings); None if < 2 frames."""
-    from PIL import Image
-
     frames = sorted(Path(out_dir).glob("snapshot_*.png"))
     if len(frames) < 2:
         log.warning("no movie: %d snapshot(s) in %s, a movie needs at least 2", len(frames), out_dir)
         return None
-    images = [Image.open(f).convert("RGB") for f in frames]
-    size = images[0].size
-    images = [im if im.size == size else im.resize(size) for im in images]
-    path = Path(out_dir) / "movie.gif"
-    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 * seconds_per_frame), loop=0)
-    return path
+    return write_gif(frames, Path(out_dir) / "movie.gif", seconds_per_frame)
