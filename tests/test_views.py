@@ -65,6 +65,25 @@ def test_results_reader_gives_history_summary_and_fields(case4):
 
 
 @needs_adios2
+def test_results_reader_needs_no_dolfinx(case4):
+    """The solver stack hidden (as on a laptop with the extra 'view' only): the fields read the same."""
+    import subprocess
+    import sys
+
+    script = ("import sys\n"
+              "for m in ('dolfinx', 'dolfinx_solver', 'petsc4py', 'mpi4py'): sys.modules[m] = None\n"
+              "from hatching_fenicsx import results\n"
+              f"f = results.open({str(case4)!r}).fields()\n"
+              "print(f.time, len(f.points), float(abs(f.arrays['tau1']).sum()))\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    last = results.open(case4).fields()
+    time, points, total = done.stdout.split()
+    assert float(time) == last.time and int(points) == len(last.points)
+    assert float(total) == pytest.approx(float(np.abs(last.arrays["tau1"]).sum()), rel=1e-12)
+
+
+@needs_adios2
 @pytest.mark.parametrize("request_", [{"time": -1.0}, {"time": 1e3}, {"volume": 2.5}])
 def test_results_reader_refuses_a_state_outside_the_run(case4, request_):
     with pytest.raises(P.ParameterError, match="outside the fields written|is not reached"):
