@@ -67,12 +67,10 @@ def _font() -> str:
     return str(Path(matplotlib.get_data_path()) / "fonts" / "ttf" / "DejaVuSans.ttf")
 
 
-def _values(fields: results.Fields | dict, field: str, um: float) -> np.ndarray:
-    """The colour values of ``field``: its array, the displacement's magnitude in µm (``um`` µm per R_i)."""
-    arrays = fields.arrays if isinstance(fields, results.Fields) else fields
-    if field == "displacement":
-        return np.linalg.norm(arrays["displacement"], axis=-1) * um
-    return arrays[field]
+def _colours(values: np.ndarray, field: str, um: float) -> np.ndarray:
+    """The colour values of the array ``values`` of ``field`` (of one state or a series): the array, or the
+    displacement's magnitude in µm (``um`` µm per R_i)."""
+    return np.linalg.norm(values, axis=-1) * um if field == "displacement" else values
 
 
 def _revolved(points_rz: np.ndarray, cells: np.ndarray, angle: float, scalars: np.ndarray | None = None):
@@ -131,8 +129,7 @@ def colour_range(run: results.Run, field: str) -> tuple[float, float, float]:
     largest over the written states, both widened to a whole number of round steps (1, 2, 2.5, 5 x 10^k,
     about ``COLOUR_INTERVALS`` of them).  Units of the field; the displacement's magnitude in µm."""
     um = run.params.units.R_i_um
-    _, series = run.field_series(field)
-    values = np.linalg.norm(series, axis=-1) * um if field == "displacement" else series
+    values = _colours(run.field_series(field)[1], field, um)
     low, high = min(0.0, float(values.min())), float(values.max())
     if high <= low:
         return low, low + 1.0, 0.2
@@ -148,14 +145,14 @@ def colour_range(run: results.Run, field: str) -> tuple[float, float, float]:
 @contextlib.contextmanager
 def _vtk_quiet():
     """VTK's warnings off (its 'bad X server connection' before it falls back to EGL/OSMesa), then back."""
-    import vtk
+    from vtkmodules.vtkCommonCore import vtkObject
 
-    shown = vtk.vtkObject.GetGlobalWarningDisplay()
-    vtk.vtkObject.GlobalWarningDisplayOff()
+    shown = vtkObject.GetGlobalWarningDisplay()
+    vtkObject.GlobalWarningDisplayOff()
     try:
         yield
     finally:
-        vtk.vtkObject.SetGlobalWarningDisplay(shown)
+        vtkObject.SetGlobalWarningDisplay(shown)
 
 
 def _title(run: results.Run, time: float) -> str:
@@ -275,7 +272,8 @@ def _add_shells(plotter, fields: results.Fields, field: str, scale: tuple[float,
     low, high, step = scale
     label = FIELD_LABELS.get(field, field)
     decimals = len(f"{step:.10f}".rstrip("0").partition(".")[2])  # the step's own decimals: labels print exactly
-    body, section = _revolved(fields.current_points * um, fields.cells, angle, _values(fields, field, um))
+    body, section = _revolved(fields.current_points * um, fields.cells, angle,
+                              _colours(fields.arrays[field], field, um))
     plotter.add_mesh(body, scalars="values", cmap=COLOUR_MAP, clim=(low, high), smooth_shading=True,
                      split_sharp_edges=True, ambient=AMBIENT, specular=0.2, specular_power=20,
                      scalar_bar_args=dict(title=label, n_labels=round((high - low) / step) + 1,

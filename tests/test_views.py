@@ -65,6 +65,24 @@ def test_results_reader_gives_history_summary_and_fields(case4):
 
 
 @needs_adios2
+def test_results_reader_joins_the_fields_of_a_resumed_run(case4, tmp_path):
+    """A run resumed from its last checkpoint writes fields_from_step<N>.bp: read with fields.bp as one series."""
+    import shutil
+
+    folder = tmp_path / "resumed"
+    shutil.copytree(case4, folder)
+    assert cli.main(["run", "--resume", str(folder), "--set", "run.volume_end=1.7", "-q"]) == 0
+    later = sorted(folder.glob("fields_from_step*.bp"))
+    assert len(later) == 1
+    before, run = results.open(case4), results.open(folder)
+    times = run.field_times
+    assert np.all(np.diff(times) > 0) and times[-1] == run.history["time"][-1]
+    assert np.array_equal(times[:len(before.field_times)], before.field_times)
+    assert len(times) == len(before.field_times) + json.loads((folder / "summary.json").read_text())["fields"]["steps"]
+    assert run.fields().time == times[-1] and run.fields(time=before.field_times[-1]).time == before.field_times[-1]
+
+
+@needs_adios2
 def test_results_reader_needs_no_dolfinx(case4):
     """The solver stack hidden (as on a laptop with the extra 'view' only): the fields read the same."""
     import subprocess
