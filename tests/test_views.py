@@ -240,3 +240,17 @@ def test_fields_of_a_parallel_run_are_those_of_a_serial_one(coarse, tmp_path):
     renumber = np.empty(len(kb), dtype=np.int64)
     renumber[ka] = kb  # a's point -> b's point at the same place
     assert sorted(map(tuple, np.sort(renumber[a.cells], axis=1))) == sorted(map(tuple, np.sort(b.cells, axis=1)))
+
+
+@needs_adios2
+def test_render_without_pyvista_says_what_to_install(case4, tmp_path):
+    import subprocess
+    import sys
+
+    script = ("import sys\n"
+              "sys.modules['pyvista'] = None\n"
+              "from hatching_fenicsx import cli\n"
+              f"sys.exit(cli.main(['render', {str(case4)!r}, '--out', {str(tmp_path / 'x.png')!r}]))\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert done.returncode == errors.EXIT_BAD_INPUT, done.stderr
+    assert done.stderr.count("\n") == 1 and "pip install 'hatching-fenicsx[view]'" in done.stderr
