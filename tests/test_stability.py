@@ -176,11 +176,11 @@ def _global_mode_path(params: P.Parameters, from_volume: float) -> tuple[np.ndar
     return np.array(volumes), np.array(eigenvalues)
 
 
-@pytest.mark.slow
 def test_thin_sphere_bifurcates_near_the_membrane_prediction():
     """Thin elastic sphere B/A = 1.05 under prescribed volume: the first non-uniform bifurcation of a global mode
     (local thinning at a pole) is where the membrane theory puts it, sigma_c = E [Eq. 18], principal log strain
-    1/2, V/V0 = e^1.5, within 10 % (measured: 4.75 against 4.48, an O(h/R) departure: docs/instability.md)."""
+    1/2, V/V0 = e^1.5, within 10 % (measured: 4.75 against 4.48, an O(h/R) departure: docs/instability.md);
+    12 s on one core."""
     V, lam = _global_mode_path(_volume_driven_sphere(46, 2, 5.3, "geometry.R_s=1.05"), 3.5)
     k = int(np.flatnonzero(lam <= 0)[0])
     crossing = V[k - 1] + (0 - lam[k - 1]) * (V[k] - V[k - 1]) / (lam[k] - lam[k - 1])
