@@ -185,3 +185,18 @@ def test_thin_sphere_bifurcates_near_the_membrane_prediction():
     k = int(np.flatnonzero(lam <= 0)[0])
     crossing = V[k - 1] + (0 - lam[k - 1]) * (V[k] - V[k - 1]) / (lam[k] - lam[k - 1])
     assert crossing == pytest.approx(math.exp(1.5), rel=0.10)
+
+
+def test_mode_shape_of_the_thin_sphere_is_global_thinning_at_a_pole():
+    """The bifurcation event of the thin sphere's global mode says where it is: the blastocyst, on the axis
+    (polar angle 0 or 180 deg), spread over most of the shell."""
+    params = _volume_driven_sphere(46, 2, 5.0, "geometry.R_s=1.05", "numerics.stability_every=1",
+                                   "blastocyst.nu=0.45")
+    with Simulation(params, MPI.COMM_SELF) as sim:
+        spectrum = sim.stability
+        while sim.observables.volume_ratio() < 4.9:
+            sim.step()
+        result = spectrum.compute(1)
+    shape = result.shape
+    assert result.lowest < 0.02 and shape.body == "blastocyst" and shape.spread > 0.9
+    assert min(shape.polar_angle, 180 - shape.polar_angle) < 5

@@ -56,11 +56,27 @@ TOLERANCE, MAX_ITERATIONS = 1e-8, 500
 
 
 @dataclass
+class ModeShape:
+    """Where a mode lives: the body, reference polar angle from +z [deg] and radius [R_i] of its largest
+    amplitude, and its spread (the fraction of the nodes whose amplitude is above ``SPREAD_LEVEL`` of the
+    largest: ~1 a global mode, small a mode localised in a few elements)."""
+    body: str
+    polar_angle: float
+    radius: float
+    spread: float
+
+
+#: the amplitude, relative to the largest, above which a node counts in a mode's spread
+SPREAD_LEVEL = 0.2
+
+
+@dataclass
 class Spectrum:
     """The lowest eigenvalues of the tangent (rigid motions left out), ascending by real part."""
     eigenvalues: np.ndarray  #: lambda [E_i^a / R_i^2] (real parts)
     imaginary: np.ndarray  #: their imaginary parts (the tangent is unsymmetric: follower pressure, springs)
     modes: list  #: this rank's values of each eigenvalue's mode (a displacement field, real part), max |phi| = 1
+    shape: ModeShape | None = None  #: where the lowest mode lives
 
     @property
     def mode(self) -> np.ndarray | None:
@@ -124,6 +140,15 @@ class TangentSpectrum:
         self.comm = self.state.shell_mesh.comm
         #: the lowest mode of the last :meth:`compute` (max |phi| = 1; zero before) [-], for fields.bp
         self.mode = fem.Function(self.state.V, name="stability_mode")
+        msh = self.state.shell_mesh.mesh
+        self._nodal = fem.Function(fem.functionspace(msh, ("Lagrange", 2, (2,))))  #: the mode at the Q2 nodes
+        nodal_space = self._nodal.function_space
+        self._owned_nodes = nodal_space.dofmap.index_map.size_local
+        self._node_X = nodal_space.tabulate_dof_coordinates()[: self._owned_nodes, :2]
+        self._node_in_zona = np.zeros(self._owned_nodes, dtype=bool)
+        if "zona" in scheme.forms.bodies:
+            zona_nodes = np.unique(nodal_space.dofmap.list[self.state.shell_mesh.cells("zona")])
+            self._node_in_zona[zona_nodes[zona_nodes < self._owned_nodes]] = True
         #: per body, (t, t.M t): the z-translation of its nodes (the rigid motions the model leaves free)
         self.translations = []
         V = self.state.V
@@ -160,6 +185,7 @@ class TangentSpectrum:
             if spectrum.mode is not None:
                 self.mode.x.array[: len(spectrum.mode)] = spectrum.mode
                 self.mode.x.scatter_forward()
+                spectrum.shape = self._shape()
             return spectrum
         finally:
             operator.free()
@@ -207,6 +233,18 @@ class TangentSpectrum:
             modes.append(mode / scale if scale > 0 else mode)
         log.debug("lowest eigenvalues of the tangent: %s", [f"{p[0]:.4g}" for p in pairs])
         return Spectrum(np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs]), modes)
+
+    def _shape(self) -> ModeShape:
+        """Where the mode in ``self.mode`` lives (ModeShape), from its values at the Q2 nodes; collective."""
+        self._nodal.interpolate(self.mode)
+        amplitude = np.linalg.norm(self._nodal.x.array.reshape(-1, 2)[: self._owned_nodes], axis=1)
+        local = int(amplitude.argmax()) if len(amplitude) else -1
+        best = (float(amplitude[local]), *self._node_X[local], bool(self._node_in_zona[local])) if local >= 0 \
+            else (-1.0, 0.0, 0.0, False)
+        top, R, Z, in_zona = max(self.comm.allgather(best), key=lambda item: item[0])
+        above = self.comm.allreduce(int((amplitude > SPREAD_LEVEL * top).sum()), MPI.SUM)
+        return ModeShape("zona" if in_zona else "blastocyst", math.degrees(math.atan2(R, Z)), math.hypot(R, Z),
+                         above / self.comm.allreduce(len(amplitude), MPI.SUM))
 
     def _rigid_share(self, v: PETSc.Vec) -> float:
         """|P v|_M^2 / |v|_M^2, P the M-orthogonal projection onto the bodies' z-translations (M-orthogonal to

@@ -16,7 +16,8 @@
 * ``escape_complete``: no contact left and an escaped fraction of at least 90 %
 * ``bifurcation``: the lowest eigenvalue of the quasi-static tangent (``numerics.stability_every``,
   schemes/stability.py) first at or below 0 after a positive one: a limit point or a bifurcation of the
-  path; with the mean membrane stress sigma/E_i^a of the row [Eq. 14]
+  path; with the mean membrane stress sigma/E_i^a of the row [Eq. 14] and where the mode lives (its largest
+  amplitude's body, reference polar angle and radius; its spread: ~1 global, small localised)
 * ``termination``: the last accepted step
 """
 
@@ -60,6 +61,10 @@ def detect(history: list[dict]) -> list[dict]:
                 mark("bifurcation", row)
                 events[-1].update(membrane_stress=row.get("membrane_stress", math.nan),
                                   lowest_eigenvalue=row["lowest_eigenvalue"])
+                shape = row.get("stability_mode_at")
+                if shape is not None:  # rows of this session (not those read back on resume)
+                    events[-1].update(mode_body=shape.body, mode_polar_angle_deg=shape.polar_angle,
+                                      mode_radius=shape.radius, mode_spread=shape.spread)
         if _finite(row, "escaped_fraction") and row["escaped_fraction"] > BULGING_FRACTION:
             mark("bulging_onset", row)
             if row["escaped_fraction"] >= HALF_ESCAPED_FRACTION:

@@ -192,18 +192,20 @@ class Simulation:
         worst = self.element_quality.worst()
         row["element_quality"], row["smallest_angle"] = worst.quality, worst.smallest_angle
         row["element_quality_at"] = (worst.body, worst.polar_angle)
-        row["lowest_eigenvalue"] = self._lowest_eigenvalue()
+        row["lowest_eigenvalue"], row["stability_mode_at"] = self._lowest_eigenvalue()
         row.update(self.scheme.energies())
         return row
 
-    def _lowest_eigenvalue(self) -> float:
-        """The tangent's lowest eigenvalue [E_i^a / R_i^2] at a step numerics.stability_every divides (its
-        mode kept for fields.bp), NaN at other steps or when not analysed."""
+    def _lowest_eigenvalue(self) -> tuple[float, object]:
+        """The tangent's lowest eigenvalue [E_i^a / R_i^2] and where its mode lives (stability.ModeShape) at a
+        step numerics.stability_every divides (the mode kept for fields.bp); NaN and None at other steps or
+        when not analysed."""
         every = self.params.numerics.stability_every
         if self.stability is None or self.steps % every:
-            return math.nan
+            return math.nan, None
         with self.timings("stability"):
-            return self.stability.compute().lowest
+            spectrum = self.stability.compute()
+        return spectrum.lowest, spectrum.shape
 
     def stop_reason(self, row: dict | None = None) -> str | None:
         """The physical end criterion the committed state meets (``row``: its history row, for the criteria on
