@@ -213,6 +213,9 @@ class Numerics:
     newton_atol: float = 1e-10  #: Newton: absolute residual norm
     newton_stol: float = 1e-10  #: Newton: update norm relative to the solution norm (roundoff floor at tiny dt)
     tau1_limit: float = 1.0  #: stop when tau_1 in a shell exceeds this times its current E
+    #: a state whose worst element quality (element_quality.py: min/max det J over a cell) is at or below this
+    #: ends the run as a failure ("element folded"): the discretisation no longer represents the body
+    quality_limit: float = 0.0
     #: a run has stalled (and ends, "failed") when this many accepted steps advance the time by less than stall_time
     stall_steps: int = 1000
     stall_time: float = 0.01  #: see stall_steps [t_i] (implicit; the explicit scheme: schemes/explicit.py)
@@ -253,6 +256,8 @@ class Numerics:
                ">= 0 t_i (0: never stalled)")
         _check("numerics.max_newton_iterations", self.max_newton_iterations, 1 <= self.max_newton_iterations <= 200,
                "1 to 200")
+        _check("numerics.quality_limit", self.quality_limit, _finite(self.quality_limit) and -1 <= self.quality_limit < 1,
+               "-1 <= quality_limit < 1 (0: a folded element; -1: never)")
         _check("numerics.stability_every", self.stability_every, 0 <= self.stability_every <= MAX_WHOLE_NUMBER,
                "0 (never) to 1e15 steps")
         _check("numerics.jacobian_lag", self.jacobian_lag, 1 <= self.jacobian_lag <= self.max_newton_iterations,
@@ -303,6 +308,9 @@ class Run:
     checkpoint_minutes: float = 10.0  #: ... and at least this often [wall-clock minutes]
     #: "implicit" (Newton, adaptive steps) or "explicit" (central differences, the publication's scheme)
     scheme: str = "implicit"
+    #: stop when the blastocyst is wholly out: none of it inside the zona's current sphere, no contact left
+    #: ("escaped"; simulation.py)
+    stop_when_escaped: bool = True
 
     def check(self) -> None:
         """ParameterError for an end criterion, scheme, checkpoint cadence or interval out of range."""
@@ -458,7 +466,8 @@ def computes_the_same(a: Parameters, b: Parameters) -> bool:
 #: (a fully resolved parameter set written before the key existed ran with that value, not today's default)
 VALUE_BEFORE_ADDED = {"contact.end_facet": "quadratic", "numerics.step_integral_gain": 0.7, "numerics.jacobian_lag": 1,
                       "numerics.newton_update_fraction": math.inf, "numerics.stability_every": 0,
-                      "blastocyst.stiffening": "reversible", "zona.stiffening": "reversible"}
+                      "blastocyst.stiffening": "reversible", "zona.stiffening": "reversible",
+                      "run.stop_when_escaped": False, "numerics.quality_limit": -1.0}
 
 
 def loads_stored(text: str, label: str) -> Parameters:

@@ -6,8 +6,10 @@ physical stops (``status`` "finished") or numerical failures ("failed"):
 
 * finished: "end time reached", "end pressure reached", "end volume reached", "end of volume table reached",
   "step limit reached", "tau1 limit in <body>" (tau_1 above ``tau1_limit`` x the
-  shell's current E, where the publication's calculations failed)
-* failed: "time step below dt_min (<last reason>)", "stalled (...)" (``numerics.stall_steps`` steps advanced
+  shell's current E, where the publication's calculations failed), "escaped" (``run.stop_when_escaped``:
+  the blastocyst wholly outside the zona's current sphere, no contact left)
+* failed: "element folded (...)" (the worst element's quality at or below ``numerics.quality_limit``: the mesh no
+  longer represents the body), "time step below dt_min (<last reason>)", "stalled (...)" (``numerics.stall_steps`` steps advanced
   the time by less than the scheme's threshold: ``numerics.stall_time`` for the implicit scheme, 1 % of the
   reference mesh's stable step per step for the explicit one), "output error: ..." (the folder removed, the
   disk nearly full, a write refused; what was computed is kept where it can still be written)
@@ -243,6 +245,8 @@ class _Run:
             if (sim.t - loop.last_row_time >= self.history_interval * (1 - 1e-9) or snapshot_time
                     or sim.stop_reason() is not None):
                 self._record(step.dt, step.newton_iterations)
+                if (failure := sim.failure_reason(self.row)) is not None:
+                    return "failed", failure
         return "finished", termination
 
     def _record(self, dt: float, newton_iterations: int) -> None:

@@ -228,6 +228,17 @@ class Simulation:
             for body, ratio in row["tau1_ratio"].items():
                 if ratio >= self.params.numerics.tau1_limit:
                     return f"tau1 limit in {body}"
+            if r.stop_when_escaped and row.get("contact_fraction") == 0 and row.get("escaped_fraction", 0) >= 1:
+                return "escaped"
+        return None
+
+    def failure_reason(self, row: dict) -> str | None:
+        """Why the committed state (its history ``row``) cannot be continued although a step converged, or
+        None: an element folded over (quality at or below ``numerics.quality_limit``)."""
+        quality = row.get("element_quality", math.nan)
+        if quality <= self.params.numerics.quality_limit:
+            body, polar = row["element_quality_at"]
+            return f"element folded (quality {quality:.3g} in the {body} at {polar:.1f} deg)"
         return None
 
     # --------------------------------------------------------- checkpoints
