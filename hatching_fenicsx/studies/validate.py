@@ -206,8 +206,12 @@ class _Run:
         return mean_membrane_stress(p, self.volume_at(p), g.R_i, g.R_s)
 
     def tau1_end_pressure(self) -> float:
-        """The final pressure [E_i^a] if the run ended with tau_1 reaching E in the blastocyst, else NaN."""
-        return self.final["pressure"] if self.summary["termination"] == "tau1 limit in blastocyst" else math.nan
+        """The pressure [E_i^a] where tau_1 in the blastocyst first reaches its E (a blastocyst that does not
+        stiffen: E = E_a everywhere); NaN if it never does (or its E varies)."""
+        b = self.params.blastocyst
+        if b.E_b != b.E_a and math.isfinite(b.eps_s):
+            return math.nan
+        return first_crossing(self.h["tau1_blastocyst"] / b.E_a, self.h["pressure"], 1.0)
 
     @property
     def final(self) -> dict:
@@ -297,7 +301,7 @@ STATEMENTS = (
      lambda c: c.membrane_stress(0.0135), ""),
     (3, "case 2: average membrane stress sigma/E at its figure time t = 38.0 (p = 0.01425) [Eq. 14]", 0.37,
      "value", ("case2",), lambda c: c.at_time("membrane_stress", 38.0), ""),
-    (3, "case 2: p where tau_1 reaches E and the run ends ('shortly after' 0.0143)", 0.0143, "lower", ("case2",),
+    (3, "case 2: p where tau_1 first reaches E in the blastocyst ('shortly after' 0.0143)", 0.0143, "lower", ("case2",),
      _Run.tau1_end_pressure, "E_i^a"),
     (3, "case 2: polar angle of the blastocyst's tau_1 maximum at the end (0: on the z-axis)", 0.0, "value",
      ("case2",), lambda c: c.final.get("tau1_at_deg", {}).get("blastocyst", math.nan), "deg"),
@@ -330,7 +334,7 @@ STATEMENTS = (
     (8, "free blastocyst: p of the rapid volume growth, as statement 3 measures it (mean of p at V/V0 = 4 and 12)",
      0.012, "value", ("free-blastocyst",), lambda c: 0.5 * (c.pressure_at_volume(4.0) + c.pressure_at_volume(12.0)),
      "E_i^a"),
-    (8, "free blastocyst: highest pressure, where tau_1 reaches E", 0.012, "value", ("free-blastocyst",),
+    (8, "free blastocyst: p where tau_1 first reaches E", 0.012, "value", ("free-blastocyst",),
      _Run.tau1_end_pressure, "E_i^a"),
     (8, "elastic membrane estimate of p_m [Eq. 17], R_0 = (R_i + R_s)/2 (closed form)", 0.09, "value",
      ("free-blastocyst",), _elastic_membrane_maximum, "E_i^a"),
