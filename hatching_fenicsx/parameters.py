@@ -474,7 +474,8 @@ def loads_stored(text: str, label: str) -> Parameters:
     """Parameters from a fully resolved set an earlier run stored (``to_toml``: a checkpoint's): a key added since
     takes its ``VALUE_BEFORE_ADDED``, so that the run continues as it was computed."""
     data = _parse_toml(text, label)
-    missing = [f"{key}={value}" for key, value in VALUE_BEFORE_ADDED.items()
+    missing = [f"{key}={str(value).lower() if isinstance(value, bool) else value}"
+               for key, value in VALUE_BEFORE_ADDED.items()
                if key.partition(".")[2] not in data.get(key.partition(".")[0], {})]
     return _from_toml_data(data, label, missing)
 

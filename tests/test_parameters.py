@@ -170,3 +170,7 @@ def test_a_stored_parameter_set_without_a_later_key_keeps_the_value_it_ran_with(
     without_lag = "\n".join(line for line in text.splitlines() if not line.startswith("jacobian_lag"))
     assert P.loads(without_lag).numerics.jacobian_lag == P.Numerics().jacobian_lag
     assert P.loads_stored(without_lag, "stored").numerics.jacobian_lag == 1
+    # a run stored before the escape stop existed ran on past the escape (a boolean read back as one)
+    without_stop = "\n".join(line for line in text.splitlines() if not line.startswith("stop_when_escaped"))
+    assert P.loads(without_stop).run.stop_when_escaped is True
+    assert P.loads_stored(without_stop, "stored").run.stop_when_escaped is False
