@@ -212,7 +212,9 @@ class Numerics:
     newton_update_fraction: float = 0.03
     newton_atol: float = 1e-10  #: Newton: absolute residual norm
     newton_stol: float = 1e-10  #: Newton: update norm relative to the solution norm (roundoff floor at tiny dt)
-    tau1_limit: float = 1.0  #: stop when tau_1 in a shell exceeds this times its current E
+    #: stop when tau_1 in a shell exceeds this times its current E (1: the publication's end; inf, the default:
+    #: no such stop, the run ends at its escape or a failure, docs/instability.md)
+    tau1_limit: float = math.inf
     #: a state whose worst element quality (element_quality.py: min/max det J over a cell) is at or below this
     #: ends the run as a failure ("element folded"): the discretisation no longer represents the body
     quality_limit: float = 0.0
@@ -237,10 +239,11 @@ class Numerics:
         _check("numerics.newmark_gamma", gamma, 0.5 <= gamma <= 1.0, "0.5 <= gamma <= 1")
         _check("numerics.newmark_beta", beta, gamma / 2 - 1e-12 <= beta <= 1.0 if _finite(beta) else False,
                f"gamma/2 = {gamma / 2:g} <= beta <= 1 (unconditionally stable)")
-        for key in ("dt_initial", "dt_min", "dt_max", "error_tolerance", "newton_rtol", "newton_atol", "newton_stol",
-                    "tau1_limit"):
+        for key in ("dt_initial", "dt_min", "dt_max", "error_tolerance", "newton_rtol", "newton_atol", "newton_stol"):
             v = getattr(self, key)
             _check(f"numerics.{key}", v, _finite(v) and v > 0, "a finite number > 0")
+        _check("numerics.tau1_limit", self.tau1_limit, not math.isnan(self.tau1_limit) and self.tau1_limit > 0,
+               "> 0 (1: the publication's end; inf: none)")
         _check("numerics.step_integral_gain", self.step_integral_gain,
                _finite(self.step_integral_gain) and 0 < self.step_integral_gain <= 1, "0 < gain <= 1")
         _check("numerics.newton_rtol", self.newton_rtol, self.newton_rtol < 1,

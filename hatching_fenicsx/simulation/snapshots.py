@@ -1,14 +1,15 @@
 """Pictures of the deformed shells at requested states (``hatching run --snapshots``), and a movie of them.
 
 Each shell is coloured by its cell mean of tau_1 [E_i^a] on its own colour scale, fixed for the whole run so
-that the frames of a movie compare: 0 .. ``numerics.tau1_limit`` x the shell's larger modulus max(E_a, E_b)
-(the run stops when tau_1 reaches tau1_limit x the current E, so the top of the scale is the most a shell can
-carry), drawn on a square-root scale (``pictures.SNAPSHOT_GAMMA``) so that the early, small stresses show.
+that the frames of a movie compare: 0 .. ``numerics.tau1_limit`` (1 if none) x the shell's larger modulus max(E_a, E_b)
+(the publication's run stopped when tau_1 reached the current E, so the top of the scale is the most a shell
+carried there), drawn on a square-root scale (``pictures.SNAPSHOT_GAMMA``) so that the early, small stresses show.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 from pathlib import Path
 
 import dolfinx.fem as fem
@@ -69,9 +70,11 @@ class SnapshotRenderer:
 
 
 def colour_ranges(params) -> dict[str, tuple[float, float]]:
-    """The fixed tau_1 colour range [E_i^a] of each shell: 0 .. tau1_limit x max(E_a, E_b) of that shell."""
+    """The fixed tau_1 colour range [E_i^a] of each shell: 0 .. L x max(E_a, E_b) of that shell, L the
+    ``numerics.tau1_limit`` (1, the publication's tau_1 = E, when there is none: values above saturate)."""
     unit = params.blastocyst.E_a
-    return {body: (0.0, params.numerics.tau1_limit * max(getattr(params, body).E_a, getattr(params, body).E_b) / unit)
+    limit = params.numerics.tau1_limit if math.isfinite(params.numerics.tau1_limit) else 1.0
+    return {body: (0.0, limit * max(getattr(params, body).E_a, getattr(params, body).E_b) / unit)
             for body in ("blastocyst", "zona")}
 
 
