@@ -51,9 +51,13 @@ class Observables:
     def _sum(self, form) -> float:
         return self.comm.allreduce(fem.assemble_scalar(form), MPI.SUM)
 
+    def volume(self) -> float:
+        """V of the cavity in the committed state ``u_n`` [R_i^3]."""
+        return self._sum(self._volume)
+
     def volume_ratio(self) -> float:
         """V/V0 of the cavity, committed state."""
-        return self._sum(self._volume) / self.V0
+        return self.volume() / self.V0
 
     def trial_volume(self) -> float:
         """V of the cavity in the trial state ``u`` (before a step is committed) [R_i^3]."""
@@ -64,7 +68,8 @@ class Observables:
         return self.trial_volume() / self.V0
 
     def kinetic_energy(self) -> float:
-        """Kinetic energy of the trial state (1/2) int rho v.v 2piR dA [E_i^a R_i^3]."""
+        """Kinetic energy of the committed state (1/2) int rho v_n.v_n 2piR dA = 1/2 rho v_n . M v_n with the
+        consistent mass M [E_i^a R_i^3]."""
         return self._sum(self._kinetic)
 
     def current_points(self, body: str) -> np.ndarray:

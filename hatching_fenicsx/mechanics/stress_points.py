@@ -12,7 +12,8 @@ Lifecycle of a step:
 1. ``set_time_step(dt)``: the step moduli of both branches (a, b) of every shell (the relaxation factors
    depend on dt);
 2. ``trial_stress[body]``: tau_{n+1}(u) in UFL [Eq. 9 integrated, ``material.kirchhoff_update``], from the
-   committed F_n, tau_n and the branch each point's flag chooses; ``work_increment()`` its work over the step.
+   committed F_n, tau_n and the branch each point's flag chooses; ``work_increment()`` its work over the step,
+   ``viscous_dissipation_increment(dt)`` the part of it the viscous law dissipates.
    Nothing here changes while a step is tried (a rejected step leaves the state as it was);
 3. ``commit()`` once a step is accepted, before u_n <- u: tau_n <- tau_{n+1}(u), then the flags from the
    strain of u (the switch below);
@@ -80,6 +81,10 @@ class StressPoints:
         self.dx = {b: shell_mesh.dx(b, params.numerics.stress_points) for b in self.bodies}  #: the rule per body
         #: per body: rows (a, b), columns (2G, K, decay, phi) of the step
         self.moduli = {b: fem.Constant(msh, np.zeros((2, 4))) for b in self.bodies}
+        #: per body: 1/mu of the branches (a, b) [1 / (E_i^a t_i)] (0: elastic)
+        self.inverse_viscosity = {b: fem.Constant(msh, np.array([1.0 / getattr(params, b).mu_a,
+                                                                 1.0 / getattr(params, b).mu_b]))
+                                  for b in self.bodies}
         self.set_time_step(params.numerics.dt_initial)
         algebra = ufl_algebra()
         F_n, F = kin.deformation_gradient(u_n, msh), kin.deformation_gradient(u, msh)
@@ -94,6 +99,9 @@ class StressPoints:
         w = kin.weight(msh)
         self._work = fem.form(sum(ufl.inner(0.5 * (self.committed_stress + self.trial_stress[b]), D) * w * self.dx[b]
                                   for b in self.bodies))
+        self._viscous_rate = fem.form(sum(0.5 * (self._dissipation_rate(self.committed_stress, b)
+                                                 + self._dissipation_rate(self.trial_stress[b], b)) * w * self.dx[b]
+                                          for b in self.bodies))
         self._trial_stretch = fem.Expression(kin.stress_components(ufl.dot(F, F.T)), self.points)  # b = F F^T of u
         self._committed_stretch = fem.Expression(kin.stress_components(ufl.dot(F_n, F_n.T)), self.points)  # of u_n
 
@@ -115,6 +123,17 @@ class StressPoints:
         c, s = self.moduli[body], self.stiff_n
         two_G, K, decay, phi = (c[0, i] + s * (c[1, i] - c[0, i]) for i in range(4))
         return SimpleNamespace(two_G=two_G, K=K, decay=decay, phi=phi)
+
+    def _dissipation_rate(self, tau, body: str):
+        """tau' : tau' / mu [E_i^a / t_i]: the dissipation rate tau : d_v of Eq. 9 (d_v = tau'/mu), per reference
+        volume (tau is the Kirchhoff stress), with mu of the branch the point's flag chooses."""
+        c, s = self.inverse_viscosity[body], self.stiff_n
+        return ufl.inner(ufl.dev(tau), ufl.dev(tau)) * (c[0] + s * (c[1] - c[0]))
+
+    def viscous_dissipation_increment(self, dt: float) -> float:
+        """Viscous dissipation of the trial step of ``dt`` [t_i], dt/2 int (tau'_n:tau'_n + tau'_{n+1}:tau'_{n+1})/mu
+        2piR dA [E_i^a R_i^3] (trapezoidal), before ``commit``."""
+        return dt * self.shell_mesh.comm.allreduce(fem.assemble_scalar(self._viscous_rate), MPI.SUM)
 
     def work_increment(self) -> float:
         """Stress work of the trial step, int (tau_n + tau_{n+1})/2 : D 2piR dA [E_i^a R_i^3] (D the Hughes-Winget

@@ -92,11 +92,9 @@ class ExplicitScheme(TimeScheme):
         self._dt_stable = self._estimate_stable_dt()
         self.reference_stable_dt = self._dt_stable  #: the stable step of the reference mesh [t_i]
         self._steps = 0
-        self.external_work = 0.0  #: int p dV of the cavity
-        self.dissipated = 0.0  #: work of the medium's drag
-        self.static_work = 0.0  #: sum of R . du: the discrete balance is kinetic + dissipated + static_work = 0
         self._v_new = np.zeros_like(state.u.x.array)
-        self._last_volume = self.observables.trial_volume()
+        self._dissipation = 0.0  #: the medium's drag over the trial step [E_i^a R_i^3]
+        self._pressures = (0.0, 0.0)  #: (p_n, p_{n+1}) of the trial step's external work [E_i^a]
         if interface is not None:
             interface.begin_step()
         log.info("explicit scheme: stable dt = %.3g t_i (safety %.2f)", self._dt_stable, SAFETY)
@@ -147,17 +145,17 @@ class ExplicitScheme(TimeScheme):
         return SAFETY * 2.0 / math.sqrt(omega2)
 
     # ------------------------------------------------------------- step
-    _CHECKPOINTED = ("residual_assemblies", "external_work", "dissipated", "static_work", "_last_volume",
-                     "_dt_stable", "_steps", "cavity_pressure")
+    _CHECKPOINTED = ("residual_assemblies", "_dt_stable", "_steps", "cavity_pressure")
 
     def checkpoint_state(self) -> dict:
-        """The counters and accumulators a checkpoint keeps (JSON-serialisable)."""
-        return {name: getattr(self, name) for name in self._CHECKPOINTED}
+        """The counters, the stable step and the energy account a checkpoint keeps (JSON-serialisable)."""
+        return {**{name: getattr(self, name) for name in self._CHECKPOINTED}, "energy": self.energy.state()}
 
     def restore_state(self, state: dict) -> None:
         """Continue from :meth:`checkpoint_state`."""
         for name in self._CHECKPOINTED:
             setattr(self, name, state[name])
+        self.energy.restore(state["energy"])
         if self.interface is not None:
             self.interface.begin_step()
 
@@ -180,6 +178,7 @@ class ExplicitScheme(TimeScheme):
         self.forms.set_time_step(dt)
         pumped = not self.drive.prescribed_pressure
         self.forms.pressure.value = 0.0 if pumped else self.drive.pressure(t_old)
+        self._pressures = (self.drive.pressure(t_old), self.drive.pressure(t_new))
         s.u.x.array[:] = s.u_n.x.array
         R = self._static_residual()
         if self.interface is not None and self.interface.pairing_escaped:
@@ -195,17 +194,16 @@ class ExplicitScheme(TimeScheme):
             step = -dt * g / (M + half_C)
             pressure = self._influx_pressure(v_new, step)
             v_new += pressure * step
-            R += pressure * g
             self.forms.pressure.value = pressure
+            self._pressures = (pressure, pressure)
         v_new[self._bc_dofs] = 0.0
         self._v_new = v_new
         s.u.x.array[:] = s.u_n.x.array + dt * v_new
         n = 2 * s.V.dofmap.index_map.size_local
-        comm = s.shell_mesh.comm
-        # work of the static forces over the step, R . du, and the drag's dissipation
-        self._static_work = comm.allreduce(float(R[:n] @ (dt * v_new[:n])), MPI.SUM)
+        # the drag's work: dt C <v> . <v>, <v> = (v_{n-1/2} + v_{n+1/2})/2, exact in the central-difference balance
         v_mid = 0.5 * (v_old[:n] + v_new[:n])
-        self._dissipation = comm.allreduce(float(dt * (self.c / self.rho) * (M[:n] * v_mid**2).sum()), MPI.SUM)
+        self._dissipation = s.shell_mesh.comm.allreduce(
+            float(dt * (self.c / self.rho) * (M[:n] * v_mid**2).sum()), MPI.SUM)
         finite = s.shell_mesh.comm.allreduce(bool(np.isfinite(s.u.x.array).all()), MPI.LAND)
         if not finite:
             return StepOutcome(False, "NAN_IN_SOLUTION", 0)
@@ -240,17 +238,12 @@ class ExplicitScheme(TimeScheme):
         Gw, Gs = (comm.allreduce(float(G @ a[:n]), MPI.SUM) for a in (w, step))
         return self.drive.influx_pressure(Gw, Gs)
 
-    def commit(self, dt: float) -> float:
-        """Accept u_{n+1}: half-step velocity, acceleration, stress, stiffening flags, energies; returns the
-        work of the stress and the springs over the step, R . du + p dV [E_i^a R_i^3]."""
+    def commit(self, dt: float) -> None:
+        """Accept u_{n+1}: the step booked into the energy account (no numerical dissipation: central
+        differences conserve the discrete energy), half-step velocity, acceleration, stress, stiffening flags."""
         s = self.state
-        volume = self.observables.trial_volume()
-        pressure_work = float(self.forms.pressure.value) * (volume - self._last_volume)
-        self._last_volume = volume
-        self.external_work += pressure_work
+        self.book_step(dt, self._pressures, self._dissipation, 0.0)
         self.cavity_pressure = float(self.forms.pressure.value)
-        self.static_work += self._static_work
-        self.dissipated += self._dissipation
         s.a_n.x.array[:] = (self._v_new - s.v_n.x.array) / dt
         s.v_n.x.array[:] = self._v_new
         s.stress_points.commit()
@@ -262,17 +255,9 @@ class ExplicitScheme(TimeScheme):
             self.interface.commit()
             if self._steps % RESTIMATE_EVERY == 0:
                 self.interface.begin_step()
-        return self._static_work + pressure_work
 
     def kinetic_energy(self) -> float:
-        """1/2 v M v with the lumped mass (half-step velocity)."""
+        """1/2 v M v with the lumped mass and the half-step velocity v_{n+1/2} [E_i^a R_i^3]."""
         n = 2 * self.state.V.dofmap.index_map.size_local
         v = self.state.v_n.x.array[:n]
         return self.state.shell_mesh.comm.allreduce(float(0.5 * (self.mass[:n] * v * v).sum()), MPI.SUM)
-
-    def energies(self) -> dict:
-        """History columns: kinetic energy, external work, dissipation [E_i^a R_i^3] and the relative energy balance error."""
-        kinetic = self.kinetic_energy()
-        scale = max(abs(self.external_work), 1e-300)
-        return {"kinetic_energy": kinetic, "external_work": self.external_work, "dissipated": self.dissipated,
-                "energy_error": (kinetic + self.dissipated + self.static_work) / scale}

@@ -67,9 +67,10 @@ class ImplicitScheme(TimeScheme):
         c = p.medium.c if (p.medium.c > 0 or self.dynamic) else n.drag_regularisation
         residual = forms.stress_work(state.stress_points.trial_stress, u) + forms.pressure_work(u)
         self.bcs = [axis_condition(state)]
-        mass_terms = MassTerms(state, forms, self.bcs, c, n.rho, self.rates)  # the medium's force and inertia
+        #: the medium's force and inertia, M (c v + rho a)
+        self.mass_terms = MassTerms(state, forms, self.bcs, c, n.rho, self.rates)
         #: owns the SNES, its callbacks, matrix
-        self.newton = NewtonSolver(residual, u, self.bcs, p, self.timings, mass_terms)
+        self.newton = NewtonSolver(residual, u, self.bcs, p, self.timings, self.mass_terms)
         if interface is not None:
             self.newton.add_contribution("contact", interface)
         n_owned = state.V.dofmap.index_map.size_local
@@ -176,16 +177,18 @@ class ImplicitScheme(TimeScheme):
         self.newton.close()
 
     def checkpoint_state(self) -> dict:
-        """The counters and the pressure state a checkpoint keeps (JSON-serialisable)."""
+        """The counters, the pressure state and the energy account a checkpoint keeps (JSON-serialisable)."""
         return {"newton_iterations": self.newton_iterations, "residual_assemblies": self.residual_assemblies,
                 "full_newton_retries": self.full_newton_retries,
-                "cavity_pressure": self.cavity_pressure, "pressure_rate": self.pressure_rate}
+                "cavity_pressure": self.cavity_pressure, "pressure_rate": self.pressure_rate,
+                "energy": self.energy.state()}
 
     def restore_state(self, state: dict) -> None:
         """Continue from :meth:`checkpoint_state`."""
         self.newton_iterations, self.residual_assemblies = state["newton_iterations"], state["residual_assemblies"]
         self.full_newton_retries = state.get("full_newton_retries", 0)  # absent from checkpoints before the retry
         self.cavity_pressure, self.pressure_rate = state["cavity_pressure"], state["pressure_rate"]
+        self.energy.restore(state["energy"])
 
     def limit_dt(self, dt: float) -> float:
         """Any step is stable: the controller's proposal is taken as it is."""
@@ -224,13 +227,39 @@ class ImplicitScheme(TimeScheme):
         a = (u - u_n - dt * v_n) / (self.beta * dt**2) - (1 / (2 * self.beta) - 1) * a_n
         return v_n + dt * ((1 - self.gamma) * a_n + self.gamma * a), a
 
-    def commit(self, dt: float) -> float:
-        """Accept the trial state: rates, stress, stiffening flags, then u_n <- u; returns the step's stress
-        work int (tau_n + tau_{n+1})/2 : D 2piR dA [E_i^a R_i^3]."""
-        work = self.state.stress_points.work_increment()
+    def kinetic_energy(self) -> float:
+        """1/2 rho v_n . M v_n with the consistent mass [E_i^a R_i^3] (0 quasi-static)."""
+        return self.observables.kinetic_energy()
+
+    def _step_dissipation(self, dt: float, v_new: np.ndarray, a_new: np.ndarray | None) -> tuple[float, float]:
+        """(medium, numerical) dissipation of the trial step to the rates (v_{n+1}, a_{n+1}) [E_i^a R_i^3].
+
+        With the residual M (c v + rho a) + S - P + C = 0 at t_n and t_{n+1} (S, P, C the stress, pressure and
+        springs' nodal forces) and the Newmark relations [u] = dt <v> + dt^2 (beta - gamma/2) [a],
+        [v] = dt <a> + dt (gamma - 1/2) [a], exactly (energy.py's notation)
+
+            [1/2 rho v.Mv] = [u].<P - S - C> - c [u].M<v> - D_num,
+            D_num = rho dt^2 (beta - gamma/2) [a].M<a> - rho dt (gamma - 1/2) <v>.M[a]
+
+        (0 for gamma = 1/2, beta = 1/4).  Quasi-static (backward Euler v = [u]/dt): the same with rho = 0."""
+        s, m = self.state, self.mass_terms
+        u, u_n, v_n, a_n = s.u.x.array, s.u_n.x.array, s.v_n.x.array, s.a_n.x.array
+        v_mean = 0.5 * (v_n + v_new)
+        medium = m.c * m.inner(u - u_n, v_mean)
+        if a_new is None:
+            return medium, 0.0
+        jump, mean = a_new - a_n, 0.5 * (a_n + a_new)
+        numerical = m.rho * (dt**2 * (self.beta - 0.5 * self.gamma) * m.inner(jump, mean)
+                             - dt * (self.gamma - 0.5) * m.inner(v_mean, jump))
+        return medium, numerical
+
+    def commit(self, dt: float) -> None:
+        """Accept the trial state: its step booked into the energy account, rates, stress, stiffening flags,
+        then u_n <- u."""
         s = self.state
         u, u_n, v_n, a_n = s.u.x.array, s.u_n.x.array, s.v_n.x.array, s.a_n.x.array
         v_new, a_new = self.rates(u, u_n, v_n, a_n, dt)
+        self.book_step(dt, (self.cavity_pressure, self._trial_pressure), *self._step_dissipation(dt, v_new, a_new))
         if a_new is not None:
             a_n[:] = a_new
         v_n[:] = v_new
@@ -240,4 +269,3 @@ class ImplicitScheme(TimeScheme):
         self.cavity_pressure = self._trial_pressure
         if self.interface is not None:
             self.interface.commit()
-        return work

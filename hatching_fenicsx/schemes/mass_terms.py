@@ -40,6 +40,7 @@ class MassTerms:
         self.matrix.assemble()
         self._rates_vector = self.matrix.createVecRight()
         self._product = self.matrix.createVecLeft()
+        self._left = self.matrix.createVecLeft()
         self._in_pattern: PETSc.Mat | None = None  #: M in the Jacobian's pattern (:meth:`new_pattern`)
 
     def _combined(self, v, a):
@@ -57,6 +58,15 @@ class MassTerms:
         self._rates_vector.setArray(w[: self._rates_vector.getLocalSize()])
         self.matrix.mult(self._rates_vector, self._product)
         b.axpy(1.0, self._product)
+
+    def inner(self, x, y) -> float:
+        """x . M y [R_i^3 times the units of x and y] of two local dof arrays (owned and ghosts; all ranks);
+        the energy account's products (implicit.py)."""
+        n = self._rates_vector.getLocalSize()
+        self._rates_vector.setArray(y[:n])
+        self._left.setArray(x[:n])
+        self.matrix.mult(self._rates_vector, self._product)
+        return self._left.dot(self._product)
 
     def new_pattern(self) -> None:
         """The Jacobian's matrix was replaced (newton.py): M is put into the new one's pattern at its next build."""

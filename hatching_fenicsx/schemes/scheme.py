@@ -6,10 +6,11 @@ A step from the committed state (u_n, v_n, a_n, tau_n, flags at t_n) to t_{n+1}:
 2. ``solve_step(t_{n+1}, dt)``: the trial state into ``u`` (and the scheme's own trial values); the
    committed state is untouched, so a trial can be thrown away;
 3. either ``reject()``: back to the committed state (u <- u_n), or ``commit(dt)``: the trial becomes the
-   committed state; it returns the step's stress work [E_i^a R_i^3] (summed by the simulation).
+   committed state, its step booked into the energy account (``book_step``, energy.py).
 
-Between steps: ``checkpoint_state()``/``restore_state()`` (JSON-serialisable counters and accumulators;
-the fields are checkpointed by the simulation), ``energies()`` (the history columns the scheme adds),
+Between steps: ``checkpoint_state()``/``restore_state()`` (JSON-serialisable counters and accumulators,
+the energy account's among them; the fields are checkpointed by the simulation), ``energies()`` (the
+history columns of the energy account, the one writer of those columns),
 ``cavity_pressure`` (p of the committed state), ``drive`` (the cavity's load law) and the counters
 ``newton_iterations``, ``residual_assemblies``, ``full_newton_retries``.
 """
@@ -27,6 +28,7 @@ from ..mechanics.loading import CavityDrive
 from ..mechanics.observables import Observables
 from ..mechanics.state import MechanicsState
 from ..timing import Timings
+from .energy import EnergyAccount
 
 
 @dataclass
@@ -55,6 +57,7 @@ class TimeScheme(abc.ABC):
         self.newton_iterations = 0  #: over the run, rejected trials included
         self.residual_assemblies = 0  #: over the run, rejected trials included
         self.full_newton_retries = 0  #: over the run, failed modified-Newton solves tried again with full Newton
+        self.energy = EnergyAccount()  #: the cumulative terms of the energy account (energy.py)
 
     @abc.abstractmethod
     def limit_dt(self, dt: float) -> float:
@@ -69,8 +72,17 @@ class TimeScheme(abc.ABC):
         self.state.u.x.array[:] = self.state.u_n.x.array
 
     @abc.abstractmethod
-    def commit(self, dt: float) -> float:
-        """Accept the trial state of the step ``dt``; returns its stress work [E_i^a R_i^3]."""
+    def commit(self, dt: float) -> None:
+        """Accept the trial state of the step ``dt`` [t_i] and book it into the energy account."""
+
+    def book_step(self, dt: float, pressures: tuple[float, float], medium: float, numerical: float) -> None:
+        """Book the trial step of ``dt`` [t_i] into the energy account, before the stress points' commit and
+        u_n <- u: the pressures (p_n, p_{n+1}) [E_i^a], the medium's and the scheme's dissipation over the step
+        [E_i^a R_i^3]; the cavity volumes, the stress work and the viscous dissipation from the state."""
+        sp = self.state.stress_points
+        volumes = (self.observables.volume(), self.observables.trial_volume())
+        self.energy.book(pressures, volumes, sp.work_increment(), sp.viscous_dissipation_increment(dt), medium,
+                         numerical)
 
     @abc.abstractmethod
     def checkpoint_state(self) -> dict:
@@ -80,9 +92,14 @@ class TimeScheme(abc.ABC):
     def restore_state(self, state: dict) -> None:
         """Continue from :meth:`checkpoint_state`."""
 
+    @abc.abstractmethod
+    def kinetic_energy(self) -> float:
+        """1/2 rho v . M v of the committed state with the scheme's mass M [E_i^a R_i^3]."""
+
     def energies(self) -> dict:
-        """History columns of the scheme's energy account (none unless the scheme keeps one)."""
-        return {}
+        """History columns of the energy account of the committed state [E_i^a R_i^3] (energy.py)."""
+        springs = self.interface.spring_energy() if self.interface is not None else 0.0
+        return self.energy.columns(self.kinetic_energy(), springs)
 
     def close(self) -> None:
         """Free what the scheme holds outside Python (collective; the scheme cannot step afterwards)."""

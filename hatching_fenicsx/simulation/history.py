@@ -12,14 +12,31 @@ from pathlib import Path
 
 import numpy as np
 
-#: the columns of history.csv, one row per recorded step (units: docs/model.md §5; the explicit scheme adds
-#: nothing, missing values are empty cells)
+#: the columns of history.csv, one row per recorded step, the same for both schemes (units: docs/model.md §5;
+#: missing values are empty cells).  The energy account (schemes/energy.py, docs/numerical_method.md), in
+#: E_i^a R_i^3, cumulative from t = 0 but for the two energies of the state:
+#:   kinetic_energy         1/2 rho v . M v of the state (the explicit scheme: lumped M, half-step v)
+#:   external_work          sum (p_n + p_{n+1})/2 (V_{n+1} - V_n): work done ON the shells by the cavity pressure
+#:   stress_work            sum int (tau_n + tau_{n+1})/2 : D 2piR dA: work done BY the shells' deformation against
+#:                          their stress (> 0 when stretched), = stored_energy + viscous_dissipation
+#:   stored_energy          stress_work - viscous_dissipation: the stress work not dissipated (the law is
+#:                          hypoelastic: no potential of the state)
+#:   viscous_dissipation    sum dt <tau':tau'/mu> 2piR dA >= 0 [Eq. 9]
+#:   medium_dissipation     sum c [u] . M <v>: work against the medium's drag [Eq. 3]
+#:   spring_energy          1/2 (K/delta_n) int phi <-g>^2 dS of the state [Eqs. 4, 5]
+#:   numerical_dissipation  the time scheme's (Newmark gamma > 1/2: > 0; central differences, quasi-static: 0)
+#:   energy_error           external_work - (kinetic + stored + viscous + medium + spring + numerical)
+#:   relative_energy_error  energy_error / external_work
+ENERGY_COLUMNS = [
+    "kinetic_energy", "external_work", "stress_work", "stored_energy", "viscous_dissipation", "medium_dissipation",
+    "spring_energy", "numerical_dissipation", "energy_error", "relative_energy_error",
+]
 HISTORY_COLUMNS = [
     "step", "time", "hours", "dt", "pressure", "volume_ratio", "tau1_max", "newton_its", "rejected",
     "contact_fraction", "zona_contact_fraction", "max_penetration", "contact_force", "escaped_fraction",
     "stiffened_fraction",
     "tau1_blastocyst", "tau1_zona",
-    "eps_max_blastocyst", "eps_max_zona", "kinetic_energy", "stress_work", "external_work", "energy_error",
+    "eps_max_blastocyst", "eps_max_zona", *ENERGY_COLUMNS,
 ]
 #: the columns that hold whole numbers
 WHOLE_NUMBER_COLUMNS = ("step", "newton_its", "rejected")

@@ -37,8 +37,8 @@ SCHEMES: dict[str, type[TimeScheme]] = {"implicit": ImplicitScheme, "explicit": 
 #: a step may pass run.volume_end by this fraction of it; beyond, it is redone shorter, aiming at half of it
 #: past the end volume (secant in time), so that a run ends at or just above run.volume_end
 VOLUME_TOLERANCE = 1e-4
-#: the simulation's own entries of a checkpoint's "loop" record (the clock and the accumulated stress work)
-CLOCK_KEYS = ("t", "step", "stress_work", "volume_landing")
+#: the simulation's own entries of a checkpoint's "loop" record (the clock)
+CLOCK_KEYS = ("t", "step", "volume_landing")
 
 
 @dataclass
@@ -80,7 +80,6 @@ class Simulation:
         self.controller = StepController(params.numerics)
         self.t = 0.0  #: time of the committed state [t_i]
         self.steps = 0  #: accepted steps
-        self.stress_work = 0.0  #: stress work of the accepted steps [E_i^a R_i^3]
         self.volume_landing: float | None = None  #: end time [t_i] of a step redone to land on run.volume_end
         r = params.run
         p_end_time = self.drive.time_at_pressure(r.p_end) if math.isfinite(r.p_end) else None
@@ -121,7 +120,7 @@ class Simulation:
             if self._shortened_to_volume_end(dt):
                 continue
             with self.timings("commit"):
-                self.stress_work += self.scheme.commit(dt)
+                self.scheme.commit(dt)
             self.t, self.steps = self.t + dt, self.steps + 1
             log.debug("step %d accepted: t = %g, dt = %g, %d Newton iterations, error %.3g", self.steps, self.t,
                       dt, outcome.newton_iterations, outcome.error)
@@ -165,8 +164,7 @@ class Simulation:
         ob = self.observables
         row = {"step": self.steps, "time": self.t, "hours": P.hours(self.t, p.units), "dt": dt,
                "pressure": self.pressure(), "volume_ratio": ob.volume_ratio(),
-               "newton_its": newton_iterations, "rejected": rejected, "kinetic_energy": ob.kinetic_energy(),
-               "stress_work": self.stress_work}
+               "newton_its": newton_iterations, "rejected": rejected}
         extremes = {b: ob.extremes(b) for b in self.forms.bodies}
         for body in ("blastocyst", "zona"):
             e = extremes.get(body)
@@ -209,8 +207,7 @@ class Simulation:
     def checkpoint(self, out_dir: Path, meta: dict) -> None:
         """Write the fields and the simulation's state, with the caller's ``meta`` (its "loop" record is
         completed with ``CLOCK_KEYS``), into out_dir/checkpoint; OutputError if that cannot be written."""
-        clock = {"t": self.t, "step": self.steps, "stress_work": self.stress_work,
-                 "volume_landing": self.volume_landing}
+        clock = {"t": self.t, "step": self.steps, "volume_landing": self.volume_landing}
         meta = {**meta, "loop": {**meta.get("loop", {}), **clock}, "controller": self.controller.state(),
                 "scheme": self.scheme.checkpoint_state()}
         with self.timings("checkpoint"):
@@ -223,7 +220,7 @@ class Simulation:
         """Continue from the checkpoint in ``out_dir``; returns its metadata (the caller's part included)."""
         meta = checkpoint.load(out_dir, self.shell_mesh.comm, self.state)
         loop = meta["loop"]
-        self.t, self.steps, self.stress_work, self.volume_landing = (loop[k] for k in CLOCK_KEYS)
+        self.t, self.steps, self.volume_landing = (loop[k] for k in CLOCK_KEYS)
         self.controller.restore(meta["controller"])
         self.scheme.restore_state(meta["scheme"])
         return meta

@@ -92,6 +92,9 @@ class ContactInterface(Protocol):
     def contact_pressures(self) -> dict:
         """Per slave body: (reference polar angle [deg], contact pressure [E_i^a]) of its points."""
 
+    def spring_energy(self) -> float:
+        """Energy stored in the springs in the current state [E_i^a R_i^3] (the same on every rank)."""
+
 
 class PenaltyInterface:
     """Frictionless penalty springs between the shells' interfaces [Eqs. 4-5] with large sliding (ContactInterface).
@@ -301,6 +304,19 @@ class PenaltyInterface:
             pressure[pts] = self.penalty * np.maximum(-cp.g, 0.0) * cp.phi
             out[slave] = (theta, pressure)
         return out
+
+    def spring_energy(self) -> float:
+        """sum_passes w_pass int 1/2 (K/delta_n) phi <-g>^2 dS [E_i^a R_i^3] [Eqs. 4, 5] over the slave's area of
+        ``contact.area``, in the current configuration: the springs' energy, whose gradient their forces are
+        with the reference area (penalty.py); the same on every rank."""
+        u_nodes, projections = self._state_projections()
+        energy = 0.0
+        for slave, master, weight in self.passes:
+            pts, x_s, cp = projections[(slave, master)]
+            act = cp.active
+            area, _ = slave_weights(self.surfaces[slave], x_s[act], u_nodes, pts[act], self.current_area)
+            energy += float(np.sum(0.5 * weight * self.penalty * area * cp.phi[act] * cp.g[act] ** 2))
+        return energy
 
     def _touching(self, cp: ClosestPoints) -> np.ndarray:
         """Points within ``TOUCHING_GAP`` of the master surface (and not beyond its free end)."""
