@@ -41,9 +41,10 @@ def test_implicit_quasistatic_agrees_with_explicit(explicit_case2, tmp_path):
 
 
 def test_explicit_energy_balance(explicit_case2):
-    """Kinetic energy + drag dissipation + work of the static forces = 0 (discrete central-difference balance)."""
-    errors = [abs(r["energy_error"]) for r in explicit_case2.history if r["external_work"] > 1e-6]
-    assert errors and max(errors) < 1e-3
+    """The energy account (schemes/energy.py) closes to 3e-3 of the external work, the springs on the current area
+    carrying their work on its change as in the implicit scheme (test_energy.py); the kinetic energy is small."""
+    errors = [abs(r["relative_energy_error"]) for r in explicit_case2.history if r["external_work"] > 1e-6]
+    assert errors and max(errors) < 3e-3
     last = explicit_case2.history[-1]
     assert 0 < last["kinetic_energy"] < 0.05 * last["stress_work"]
 

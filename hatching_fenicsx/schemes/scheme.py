@@ -58,6 +58,9 @@ class TimeScheme(abc.ABC):
         self.residual_assemblies = 0  #: over the run, rejected trials included
         self.full_newton_retries = 0  #: over the run, failed modified-Newton solves tried again with full Newton
         self.energy = EnergyAccount()  #: the cumulative terms of the energy account (energy.py)
+        #: the springs' energy at rest [E_i^a R_i^3] (the surfaces touch at rest, gaps of ~1e-6 R_i): the account
+        #: books its change
+        self.rest_spring_energy = interface.spring_energy() if interface is not None else 0.0
 
     @abc.abstractmethod
     def limit_dt(self, dt: float) -> float:
@@ -98,7 +101,7 @@ class TimeScheme(abc.ABC):
 
     def energies(self) -> dict:
         """History columns of the energy account of the committed state [E_i^a R_i^3] (energy.py)."""
-        springs = self.interface.spring_energy() if self.interface is not None else 0.0
+        springs = self.interface.spring_energy() - self.rest_spring_energy if self.interface is not None else 0.0
         return self.energy.columns(self.kinetic_energy(), springs)
 
     def close(self) -> None:
