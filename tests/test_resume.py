@@ -12,10 +12,13 @@ from mpi4py import MPI
 
 from hatching_fenicsx import cli, errors
 from hatching_fenicsx import parameters as P
+from hatching_fenicsx.simulation.history import ENERGY_COLUMNS
 from hatching_fenicsx.simulation.runner import run
 
 COARSE = ["mesh.n_meridian=24", "mesh.n_thickness=2"]
-COLUMNS = ("step", "time", "dt", "pressure", "volume_ratio", "tau1_max", "newton_its", "rejected", "kinetic_energy")
+#: with the energy account's (checkpointed) columns; not its relative error, NaN before any work is done
+COLUMNS = ("step", "time", "dt", "pressure", "volume_ratio", "tau1_max", "newton_its", "rejected",
+           *(c for c in ENERGY_COLUMNS if c != "relative_energy_error"))
 
 
 def same_rows(a, b):

@@ -9,7 +9,8 @@ Cumulative from t = 0, in E_i^a R_i^3, each term booked once per accepted step (
     D_num = the time scheme's own dissipation (Newmark: implicit.py; central differences: 0)
 
 and two functions of the state, the kinetic energy K = 1/2 rho v . M v and the springs' energy
-E_k = 1/2 (K/delta_n) int phi <-g>^2 dS [Eqs. 4, 5], less its value at rest ([x] = x_{n+1} - x_n, <x> = (x_n + x_{n+1})/2).
+E_k = 1/2 (K/delta_n) int phi <-g>^2 dS [Eqs. 4, 5], less its value at rest
+([x] = x_{n+1} - x_n, <x> = (x_n + x_{n+1})/2).
 The stored stress energy W_s - D_v is the stress work not dissipated: the law is hypoelastic, so it is no
 potential of the state.  The balance error W_ext - (K + (W_s - D_v) + D_v + D_c + E_k + D_num) vanishes up to the
 quadrature of the works in time (second order in dt) and, with ``contact.area = "current"``, the springs' work

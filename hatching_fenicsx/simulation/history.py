@@ -24,7 +24,8 @@ import numpy as np
 #:   viscous_dissipation    sum dt <tau':tau'/mu> 2piR dA >= 0 [Eq. 9]
 #:   medium_dissipation     sum c [u] . M <v>: work against the medium's drag [Eq. 3]
 #:   spring_energy          1/2 (K/delta_n) int phi <-g>^2 dS of the state [Eqs. 4, 5], less its value at rest
-#:   numerical_dissipation  the time scheme's (Newmark gamma > 1/2: > 0; central differences, quasi-static: 0)
+#:   numerical_dissipation  the time scheme's: Newmark gamma > 1/2 (> 0 on vibrations, O(dt) of either sign on a
+#:                          smooth accelerating motion); central differences and quasi-static: 0
 #:   energy_error           external_work - (kinetic + stored + viscous + medium + spring + numerical)
 #:   relative_energy_error  energy_error / external_work
 ENERGY_COLUMNS = [
