@@ -23,12 +23,17 @@ from .simulation.folder import claim as claim_folder
 log = logging.getLogger("hatching_fenicsx")
 
 
-def _add_model_arguments(parser: argparse.ArgumentParser) -> None:
+#: --out's default as _out_dir chooses it (run, mesh, compare)
+OUT_HELP = ("output folder (default results/NAME; with --set, --refine, --until-* or --scheme "
+            "results/NAME-<hash of those>)")
+
+
+def _add_model_arguments(parser: argparse.ArgumentParser, out_help: str = OUT_HELP) -> None:
     parser.add_argument("model", nargs="?", default=None, help="preset name (see 'hatching presets') or a TOML file")
     parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                         help="override a parameter, e.g. --set geometry.theta0=30 (repeatable)")
     parser.add_argument("--refine", type=int, default=None, help="multiply both element counts by N")
-    parser.add_argument("--out", type=Path, default=None, help="output folder (default results/NAME)")
+    parser.add_argument("--out", type=Path, default=None, help=out_help)
 
 
 def _variant(args) -> list[str]:
@@ -473,7 +478,7 @@ def _add_study_commands(sub, common: argparse.ArgumentParser) -> None:
                           "other parameters is refused): an explicit run of hours can be interrupted and resumed")
     cmp.set_defaults(func=cmd_compare)
     ref = sub.add_parser("refine", parents=[common], help="mesh-refinement study of whole runs: every event, p at V/V0 levels, peak tau1, the end, with GCI error bars; refine.json/png")
-    _add_model_arguments(ref)
+    _add_model_arguments(ref, "output folder (default results/NAME_refine; each level in OUT/refine_N)")
     ref.add_argument("--levels", type=int, nargs="+", default=[3], metavar="N",
                      help="one number N: refine 1, 2, 4 ... (N levels, default 3); several: those refine factors")
     ref.add_argument("--until-volume", type=float, default=None, metavar="X", help="stop every level at V/V0 = X")
@@ -485,7 +490,7 @@ def _add_study_commands(sub, common: argparse.ArgumentParser) -> None:
     ref.set_defaults(func=cmd_refine)
     swp = sub.add_parser("sweep", parents=[common], help="a run for every combination of the --vary values, "
                                                          "write sweep.csv/json/png")
-    _add_model_arguments(swp)
+    _add_model_arguments(swp, "output folder (default results/NAME_sweep; each run in OUT/KEY1_V1__KEY2_V2)")
     swp.add_argument("--vary", action="append", default=[], metavar="SECTION.KEY=V1,V2,...",
                      help="the values of a varied parameter, e.g. --vary geometry.theta0=20,30,47 (repeatable)")
     swp.add_argument("--until-volume", type=float, default=None, metavar="X", help="stop every run at V/V0 = X")
