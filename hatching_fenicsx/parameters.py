@@ -162,7 +162,7 @@ class Contact:
 
 @dataclass(frozen=True)
 class Loading:
-    """What drives the cavity (follower pressure on rho = R_i), see loading.py and README "Loading modes"."""
+    """What drives the cavity (follower pressure on rho = R_i), see loading.py and docs/usage.md "Loading modes"."""
 
     #: "pressure": p = pdot t prescribed; "volume": V/V0 prescribed (1 + vdot t or volume_table), p its
     #: Lagrange multiplier; "influx": dV/dt = influx - leak p, p an unknown of each step

@@ -79,7 +79,7 @@ def test_plot_refuses_an_unknown_picture_format(tmp_path, capsys):
 
 
 def test_python_api_load_and_run(tmp_path):
-    """The README's Python example: parameters from a preset with overrides, a run, its result."""
+    """The Python example of docs/usage.md: parameters from a preset with overrides, a run, its result."""
     import hatching_fenicsx as hf
 
     params = hf.load("case1", ["mesh.n_meridian=23", "mesh.n_thickness=1", "run.t_end=1"])

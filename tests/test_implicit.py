@@ -319,7 +319,7 @@ def test_stiffening_reduces_the_escape_volume_of_case_3_as_published_only_in_nom
 
 
 def test_stepping_a_simulation_alone_lands_on_the_end_pressure():
-    """Simulation.step() without the runner, as in the README: the prescribed pressure p = pdot t reaches
+    """Simulation.step() without the runner, as in docs/usage.md: the prescribed pressure p = pdot t reaches
     run.p_end exactly (the last step is shortened onto t = p_end / pdot), and then stop_reason says so."""
     params = P.load("free-blastocyst", [*COARSE, "run.p_end=0.004"])
     sim = Simulation(params)
