@@ -100,16 +100,18 @@ def test_the_readmes_make_targets_exist():
 
 
 def test_every_readme_hatching_command_parses_and_answers_help():
-    """The whole command line parses (in this process: nothing runs), and ``... --help`` exits with 0."""
+    """Every command line parses (in this process: nothing runs), and for each subcommand used, its first
+    README command line with ``--help`` exits with 0 (python -m hatching_fenicsx, a process each)."""
     argvs = [argv for _, tokens in readme_commands() if (argv := hatching_argv(tokens)) is not None]
     parser = cli.build_parser()
     for argv in argvs:
         args = parser.parse_args(argv[:_redirect(argv)])
         assert args.command == subcommand(argv)
+    first = list({subcommand(argv): argv for argv in reversed(argvs)}.values())  # one per subcommand
     procs = [subprocess.Popen([sys.executable, "-m", "hatching_fenicsx", *argv[:_redirect(argv)], "--help"],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=environment())
-             for argv in argvs]
-    for argv, proc in zip(argvs, procs):
+             for argv in first]
+    for argv, proc in zip(first, procs):
         out, err = proc.communicate(timeout=120)
         assert proc.returncode == 0 and f"usage: hatching {subcommand(argv)}" in out, (argv, err)
 
