@@ -41,7 +41,8 @@ from .sweep import Case, is_writer, run_cases
 REFINE_VOLUME_LEVELS = (1.5, 2.0, 3.0, 5.0, 10.0)
 #: Roache's safety factors of the GCI: three levels (observed order), two levels (assumed order)
 SAFETY_THREE, SAFETY_TWO = 1.25, 3.0
-#: the order the GCI of two levels assumes (the pressures' observed orders are 2 or more: docs/convergence.md)
+#: the order the GCI of two levels assumes (the S2 elements: second order or more; the closed zona's pressure
+#: converges at order > 3, tests/test_studies.py)
 ASSUMED_ORDER = 2.0
 #: events whose time and pressure are compared (the termination is the "end")
 EVENT_KEYS = ("time", "pressure")
