@@ -1,17 +1,21 @@
 """Long runs survive interruption and bad input: checkpoints, resume, signals, input fuzzing."""
 
+import json
 import random
+import shutil
 import signal
 import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 from conftest import shared_dir
 from mpi4py import MPI
 
 from hatching_fenicsx import cli, errors
 from hatching_fenicsx import parameters as P
+from hatching_fenicsx.simulation import checkpoint
 from hatching_fenicsx.simulation.runner import run
 
 COARSE = ["mesh.n_meridian=24", "mesh.n_thickness=2"]
@@ -39,12 +43,153 @@ def test_resume_continues_exactly(tmp_path, preset):
     same_rows(whole, resumed)
 
 
+#: case 1 on the coarse mesh C to V/V0 = 10: through the escape, ~265 steps with ~20 rejections, ~15 s
+THROUGH_THE_ESCAPE = ["mesh.n_meridian=23", "mesh.n_thickness=2", "run.volume_end=10"]
+
+
+@pytest.fixture(scope="module")
+def escape_history(tmp_path_factory):
+    """history.csv of the uninterrupted run THROUGH_THE_ESCAPE (the reference of the resumes)."""
+    out = tmp_path_factory.mktemp("whole")
+    run(P.load("case1", THROUGH_THE_ESCAPE), out, progress=False)
+    return (out / "history.csv").read_text()
+
+
+def _stopped_and_resumed(out, stops):
+    """The run THROUGH_THE_ESCAPE stopped at each step of ``stops`` (each part resumed from the last
+    checkpoint), then resumed to its end: its history.csv."""
+    for stop in stops:
+        params = P.load("case1", [*THROUGH_THE_ESCAPE, f"run.max_steps={stop}"])
+        assert run(params, out, progress=False, resume=stop != stops[0]).termination == "step limit reached"
+    run(P.load("case1", THROUGH_THE_ESCAPE), out, progress=False, resume=True)
+    return (out / "history.csv").read_text()
+
+
+def test_stops_through_the_escape_resume_to_the_uninterrupted_history(tmp_path, escape_history):
+    """Stopped at steps 20, 60, 150 and 240 (the Jacobian's pattern rebuilt in between, by the contact's
+    sliding): the history.csv is string-identical to the uninterrupted run's (before the checkpoint kept the
+    pattern, it differed from step 61 on, ending 5 steps earlier)."""
+    assert _stopped_and_resumed(tmp_path, [20, 60, 150, 240]) == escape_history
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("stop", [1, 100, 200, 255])
+def test_a_stop_at_any_step_resumes_to_the_uninterrupted_history(tmp_path, escape_history, stop):
+    """One stop of the uninterrupted run at ``stop``, resumed to the end: the same history.csv."""
+    assert _stopped_and_resumed(tmp_path, [stop]) == escape_history
+
+
 def test_resume_refuses_changed_physics(tmp_path, capsys):
     assert cli.main(["run", "free-blastocyst", *sum((["--set", o] for o in COARSE), []), "--set", "run.max_steps=3",
                      "--out", str(tmp_path)]) == 0
     assert cli.main(["run", "--resume", str(tmp_path), "--set", "blastocyst.E_a=2"]) == errors.EXIT_BAD_INPUT
     assert "blastocyst.E_a changed" in capsys.readouterr().err
     assert cli.main(["run", "--resume", str(tmp_path), "--until-time", "5"]) == 0
+
+
+@pytest.fixture(scope="module")
+def checkpointed(tmp_path_factory):
+    """(folder, its rank file of an earlier checkpoint): a coarse case 1 run checkpointed at step 5, resumed
+    and checkpointed again at step 6."""
+    folder = tmp_path_factory.mktemp("checkpointed") / "run"
+    for steps in (5, 6):
+        run(P.load("case1", [*COARSE, f"run.max_steps={steps}"]), folder, progress=False, resume=steps == 6)
+        if steps == 5:
+            earlier = folder.parent / "earlier.npz"
+            shutil.copy(folder / "checkpoint" / "rank0-of-1.npz", earlier)
+    return folder, earlier
+
+
+@pytest.fixture
+def damaged(tmp_path, checkpointed):
+    """A copy of the checkpointed run to damage."""
+    return shutil.copytree(checkpointed[0], tmp_path / "run")
+
+
+def _edit_state(folder, edit):
+    state = folder / "checkpoint" / "state.json"
+    meta = json.loads(state.read_text())
+    edit(meta)
+    state.write_text(json.dumps(meta))
+
+
+def _refused_resume(folder, capsys, *words):
+    """``hatching run --resume folder`` gives exit 2 and one line holding ``words``."""
+    assert cli.main(["run", "--resume", str(folder), "--set", "run.max_steps=8", "-q"]) == errors.EXIT_BAD_INPUT
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    for word in words:
+        assert word in err, err
+
+
+STATE_DAMAGE = {
+    "loop.t x 2": lambda m: m["loop"].update(t=2 * m["loop"]["t"]),
+    "history_rows - 1": lambda m: m.update(history_rows=m["history_rows"] - 1),
+    "history_rows - 5": lambda m: m.update(history_rows=m["history_rows"] - 5),
+    "loop.step + 5": lambda m: m["loop"].update(step=m["loop"]["step"] + 5),
+    "loop = []": lambda m: m.update(loop=[]),
+    "loop.t deleted": lambda m: m["loop"].pop("t"),
+    "parameters = 5": lambda m: m.update(parameters=5),
+    "controller deleted": lambda m: m.pop("controller"),
+    "controller.dt = 1e308": lambda m: m["controller"].update(dt=1e308),
+    "scheme deleted": lambda m: m.pop("scheme"),
+    "scheme = {}": lambda m: m.update(scheme={}),
+    "rank file checksum edited": lambda m: m["rank_files"].update({"rank0-of-1.npz": "0" * 64}),
+    "checksum deleted": lambda m: m.pop("sha256"),
+}
+
+
+@pytest.mark.parametrize("damage", STATE_DAMAGE)
+def test_an_edited_state_json_is_refused_in_one_line(damaged, capsys, damage):
+    _edit_state(damaged, STATE_DAMAGE[damage])
+    _refused_resume(damaged, capsys, str(damaged / "checkpoint" / "state.json"), "does not match its checksum")
+
+
+def test_a_checkpoint_written_again_in_another_layout_of_json_resumes(damaged):
+    """The control of the refusals: state.json rewritten unchanged but for its layout resumes (the checksum
+    is of the record, not of its text)."""
+    _edit_state(damaged, lambda m: None)
+    assert cli.main(["run", "--resume", str(damaged), "--set", "run.max_steps=8", "-q"]) == 0
+
+
+def test_changed_values_in_a_rank_file_are_refused_in_one_line(damaged, capsys):
+    npz = damaged / "checkpoint" / "rank0-of-1.npz"
+    with np.load(npz) as data:
+        arrays = {k: data[k] * 1.01 if data[k].dtype.kind == "f" else data[k] for k in data.files}
+    np.savez(npz, **arrays)
+    _refused_resume(damaged, capsys, "checkpoint is damaged", "rank0-of-1.npz", "SHA-256")
+
+
+def test_a_rank_file_of_an_earlier_checkpoint_is_refused_in_one_line(damaged, checkpointed, capsys):
+    shutil.copy(checkpointed[1], damaged / "checkpoint" / "rank0-of-1.npz")
+    _refused_resume(damaged, capsys, "checkpoint is damaged", "rank0-of-1.npz", "another checkpoint")
+
+
+@pytest.mark.mpi
+def test_a_checkpoint_one_rank_cannot_write_fails_the_run_on_every_rank_and_keeps_the_last(tmp_path):
+    """The last rank's temporary checkpoint file blocked (a folder of its name): the resumed run ends "failed"
+    with that reason on every rank (no hang), the checkpoint of step 3 is kept whole (no rank's file newer),
+    and once unblocked a resume continues it to the uninterrupted run's history."""
+    comm = MPI.COMM_WORLD
+    out = shared_dir(tmp_path)
+    short, longer = (P.load("case1", [*COARSE, "run.volume_end=3", f"run.max_steps={n}", "run.checkpoint_steps=1"])
+                     for n in (3, 12))
+    run(short, out / "split", progress=False)
+    blocked = out / "split" / "checkpoint" / f"rank{comm.size - 1}-of-{comm.size}.tmp.npz"
+    if comm.rank == 0:
+        blocked.mkdir()
+    comm.barrier()
+    failed = run(longer, out / "split", progress=False, resume=True)
+    assert failed.status == "failed" and failed.termination.startswith("output error: the checkpoint cannot be "
+                                                                       "written") and blocked.name in failed.termination
+    assert comm.allgather(failed.termination) == [failed.termination] * comm.size
+    assert checkpoint.read_meta(out / "split")["loop"]["step"] == 3
+    comm.barrier()
+    if comm.rank == 0:
+        blocked.rmdir()
+    comm.barrier()
+    same_rows(run(longer, out / "whole", progress=False).history,
+              run(longer, out / "split", progress=False, resume=True).history)
 
 
 def test_sigint_checkpoints_and_resume_finishes(tmp_path):

@@ -187,6 +187,16 @@ class ImplicitScheme(TimeScheme):
         self.full_newton_retries = state.get("full_newton_retries", 0)  # absent from checkpoints before the retry
         self.cavity_pressure, self.pressure_rate = state["cavity_pressure"], state["pressure_rate"]
 
+    def checkpoint_arrays(self) -> dict[str, np.ndarray]:
+        """The node pairs the Jacobian couples beyond the form's (newton.coupled_keys), if it does."""
+        keys = self.newton.coupled_keys()
+        return {} if keys is None else {"jacobian_coupled_keys": keys}
+
+    def restore_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+        """The Jacobian of :meth:`checkpoint_arrays` made again (collective).  The facet pairs known to be in
+        its pattern are not kept: they only let a step skip the check that :meth:`_couple_candidates` makes."""
+        self.newton.restore_pattern(arrays.get("jacobian_coupled_keys"))
+
     def limit_dt(self, dt: float) -> float:
         """Any step is stable: the controller's proposal is taken as it is."""
         return dt

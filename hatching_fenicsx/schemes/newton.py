@@ -120,6 +120,7 @@ class NewtonSolver:
         self.matrix: PETSc.Mat | None = None  #: the Jacobian matrix (replaced when coupled pairs fall outside its pattern)
         self._form_keys = None  #: keys of the form's node pairs (this rank's rows; pattern.py), at the first couple
         self._pattern_keys = None  #: ... and of the matrix's
+        self._coupled_keys = None  #: ... of the pairs the matrix couples beyond the form's (None: the form's matrix)
         self.pattern_rebuilds = 0  #: how often :meth:`couple` built a new matrix
         self._lag = 1  #: the Jacobian is rebuilt at every _lag-th iteration of a solve (set by :meth:`solve`)
         self._install(self._problem.A)
@@ -159,6 +160,30 @@ class NewtonSolver:
             return False
         if reserve is not None:
             keys = np.union1d(keys, owned_pair_keys(reserve(), index_map))
+        self._build(keys)
+        self.pattern_rebuilds += 1
+        log.debug("Jacobian pattern rebuilt: %d coupled node pairs", len(keys))
+        return True
+
+    def coupled_keys(self) -> np.ndarray | None:
+        """Keys (pattern.py; this rank's rows) of the node pairs the matrix couples beyond the form's, or None
+        while the matrix is the form's own: with :meth:`restore_pattern` the same matrix is made again."""
+        return self._coupled_keys
+
+    def restore_pattern(self, keys: np.ndarray | None) -> None:
+        """Make the matrix :meth:`coupled_keys` described (None: the form's own); collective.  A resumed run
+        then factorises what the uninterrupted one did: another pattern (explicit zeros) changes MUMPS's
+        ordering, and with it the roundoff."""
+        if keys is None:
+            return
+        if self._form_keys is None:
+            self._form_keys = form_pairs(self._problem.J)
+        self._build(np.asarray(keys, dtype=np.int64))
+
+    def _build(self, keys: np.ndarray) -> None:
+        """Replace the matrix by one of the form's pattern plus the node pairs ``keys``; collective."""
+        index_map = self.u.function_space.dofmap.index_map
+        self._coupled_keys = keys
         self._pattern_keys = np.union1d(self._form_keys, keys)
         A = jacobian_matrix(self._form_keys, keys, index_map, self._problem.A.getLGMap(),
                             self._problem.A.getOptionsPrefix())
@@ -166,9 +191,6 @@ class NewtonSolver:
         self._install(A)
         if old is not None and old is not self._problem.A:
             old.destroy()
-        self.pattern_rebuilds += 1
-        log.debug("Jacobian pattern rebuilt: %d coupled node pairs", len(keys))
-        return True
 
     def _install(self, A: PETSc.Mat) -> None:
         self.matrix = A

@@ -9,7 +9,8 @@ A step from the committed state (u_n, v_n, a_n, tau_n, flags at t_n) to t_{n+1}:
    committed state; it returns the step's stress work [E_i^a R_i^3] (summed by the simulation).
 
 Between steps: ``checkpoint_state()``/``restore_state()`` (JSON-serialisable counters and accumulators;
-the fields are checkpointed by the simulation), ``energies()`` (the history columns the scheme adds),
+the fields are checkpointed by the simulation), ``checkpoint_arrays()``/``restore_arrays()`` (this rank's
+arrays of the scheme's own state), ``energies()`` (the history columns the scheme adds),
 ``cavity_pressure`` (p of the committed state), ``drive`` (the cavity's load law) and the counters
 ``newton_iterations``, ``residual_assemblies``, ``full_newton_retries``.
 """
@@ -79,6 +80,13 @@ class TimeScheme(abc.ABC):
     @abc.abstractmethod
     def restore_state(self, state: dict) -> None:
         """Continue from :meth:`checkpoint_state`."""
+
+    def checkpoint_arrays(self) -> dict[str, np.ndarray]:
+        """This rank's arrays a checkpoint keeps besides the fields (none unless the scheme has some)."""
+        return {}
+
+    def restore_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+        """Continue from :meth:`checkpoint_arrays` (after :meth:`restore_state`); collective."""
 
     def energies(self) -> dict:
         """History columns of the scheme's energy account (none unless the scheme keeps one)."""

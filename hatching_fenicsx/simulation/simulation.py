@@ -215,15 +215,16 @@ class Simulation:
                 "scheme": self.scheme.checkpoint_state()}
         with self.timings("checkpoint"):
             try:
-                checkpoint.save(out_dir, self.shell_mesh.comm, self.state, meta)
-            except OSError as exc:
+                checkpoint.save(out_dir, self.shell_mesh.comm, self.state, meta, self.scheme.checkpoint_arrays())
+            except OSError as exc:  # on every rank together (checkpoint.CheckpointError)
                 raise OutputError(f"the checkpoint cannot be written ({exc})") from None
 
     def restore(self, out_dir: Path) -> dict:
         """Continue from the checkpoint in ``out_dir``; returns its metadata (the caller's part included)."""
-        meta = checkpoint.load(out_dir, self.shell_mesh.comm, self.state)
+        meta, arrays = checkpoint.load(out_dir, self.shell_mesh.comm, self.state)
         loop = meta["loop"]
         self.t, self.steps, self.stress_work, self.volume_landing = (loop[k] for k in CLOCK_KEYS)
         self.controller.restore(meta["controller"])
         self.scheme.restore_state(meta["scheme"])
+        self.scheme.restore_arrays(arrays)
         return meta
