@@ -66,9 +66,9 @@ def _stopped_and_resumed(out, stops):
 
 
 def test_stops_through_the_escape_resume_to_the_uninterrupted_history(tmp_path, escape_history):
-    """Stopped at steps 20, 60, 150 and 240 (the Jacobian's pattern rebuilt in between, by the contact's
-    sliding): the history.csv is string-identical to the uninterrupted run's (before the checkpoint kept the
-    pattern, it differed from step 61 on, ending 5 steps earlier)."""
+    """Stopped at steps 20, 60, 150 and 240, each between two of the Jacobian's pattern rebuilds (at steps 1, 37,
+    78, 131, 175 and 218, as the contact slides): the history.csv is string-identical to the uninterrupted
+    run's (before the checkpoint kept the pattern, it differed from step 21 on, ending steps apart)."""
     assert _stopped_and_resumed(tmp_path, [20, 60, 150, 240]) == escape_history
 
 

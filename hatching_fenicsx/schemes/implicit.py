@@ -184,7 +184,7 @@ class ImplicitScheme(TimeScheme):
     def restore_state(self, state: dict) -> None:
         """Continue from :meth:`checkpoint_state`."""
         self.newton_iterations, self.residual_assemblies = state["newton_iterations"], state["residual_assemblies"]
-        self.full_newton_retries = state.get("full_newton_retries", 0)  # absent from checkpoints before the retry
+        self.full_newton_retries = state["full_newton_retries"]
         self.cavity_pressure, self.pressure_rate = state["cavity_pressure"], state["pressure_rate"]
 
     def checkpoint_arrays(self) -> dict[str, np.ndarray]:

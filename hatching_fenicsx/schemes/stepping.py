@@ -65,7 +65,7 @@ class StepController:
         """Continue from :meth:`state`."""
         self.dt, self.rejected = state["dt"], state["rejected"]
         self.rejections, self._just_rejected = dict(state["rejections"]), state["just_rejected"]
-        self._previous_error = state.get("previous_error")
+        self._previous_error = state["previous_error"]
 
     def _bounded(self, dt: float) -> float:
         return min(max(dt, self.numerics.dt_min), self.numerics.dt_max)
