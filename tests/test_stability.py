@@ -25,25 +25,51 @@ def _volume_driven_sphere(n_meridian: int, n_thickness: int, volume_end: float, 
                                    f"run.volume_end={volume_end}", *extra])
 
 
-def _uniform_mode_path(params: P.Parameters, from_volume: float) -> tuple[np.ndarray, np.ndarray]:
-    """(V/V0, lambda) of the uniform (volume-changing) mode of the unconstrained tangent (the pressure-control
-    tangent) at each step of a volume-driven run from V/V0 = from_volume on."""
+def _mode_path(params: P.Parameters, from_volume: float, constrained: bool, pick) -> tuple[np.ndarray, np.ndarray]:
+    """(V/V0, lambda) along a volume-driven run from V/V0 = from_volume on: at each step the eigenvalue that
+    ``pick(sim, spectrum)`` chooses of the tangent's (``constrained``: bordered by dV = 0), where it chooses one."""
     volumes, eigenvalues = [], []
     with Simulation(params, MPI.COMM_SELF) as sim:
-        spectrum = TangentSpectrum(sim.scheme, constrained=False)
-        G = sim.scheme.bordered.G  # dV/du (scaled), refreshed below at the committed state
+        spectrum = TangentSpectrum(sim.scheme, constrained=constrained)
         while sim.stop_reason(sim.observe()) is None:
             sim.step()
             v = sim.observables.volume_ratio()
             if v < from_volume:
                 continue
-            result = spectrum.compute(6)
-            sim.scheme.bordered.cavity.volume_derivative(G)
-            share = [abs(G.getArray() @ m) / np.linalg.norm(m) for m in result.modes]
-            volumes.append(v)
-            eigenvalues.append(result.eigenvalues[int(np.argmax(share))])
+            lam = pick(sim, spectrum.compute(6))
+            if lam is not None:
+                volumes.append(v)
+                eigenvalues.append(lam)
         spectrum.close()
     return np.array(volumes), np.array(eigenvalues)
+
+
+def _uniform_mode(sim, result):
+    """The eigenvalue of the mode that changes the cavity's volume most (per unit norm): the uniform one."""
+    G = sim.scheme.bordered.G
+    sim.scheme.bordered.cavity.volume_derivative(G)  # dV/du at the committed state
+    share = [abs(G.getArray() @ m) / np.linalg.norm(m) for m in result.modes]
+    return result.eigenvalues[int(np.argmax(share))]
+
+
+def _global_mode(sim, result):
+    """The lowest eigenvalue whose mode is nonzero over 90 % of the Q2 nodes (not localised in a few elements)."""
+    import dolfinx.fem as fem
+
+    nodal = fem.Function(fem.functionspace(sim.state.shell_mesh.mesh, ("Lagrange", 2, (2,))))
+    mode = fem.Function(sim.state.V)
+    for lam, values in zip(result.eigenvalues, result.modes):
+        mode.x.array[:] = values
+        nodal.interpolate(mode)
+        amplitude = np.linalg.norm(nodal.x.array.reshape(-1, 2), axis=1)
+        if np.mean(amplitude > 0.2 * amplitude.max()) > 0.9:
+            return lam
+    return None
+
+
+def _uniform_mode_path(params: P.Parameters, from_volume: float) -> tuple[np.ndarray, np.ndarray]:
+    """The uniform mode of the unconstrained (pressure-control) tangent along a volume-driven run."""
+    return _mode_path(params, from_volume, False, _uniform_mode)
 
 
 def test_uniform_mode_loses_stability_at_the_hencky_pressure_maximum():
@@ -148,40 +174,12 @@ def test_quality_sees_shear_and_folding(quality_state):
     assert worst.quality < 0 and worst.body in ("blastocyst", "zona") and 0 <= worst.polar_angle <= 180
 
 
-def _global_mode_path(params: P.Parameters, from_volume: float) -> tuple[np.ndarray, np.ndarray]:
-    """(V/V0, lambda) of the lowest global mode (nonzero over 90 % of the nodes: not a mode localised in a few
-    elements) of the volume-constrained tangent at each step of a volume-driven run from V/V0 = from_volume."""
-    import dolfinx.fem as fem
-
-    volumes, eigenvalues = [], []
-    with Simulation(params, MPI.COMM_SELF) as sim:
-        spectrum = TangentSpectrum(sim.scheme)
-        nodal = fem.Function(fem.functionspace(sim.state.shell_mesh.mesh, ("Lagrange", 2, (2,))))
-        mode = fem.Function(sim.state.V)
-        while sim.stop_reason(sim.observe()) is None:
-            sim.step()
-            v = sim.observables.volume_ratio()
-            if v < from_volume:
-                continue
-            result = spectrum.compute(4)
-            for lam, values in zip(result.eigenvalues, result.modes):
-                mode.x.array[:] = values
-                nodal.interpolate(mode)
-                amplitude = np.linalg.norm(nodal.x.array.reshape(-1, 2), axis=1)
-                if np.mean(amplitude > 0.2 * amplitude.max()) > 0.9:
-                    volumes.append(v)
-                    eigenvalues.append(lam)
-                    break
-        spectrum.close()
-    return np.array(volumes), np.array(eigenvalues)
-
-
 def test_thin_sphere_bifurcates_near_the_membrane_prediction():
     """Thin elastic sphere B/A = 1.05 under prescribed volume: the first non-uniform bifurcation of a global mode
     (local thinning at a pole) is where the membrane theory puts it, sigma_c = E [Eq. 18], principal log strain
     1/2, V/V0 = e^1.5, within 10 % (measured: 4.75 against 4.48, an O(h/R) departure: docs/instability.md);
     12 s on one core."""
-    V, lam = _global_mode_path(_volume_driven_sphere(46, 2, 5.3, "geometry.R_s=1.05"), 3.5)
+    V, lam = _mode_path(_volume_driven_sphere(46, 2, 5.3, "geometry.R_s=1.05"), 3.5, True, _global_mode)
     k = int(np.flatnonzero(lam <= 0)[0])
     crossing = V[k - 1] + (0 - lam[k - 1]) * (V[k] - V[k - 1]) / (lam[k] - lam[k - 1])
     assert crossing == pytest.approx(math.exp(1.5), rel=0.10)
