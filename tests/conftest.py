@@ -13,6 +13,16 @@ def coarse():
     return make
 
 
+def without_solver(body: str):
+    """Run the Python code ``body`` in a subprocess with the solver stack (DOLFINx, PETSc, MPI) hidden, as on a
+    machine without it: the finished process (text output captured)."""
+    import subprocess
+    import sys
+
+    hide = "import sys\nfor m in ('dolfinx', 'dolfinx_solver', 'petsc4py', 'mpi4py'): sys.modules[m] = None\n"
+    return subprocess.run([sys.executable, "-c", hide + body], capture_output=True, text=True, timeout=120)
+
+
 def shared_dir(tmp_path):
     """rank 0's tmp_path on every rank (a run on COMM_WORLD needs one folder)."""
     from mpi4py import MPI

@@ -7,6 +7,8 @@ import pytest
 
 from hatching_fenicsx import cli, errors
 
+from conftest import without_solver
+
 
 def test_version_is_the_installed_package_version(capsys):
     from importlib.metadata import version
@@ -55,12 +57,9 @@ def test_without_dolfinx_plot_works_and_a_solve_says_what_to_install(tmp_path):
     run_dir = tmp_path / "run"
     run_dir.mkdir()
     (run_dir / "history.csv").write_text("step,time,pressure,volume_ratio\n0,0,0,1\n1,1,0.001,1.1\n")
-    script = ("import sys\n"
-              "for m in ('dolfinx', 'dolfinx_solver', 'petsc4py', 'mpi4py'): sys.modules[m] = None\n"
-              "from hatching_fenicsx import cli\n"
-              f"assert cli.main(['plot', {str(run_dir)!r}, '--out', {str(tmp_path / 'pv.png')!r}]) == 0\n"
-              "sys.exit(cli.main(['run', 'case1']))\n")
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    done = without_solver("from hatching_fenicsx import cli\n"
+                          f"assert cli.main(['plot', {str(run_dir)!r}, '--out', {str(tmp_path / 'pv.png')!r}]) == 0\n"
+                          "sys.exit(cli.main(['run', 'case1']))\n")
     assert done.returncode == errors.EXIT_BAD_INPUT, done.stderr
     assert done.stderr.count("\n") == 1 and "needs DOLFINx 0.11" in done.stderr
     assert (tmp_path / "pv.png").read_bytes()[:4] == b"\x89PNG"

@@ -9,6 +9,8 @@ import pytest
 from hatching_fenicsx import cli, errors, results
 from hatching_fenicsx import parameters as P
 
+from conftest import without_solver
+
 #: the fields reader's ADIOS2 bindings, not imported here: they must load after DOLFINx (results._adios2)
 needs_adios2 = pytest.mark.skipif(find_spec("adios2") is None, reason="needs adios2 (the extra 'view')")
 
@@ -85,15 +87,9 @@ def test_results_reader_joins_the_fields_of_a_resumed_run(case4, tmp_path):
 @needs_adios2
 def test_results_reader_needs_no_dolfinx(case4):
     """The solver stack hidden (as on a laptop with the extra 'view' only): the fields read the same."""
-    import subprocess
-    import sys
-
-    script = ("import sys\n"
-              "for m in ('dolfinx', 'dolfinx_solver', 'petsc4py', 'mpi4py'): sys.modules[m] = None\n"
-              "from hatching_fenicsx import results\n"
-              f"f = results.open({str(case4)!r}).fields()\n"
-              "print(f.time, len(f.points), float(abs(f.arrays['tau1']).sum()))\n")
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    done = without_solver("from hatching_fenicsx import results\n"
+                          f"f = results.open({str(case4)!r}).fields()\n"
+                          "print(f.time, len(f.points), float(abs(f.arrays['tau1']).sum()))\n")
     assert done.returncode == 0, done.stderr
     last = results.open(case4).fields()
     time, points, total = done.stdout.split()
