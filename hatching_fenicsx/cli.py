@@ -12,7 +12,9 @@ import argparse
 import hashlib
 import json
 import logging
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from .version import __version__
@@ -482,6 +484,8 @@ def main(argv=None) -> int:
     level = logging.DEBUG if getattr(args, "verbose", False) else \
         logging.WARNING if getattr(args, "quiet", False) else logging.INFO
     logging.getLogger("hatching_fenicsx").setLevel(level)
+    if threading.current_thread() is threading.main_thread():  # SIGTERM as SIGINT (a run's own handler takes over)
+        signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
         return args.func(args)
     except (Exception, KeyboardInterrupt) as exc:

@@ -354,6 +354,41 @@ def test_a_second_ctrl_c_during_the_final_writes_loses_nothing(tmp_path):
     assert (tmp_path / "checkpoint" / "state.json").exists()
 
 
+def _terminate_and_resume(start, resume, folder: Path) -> None:
+    """SIGTERM to the process ``start`` began (its history at 6 rows or more), then the checks: exit 4 without
+    a traceback, summary.json "interrupted", and the checkpoint resumed by ``resume`` for two more steps."""
+    end = time.time() + 120
+    while not (folder / "history.csv").exists() or len(_history(folder)) < 7:
+        assert start.poll() is None and time.time() < end, start.communicate()
+        time.sleep(0.05)
+    start.send_signal(signal.SIGTERM)
+    _, err = start.communicate(timeout=120)
+    assert start.returncode == errors.EXIT_INTERRUPTED and "Traceback" not in err, (start.returncode, err)
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and summary["termination"] == "interrupted"
+    steps = summary["steps"]
+    done = resume(["run", "--resume", str(folder), "--set", f"run.max_steps={steps + 2}", "-q"])
+    assert done.returncode == 0, done.stderr
+    assert _history(folder)[-1].startswith(f"{steps + 2},")
+
+
+def test_sigterm_interrupts_like_ctrl_c(tmp_path):
+    """SIGTERM (kill, timeout, a batch system) mid-run: exit 4, summary.json "interrupted", a checkpoint that
+    resumes (Gmsh's initialisation had reset SIGTERM to its default action: exit 143, nothing written)."""
+    _terminate_and_resume(_start(tmp_path), _run, tmp_path)
+
+
+@pytest.mark.skipif(not MPIEXEC.exists(), reason="no mpiexec next to the Python interpreter")
+def test_sigterm_to_mpiexec_interrupts_every_rank_at_the_same_step(tmp_path):
+    """SIGTERM to ``mpiexec -n 2`` (which forwards it to both ranks): exit 4, one summary, and a checkpoint of
+    both ranks at the same step that ``mpiexec -n 2 ... --resume`` continues."""
+    mpiexec = [str(MPIEXEC), "-n", "2", sys.executable, "-m", "hatching_fenicsx"]
+    start = subprocess.Popen([*mpiexec, "run", "case1", *COARSE, "--until-time", "15", "--out", str(tmp_path),
+                              "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _terminate_and_resume(start, lambda argv: subprocess.run([*mpiexec, *argv], capture_output=True, text=True,
+                                                             timeout=240), tmp_path)
+
+
 @pytest.mark.parametrize("delay", [0.1, 0.2, 0.28, 0.4, 0.6])
 def test_ctrl_c_during_start_up_says_interrupted_without_a_traceback(tmp_path, delay):
     """SIGINT while the package and DOLFINx are still being imported: exit 4 and one line."""

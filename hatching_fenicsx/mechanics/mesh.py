@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import signal
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -63,11 +65,21 @@ class ShellMesh:
         return [b for b in CELL_TAGS if self.comm.allreduce(len(self.cells(b)), MPI.SUM) > 0]
 
 
+#: signals whose handlers Gmsh's initialisation resets to the default action in C, behind Python's back (measured
+#: with Gmsh 4.x: SIGTERM would then end a run at once, rc 143, instead of interrupting it after the current step)
+GMSH_RESET_SIGNALS = (signal.SIGTERM, signal.SIGHUP, signal.SIGPIPE)
+
+
 @contextlib.contextmanager
 def _gmsh_session():
     started = not gmsh.isInitialized()
     if started:
+        handlers = {sig: signal.getsignal(sig) for sig in GMSH_RESET_SIGNALS}
         gmsh.initialize(interruptible=False)
+        if threading.current_thread() is threading.main_thread():  # Python's handlers installed again
+            for sig, handler in handlers.items():
+                if handler is not None:
+                    signal.signal(sig, handler)
     gmsh.option.setNumber("General.Terminal", 0)
     try:
         yield gmsh
