@@ -2,8 +2,9 @@
 ``sweep``, ``validate``.
 
 Exit status: 0 success or a physical stop, 2 bad input (one-line message, no
-traceback, nothing computed), 3 a numerical failure of the solve, 4 interrupted
-by SIGINT/SIGTERM (a checkpoint is written: ``hatching run --resume DIR``).
+traceback, nothing computed), 3 a failed run (a numerical failure of the solve,
+an unphysical state, a full disk), 4 interrupted by SIGINT/SIGTERM (a checkpoint
+is written: ``hatching run --resume DIR``).
 """
 
 from __future__ import annotations

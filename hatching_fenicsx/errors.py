@@ -1,13 +1,15 @@
 """What an error a user can cause means for the process: its exit status and one-line message.
 
 Exit status: 0 success or a physical stop, 2 bad input (one-line message, no traceback, nothing
-computed), 3 a numerical failure of the solve, 4 interrupted by SIGINT/SIGTERM (a checkpoint is
-written: ``hatching run --resume DIR``).  Under MPI an error on one rank ends every rank.
+computed), 3 a failed run (a numerical failure of the solve, an unphysical state, a full disk), 4
+interrupted by SIGINT/SIGTERM (a checkpoint is written: ``hatching run --resume DIR``).  Under MPI an
+error on one rank ends every rank.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import sys
 import time
@@ -18,6 +20,8 @@ from .parameters import CollectiveParameterError, ParameterError
 EXIT_BAD_INPUT = 2
 EXIT_NUMERICAL_FAILURE = 3
 EXIT_INTERRUPTED = 4
+#: errno values of a full disk or quota: a failed run (exit 3), not bad input
+DISK_FULL = (errno.ENOSPC, errno.EDQUOT)
 #: modules of the solver stack: without them only presets and plot work
 SOLVER_MODULES = ("dolfinx", "dolfinx_solver", "petsc4py", "mpi4py", "ufl", "basix", "ffcx")
 #: seconds a failing rank waits after printing its message before MPI_Abort: the launcher forwards a
@@ -34,10 +38,10 @@ def exit_status(exc: BaseException, command: str = "run") -> tuple[int, str] | N
                                 "'hatching-fenicsx[dolfinx]', or use conda-forge's fenics-dolfinx=0.11")
     output = sys.modules.get("hatching_fenicsx.simulation.output")  # only loaded (its error only raised) by a solve
     if output is not None and isinstance(exc, output.OutputError):
-        return EXIT_BAD_INPUT, str(exc)
+        return EXIT_NUMERICAL_FAILURE if exc.disk_full else EXIT_BAD_INPUT, str(exc)
     if isinstance(exc, OSError):
         where = f"{exc.filename}: " if exc.filename else ""
-        return EXIT_BAD_INPUT, f"{where}{exc.strerror or exc}"
+        return EXIT_NUMERICAL_FAILURE if exc.errno in DISK_FULL else EXIT_BAD_INPUT, f"{where}{exc.strerror or exc}"
     if isinstance(exc, KeyboardInterrupt):
         return EXIT_INTERRUPTED, "interrupted"
     return None

@@ -11,12 +11,18 @@ from pathlib import Path
 
 def write_atomic(path: Path, data: str | bytes, sync: bool = False) -> None:
     """Write ``data`` (text as UTF-8) to ``path`` by write-and-rename, so that a reader never sees half a
-    file; ``sync``: fsync before the rename as well, so that a power loss keeps the old or the new file."""
+    file; ``sync``: fsync before the rename as well, so that a power loss keeps the old or the new file.
+    On an OSError (e.g. a full disk) the temporary file is removed and the error names ``path``."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        f.write(data.encode() if isinstance(data, str) else data)
-        if sync:
-            f.flush()
-            os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data.encode() if isinstance(data, str) else data)
+            if sync:
+                f.flush()
+                os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:  # e.g. a full disk: no half-written .tmp left behind; the error names the file
+        if not tmp.is_dir():
+            tmp.unlink(missing_ok=True)
+        raise OSError(exc.errno, exc.strerror, exc.filename or str(path)) from None

@@ -303,6 +303,66 @@ def test_a_nearly_full_disk_ends_the_run_before_it_is_full_and_it_resumes(tmp_pa
     assert resumed.termination == "step limit reached" and resumed.history[-1]["step"] == 12
 
 
+@pytest.fixture
+def small_disk(tmp_path):
+    """A real 8 MB tmpfs at tmp_path/disk (mounted as root; the test is skipped where mount is not permitted)."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=8m", "tmpfs", str(disk)], capture_output=True)
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.decode().strip()}")
+    yield disk
+    subprocess.run(["umount", "-l", str(disk)], check=True)
+
+
+def _fill(disk: Path) -> None:
+    """Write zeros into disk/fill until the disk is full."""
+    with open(disk / "fill", "wb") as f:
+        with contextlib.suppress(OSError):
+            while True:
+                f.write(bytes(1 << 20))
+                f.flush()
+
+
+def test_a_full_disk_at_the_start_is_exit_3_in_one_line_and_leaves_no_tmp(small_disk, capsys):
+    """A real full tmpfs (see small_disk) before the run: exit 3 (an output error, not bad input), one line
+    naming the file, and no config.toml.tmp left behind."""
+    _fill(small_disk)
+    folder = small_disk / "run"
+    assert cli.main(["run", "case1", *COARSE, "--set", "run.max_steps=3", "--out", str(folder), "-q"]) == 3
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "No space left on device" in err and "config.toml" in err, err
+    assert not list(folder.glob("*.tmp")), list(folder.iterdir())
+
+
+def test_a_disk_full_mid_run_ends_failed_in_one_line_without_an_abort(small_disk):
+    """A real tmpfs (see small_disk) filled at step 5, the free-space reserve check passed (set to 0: the disk
+    fills between the check and ADIOS2's write, which then fails in C++): the run ends failed (exit 3) with
+    one error line, no abort (ADIOS2's destructor used to throw again: rc -6, nothing written), the history
+    of every step computed kept.  In a child process, so that an abort cannot take pytest with it."""
+    folder = small_disk / "run"
+    script = f"""
+import sys
+import hatching_fenicsx.simulation.output as output
+from hatching_fenicsx import parameters as P
+from hatching_fenicsx.simulation.runner import run
+from tests.test_reliability import _fill
+from pathlib import Path
+output.FREE_SPACE_RESERVE = 0.0
+fill = lambda sim, row: _fill(Path({str(small_disk)!r})) if row["step"] == 5 else None
+params = P.load("case1", {COARSE[1::2]!r} + ["run.max_steps=40", "run.output_interval=0.5"])
+sys.exit(run(params, {str(folder)!r}, progress=False, on_step=fill).exit_status)
+"""
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300,
+                          cwd=Path(__file__).parents[1])
+    assert done.returncode == errors.EXIT_NUMERICAL_FAILURE, (done.returncode, done.stderr)
+    said = [line for line in done.stderr.splitlines() if "No space left on device" in line]
+    assert len(said) == 1 and "output error" in said[0] and "not written: the checkpoint" in said[0], done.stderr
+    assert "Traceback" not in done.stderr and "terminate" not in done.stderr, done.stderr
+    rows = _history(folder)[1:]
+    assert int(rows[-1].split(",")[0]) >= 5 and not list(folder.glob("*.tmp"))
+
+
 def test_a_stalled_run_ends_failed_with_the_reason(tmp_path, capsys):
     """10 steps that advance t by less than 1000 t_i (always, here): the stall detector ends the run, exit 3."""
     argv = ["run", "case1", *COARSE, "--set", "numerics.stall_steps=10", "--set", "numerics.stall_time=1000",

@@ -26,8 +26,10 @@
 from __future__ import annotations
 
 import csv
+import ctypes
 import io
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -39,6 +41,7 @@ import ufl
 from petsc4py import PETSc
 
 from .. import parameters as P
+from ..errors import DISK_FULL
 from ..files import write_atomic
 from .history import HISTORY_COLUMNS, format_row, read_rows
 from ..mechanics.mesh import ShellMesh
@@ -58,7 +61,34 @@ def _read_rows(path: Path, count: int) -> list[dict]:
 
 
 class OutputError(RuntimeError):
-    """The run folder cannot take more output: removed, the disk nearly full, or a write refused."""
+    """The run folder cannot take more output: removed, the disk nearly full, or a write refused.
+    ``disk_full``: because the disk (or the quota) is full, not because of the folder."""
+
+    def __init__(self, message: str, disk_full: bool = False):
+        super().__init__(message)
+        self.disk_full = disk_full
+
+
+def _one_line(exc: BaseException) -> str:
+    """An OSError as "file: reason"; another error as one plain line (of ADIOS2's coloured lines, what went
+    wrong: "couldn't write to file F : errno = 28: No space left on device")."""
+    if isinstance(exc, OSError) and exc.strerror:
+        return f"{exc.filename}: {exc.strerror}" if exc.filename else exc.strerror
+    text = " ".join(re.sub(r"\x1b\[[0-9;]*m", "", str(exc)).split())
+    return text.rpartition("> : ")[2].removesuffix(": iostream error").strip() if "ADIOS2" in text else text
+
+
+def _is_disk_full(exc: BaseException) -> bool:
+    """Whether ``exc`` says the disk is full (an OSError's errno, or ADIOS2's "errno = 28" in its message)."""
+    if isinstance(exc, OSError):
+        return exc.errno in DISK_FULL
+    return any(f"errno = {code}:" in str(exc) for code in DISK_FULL)
+
+
+def _never_freed(obj) -> None:
+    """Keep ``obj`` alive until the process ends: a VTX writer whose close failed would close again in its C++
+    destructor, which throws there and aborts the process (std::terminate)."""
+    ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
 
 
 #: free space [bytes] a run keeps on its disk for the final checkpoint, summary and pictures: fields are not
@@ -72,10 +102,10 @@ def _all_ranks(comm, action) -> None:
     try:
         action()
     except (OSError, RuntimeError) as exc:
-        problem = str(exc)
+        problem = (_one_line(exc), getattr(exc, "disk_full", False) or _is_disk_full(exc))
     problems = [p for p in comm.allgather(problem) if p]
     if problems:
-        raise OutputError(problems[0])
+        raise OutputError(problems[0][0], disk_full=any(full for _, full in problems))
 
 
 class Recorder:
@@ -125,7 +155,7 @@ class Recorder:
         free = shutil.disk_usage(self.out_dir).free
         if free < FREE_SPACE_RESERVE:
             raise OutputError(f"the disk of {self.out_dir} is nearly full ({free / 1e6:.0f} MB free, a run keeps "
-                              f"{FREE_SPACE_RESERVE / 1e6:.0f} MB for its final writes)")
+                              f"{FREE_SPACE_RESERVE / 1e6:.0f} MB for its final writes)", disk_full=True)
 
     def append(self, row: dict) -> None:
         """Add a row to the history (flushed at once); OutputError on every rank if it cannot be written."""
@@ -152,24 +182,40 @@ class Recorder:
         self.schedule.written(time, volume_ratio)
         return True
 
-    def finish(self, summary: dict, failed_output: bool = False) -> None:
+    def finish(self, summary: dict, failed_output: bool = False) -> dict[str, str]:
         """Write the last recorded state's fields if they are not written yet (not after an output error),
         close the files, write summary.json (with ``fields``: the file and how many states it holds) and, if
-        the folder was removed or a write failed during the run, history.csv (every row) and config.toml again."""
+        the folder was removed or a write failed during the run, history.csv (every row) and config.toml again.
+        Every write is tried (a full disk may refuse some); returns what could not be written and why, the same
+        on every rank (empty: everything was)."""
+        lost = {}
         if self.rows and not failed_output:
-            self.write_fields(self.rows[-1]["time"], force=True)
+            try:
+                self.write_fields(self.rows[-1]["time"], force=True)
+            except OutputError as exc:
+                lost["the last fields"] = str(exc)
         summary["fields"] = {"file": self.fields_name, "steps": len(self.schedule.times),
                              "policy": self.schedule.policy()}
         removed = self.comm.bcast(not (self.out_dir / "history.csv").is_file() if self.root else None)
-        if self.root:  # ADIOS2 writes its metadata into the folder on closing: it must exist (again)
-            (self.out_dir / self.fields_name).mkdir(parents=True, exist_ok=True)
-        self._fields.close()
+        try:  # ADIOS2 writes its metadata into the folder on closing: it must exist (again)
+            _all_ranks(self.comm, lambda: (self.out_dir / self.fields_name).mkdir(parents=True, exist_ok=True)
+                       if self.root else None)
+            _all_ranks(self.comm, self._fields.close)
+        except OutputError as exc:
+            lost[f"{self.fields_name} (not closed: its last states may be unreadable)"] = str(exc)
         if self.root:
-            self._history_file.close()
-            if removed or failed_output:  # the rows a failed write or a removed folder left out
-                self._open_history(self.state.params)
+            try:
                 self._history_file.close()
-            write_atomic(self.out_dir / "summary.json", json.dumps(summary, indent=2, default=float) + "\n")
+                if removed or failed_output:  # the rows a failed write or a removed folder left out
+                    self._open_history(self.state.params)
+                    self._history_file.close()
+            except OSError as exc:
+                lost["history.csv"] = _one_line(exc)
+            try:
+                write_atomic(self.out_dir / "summary.json", json.dumps(summary, indent=2, default=float) + "\n")
+            except OSError as exc:
+                lost["summary.json"] = _one_line(exc)
+        return self.comm.bcast(lost)
 
 
 #: key a snapshot sets in the row it drew (snapshots.py): that row's fields are always written
@@ -348,8 +394,12 @@ class _FieldOutput:
         self._writer.write(time)
 
     def close(self) -> None:
-        """Close the VTX writer (ADIOS2 writes its metadata then) and free the projection's solver."""
+        """Close the VTX writer (ADIOS2 writes its metadata then) and free the projection's solver.  A writer
+        that cannot be closed (a full disk) raises RuntimeError and is never freed (``_never_freed``)."""
         try:
             self._writer.close()
+        except RuntimeError:
+            _never_freed(self._writer)
+            raise
         finally:
             self._project.destroy()

@@ -209,19 +209,18 @@ class _Run:
 
     def to_the_end(self) -> RunResult:
         """Step until an end criterion, a failure or an interruption; then the final writes."""
-        status, output_failed = "finished", False
+        status, output_failed, lost = "finished", False, {}
         try:
             status, termination = self._steps()
             self._final_outputs(status)
         except OutputError as exc:
             self.display.close()
             status, termination, output_failed = "failed", f"output error: {exc}", True
-            log.error("%s: %s; writing the checkpoint and summary", self.params.name, exc)
         try:
             self._checkpoint()
         except OutputError as exc:
-            log.error("%s: %s", self.params.name, exc)
-        return self._finish(status, termination, output_failed)
+            lost["the checkpoint"] = str(exc)
+        return self._finish(status, termination, output_failed, lost)
 
     def _steps(self) -> tuple[str, str]:
         """(status, termination) of the time loop."""
@@ -287,21 +286,33 @@ class _Run:
                                            "loop": asdict(self.loop) | {"wall_before": wall},
                                            "history_rows": len(self.recorder.rows)})
 
-    def _finish(self, status: str, termination: str, output_failed: bool) -> RunResult:
-        """summary.json (with the events and snapshots), pv.png and the closing log line."""
+    def _finish(self, status: str, termination: str, output_failed: bool, lost: dict[str, str]) -> RunResult:
+        """summary.json (with the events and snapshots), pv.png and the closing log line; ``lost``: what could
+        not be written so far and why (with what the final writes cannot write: one error line; a run that
+        had finished then fails, "output error")."""
+        if lost and status == "finished":
+            status, termination = "failed", f"output error: {next(iter(lost.values()))}"
         sim, params, rows = self.sim, self.params, self.recorder.rows
         wall = self.loop.wall_before + time.perf_counter() - self.wall_start
         summary = _summary(sim, params, status, termination, rows, wall)
         summary["run_id"] = self.loop.run_id
         summary["events"] = detect(rows)
         summary["snapshots"] = self.renderer.drawn if self.renderer is not None else []
-        self.recorder.finish(summary, output_failed)
+        lost |= self.recorder.finish(summary, output_failed)
         pdot = params.loading.pdot
-        if self.comm.rank == 0 and not output_failed:
-            pv_picture([history_curve(rows, self.title, summary["events"])], self.out_dir / "pv.png",
-                       f"{self.title}: {termination}",
-                       hours_per_pressure=P.hours(1.0, params.units) / pdot
-                       if pdot > 0 and sim.drive.prescribed_pressure else None)
+        if self.comm.rank == 0 and not output_failed and not lost:
+            try:
+                pv_picture([history_curve(rows, self.title, summary["events"])], self.out_dir / "pv.png",
+                           f"{self.title}: {termination}",
+                           hours_per_pressure=P.hours(1.0, params.units) / pdot
+                           if pdot > 0 and sim.drive.prescribed_pressure else None)
+            except OSError as exc:
+                lost["pv.png"] = exc.strerror
+        if lost and status == "finished":  # the last writes failed (summary.json, if written, says finished)
+            status, termination = "failed", f"output error: {next(iter(lost.values()))}"
+            summary.update(status=status, termination=termination)
+        if output_failed or lost:
+            log.error("%s: %s%s", params.name, termination, f"; not written: {', '.join(lost)}" if lost else "")
         log.info("%s: %s after %d steps (%d rejected), t = %.4g, p = %.5g, V/V0 = %.4f, %.1f s", self.title,
                  termination, sim.steps, sim.controller.rejected, sim.t, rows[-1]["pressure"],
                  rows[-1]["volume_ratio"], summary["wall_seconds"])
