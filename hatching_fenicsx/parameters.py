@@ -607,6 +607,11 @@ def validate(p: Parameters) -> None:
         _check("geometry.theta0", g.theta0, g.theta0 == 0 or n_open >= 1,
                f"0 (a closed zona) or at least half a zona element, {element / 2:.4g} deg on this mesh "
                "(the opening is a whole number of elements)")
+    if g.with_zona:
+        stiffest = penalty_range(p)[1]
+        _check("contact.penalty", p.contact.penalty, p.contact.penalty <= stiffest,
+               f"<= {stiffest:.4g} E_i^a/R_i on this mesh ({PENALTY_STIFFNESS_MAX:g} x the softest E over the "
+               "element size: stiffer springs hold the shells no better and make the solve fail)")
     _check("run.t_end", r.t_end, r.t_end >= n.dt_min, f">= numerics.dt_min = {n.dt_min:g} t_i (inf: no limit)")
     if r.scheme == "explicit":
         _check("numerics.rho", n.rho, n.rho > 0, '> 0 with run.scheme = "explicit" (central differences need a mass)')
@@ -693,6 +698,29 @@ def _validate_drive(p: Parameters) -> None:
         _check("loading.influx", ld.influx, ld.influx > 0, '> 0 (mode "influx")')
         _check("run.t_end", r.t_end, math.isfinite(r.t_end) or math.isfinite(r.volume_end),
                'finite, or a finite run.volume_end (mode "influx" tends to a steady state, p = influx/leak)')
+
+
+#: contact.penalty's bound: the springs of an interface facet of length l, K/delta_n x l, at most this many times as
+#: stiff as the element layer under it, about E l / L with L = min(element thickness, l) [see penalty_range]
+PENALTY_STIFFNESS_MAX = 100.0
+
+
+def penalty_range(p: Parameters) -> tuple[float, float]:
+    """(softest meaningful, stiffest allowed) contact.penalty [E_i^a / R_i] for these shells and this mesh.
+
+    Softest: the zona's membrane stiffness against a uniform push on its inner face, E_o h_o / R_s^2; softer
+    springs overlap the shells by more than the zona expands (warned about).  The publication's 3 and 6 are
+    5 and 10 times it.  Stiffest: ``PENALTY_STIFFNESS_MAX`` E_min / L, L = min(h / n_thickness, pi R_s / n_meridian)
+    of either shell (E_min the softest modulus); stiffer springs hold the shells no better (they already
+    overlap by less than 1/100 of what the element under them gives) but make the Jacobian ill-conditioned
+    and the contact chatter (refused).  The publication's mesh: 2500; coarse meshes ~1000; its 3 is at 0.12 %.
+    """
+    g, m = p.geometry, p.mesh
+    moduli = [p.blastocyst.E_a, p.blastocyst.E_b, p.zona.E_a, p.zona.E_b]
+    thickness = min(g.R_s - g.R_i, g.R_o - g.R_s) / (m.n_thickness * m.refine)
+    facet = math.pi * g.R_s / max(m.n_meridian * m.refine, zona_meridian_elements(p))
+    softest = min(p.zona.E_a, p.zona.E_b) * (g.R_o - g.R_s) / g.R_s ** 2
+    return softest, PENALTY_STIFFNESS_MAX * min(moduli) / min(thickness, facet)
 
 
 def zona_meridian_elements(p: Parameters) -> int:

@@ -372,6 +372,46 @@ def test_a_stalled_run_ends_failed_with_the_reason(tmp_path, capsys):
     assert summary["termination"].startswith("stalled (10 steps") and summary["steps"] == 10
 
 
+def test_a_penalty_stiffer_than_the_elements_is_refused_in_one_line(tmp_path, capsys):
+    """contact.penalty = 1e8 on the coarse mesh (it used to run 346 rejected steps into a "finished" nonsense):
+    refused up front, naming the parameter, its value and the bound on this mesh (100 E_min / L = 1000)."""
+    _refused(["run", "case1", *COARSE, "--set", "contact.penalty=1e8", "--out", str(tmp_path)], capsys,
+             "contact.penalty = 100000000.0", "<= 1000 E_i^a/R_i on this mesh")
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_penalty_softer_than_the_zona_is_warned_about(tmp_path, caplog):
+    """contact.penalty = 0.3, below the zona's membrane stiffness E_o h_o / R_s^2 = 0.595: the run warns why."""
+    from hatching_fenicsx.simulation.runner import run
+
+    params = P.load("case1", ["mesh.n_meridian=12", "mesh.n_thickness=1", "contact.penalty=0.3", "run.max_steps=1"])
+    run(params, tmp_path, progress=False)
+    assert "contact.penalty = 0.3 is below 0.595 E_i^a/R_i, the zona's membrane stiffness" in caplog.text
+
+
+@pytest.mark.parametrize("check", ["volume", "energy"])
+def test_an_unphysical_state_ends_the_run_failed_not_finished(tmp_path, monkeypatch, check):
+    """K/delta_n = 1e8 (past the refusal, on a 12 x 1 mesh): the springs chatter, the cavity shrinks under the
+    rising pressure and the shells gain energy no pressure gave them (before: "finished" at a tau1 limit, exit
+    0).  The run ends "failed" (exit 3) with the diagnosis, its history, summary and checkpoint written; each
+    check alone (the other switched off) catches it."""
+    import dataclasses
+    import math
+
+    import hatching_fenicsx.simulation.plausibility as plausibility
+    from hatching_fenicsx.simulation.runner import run
+
+    monkeypatch.setattr(plausibility, {"volume": "ENERGY_FLOOR", "energy": "VOLUME_TOLERANCE"}[check], math.inf)
+    params = P.load("case1", ["mesh.n_meridian=12", "mesh.n_thickness=1", "run.volume_end=1.3"])
+    params = dataclasses.replace(params, contact=dataclasses.replace(params.contact, penalty=1e8))
+    result = run(params, tmp_path, progress=False)
+    assert result.status == "failed" and result.exit_status == errors.EXIT_NUMERICAL_FAILURE
+    said = {"volume": "the cavity shrank under a positive pressure", "energy": "energy made by the numerics"}
+    assert result.termination.startswith("unphysical state at t = ") and said[check] in result.termination
+    assert json.loads((tmp_path / "summary.json").read_text())["termination"] == result.termination
+    assert len(_history(tmp_path)) == 1 + len(result.history) and (tmp_path / "checkpoint" / "state.json").exists()
+
+
 MPIEXEC = Path(sys.executable).with_name("mpiexec")
 
 

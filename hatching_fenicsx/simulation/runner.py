@@ -7,8 +7,9 @@ physical stops (``status`` "finished") or numerical failures ("failed"):
 * finished: "end time reached", "end pressure reached", "end volume reached", "end of volume table reached",
   "step limit reached", "tau1 limit in <body>" (tau_1 above ``tau1_limit`` x the
   shell's current E, where the publication's calculations failed)
-* failed: "time step below dt_min (<last reason>)", "stalled (...)" (``numerics.stall_steps`` steps advanced
-  the time by less than the scheme's threshold: ``numerics.stall_time`` for the implicit scheme, 1 % of the
+* failed: "unphysical state at t = ...: <why>" (plausibility.py: the shells hold more energy than the pressure
+  gave them, or the cavity shrank under a rising pressure), "time step below dt_min (<last reason>)",
+  "stalled (...)" (``numerics.stall_steps`` steps advanced the time by less than the scheme's threshold: ``numerics.stall_time`` for the implicit scheme, 1 % of the
   reference mesh's stable step per step for the explicit one), "output error: ..." (the folder removed, the
   disk nearly full, a write refused; what was computed is kept where it can still be written)
 * interrupted: "interrupted" (SIGINT or SIGTERM; a checkpoint is written, ``--resume`` continues)
@@ -36,6 +37,7 @@ from .events import detect
 from .history import history_curve
 from .output import OutputError, Recorder
 from .pictures import pv_picture
+from .plausibility import Plausibility
 from .progress import Progress
 from .simulation import Simulation, StepFailure
 
@@ -180,6 +182,7 @@ class _Run:
         self.display = Progress(comm, self.title, options.progress, sim.end_time)
         self.history_interval = r.history_interval or sim.scheme.history_interval
         self.row = self._first_row()
+        self.plausibility = Plausibility(params, self.recorder.rows)
         self.renderer = None
         if self.loop.pending_snapshots or self.loop.pending_snapshot_times or options.snapshot_last:
             from .snapshots import SnapshotRenderer
@@ -193,6 +196,11 @@ class _Run:
         if params.geometry.with_zona and abs(theta0 - params.geometry.theta0) > THETA0_TOLERANCE:
             log.warning("%s: the mesh opens the zona at theta0 = %.3f deg (a whole number of meridian elements), "
                         "not the requested geometry.theta0 = %g deg", params.name, theta0, params.geometry.theta0)
+        softest = P.penalty_range(params)[0]
+        if params.geometry.with_zona and params.contact.penalty < softest:
+            log.warning("%s: contact.penalty = %g is below %.3g E_i^a/R_i, the zona's membrane stiffness "
+                        "(E h / R_s^2): the shells overlap by more than the zona expands", params.name,
+                        params.contact.penalty, softest)
         log.info("%s: %d cells, %d dofs, meshed theta0 = %.3f deg", self.title,
                  sim.shell_mesh.mesh.topology.index_map(2).size_global, sim.state.num_dofs(), theta0)
 
@@ -241,6 +249,8 @@ class _Run:
             if (sim.t - loop.last_row_time >= self.history_interval * (1 - 1e-9) or snapshot_time
                     or sim.stop_reason() is not None):
                 self._record(step.dt, step.newton_iterations)
+                if (diagnosis := self.plausibility.check(self.row)) is not None:
+                    return "failed", diagnosis
         return "finished", termination
 
     def _record(self, dt: float, newton_iterations: int) -> None:
@@ -290,8 +300,7 @@ class _Run:
         """summary.json (with the events and snapshots), pv.png and the closing log line; ``lost``: what could
         not be written so far and why (with what the final writes cannot write: one error line; a run that
         had finished then fails, "output error")."""
-        if lost and status == "finished":
-            status, termination = "failed", f"output error: {next(iter(lost.values()))}"
+        status, termination = _lost_writes_fail(status, termination, lost)
         sim, params, rows = self.sim, self.params, self.recorder.rows
         wall = self.loop.wall_before + time.perf_counter() - self.wall_start
         summary = _summary(sim, params, status, termination, rows, wall)
@@ -308,15 +317,21 @@ class _Run:
                            if pdot > 0 and sim.drive.prescribed_pressure else None)
             except OSError as exc:
                 lost["pv.png"] = exc.strerror
-        if lost and status == "finished":  # the last writes failed (summary.json, if written, says finished)
-            status, termination = "failed", f"output error: {next(iter(lost.values()))}"
-            summary.update(status=status, termination=termination)
+        status, termination = _lost_writes_fail(status, termination, lost)
+        summary.update(status=status, termination=termination)  # (summary.json, if written, may say finished)
         if output_failed or lost:
             log.error("%s: %s%s", params.name, termination, f"; not written: {', '.join(lost)}" if lost else "")
         log.info("%s: %s after %d steps (%d rejected), t = %.4g, p = %.5g, V/V0 = %.4f, %.1f s", self.title,
                  termination, sim.steps, sim.controller.rejected, sim.t, rows[-1]["pressure"],
                  rows[-1]["volume_ratio"], summary["wall_seconds"])
         return RunResult(status, termination, rows, summary)
+
+
+def _lost_writes_fail(status: str, termination: str, lost: dict[str, str]) -> tuple[str, str]:
+    """(status, termination) once ``lost`` writes could not be made: a finished run has failed, "output error"."""
+    if lost and status == "finished":
+        return "failed", f"output error: {next(iter(lost.values()))}"
+    return status, termination
 
 
 def _snapshot_due(loop: LoopState, row: dict) -> bool:
