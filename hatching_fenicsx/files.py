@@ -6,6 +6,7 @@ Needs neither DOLFINx nor MPI (the studies that only write reports import it).
 from __future__ import annotations
 
 import os
+import shutil
 from pathlib import Path
 
 
@@ -26,3 +27,9 @@ def write_atomic(path: Path, data: str | bytes, sync: bool = False) -> None:
         if not tmp.is_dir():
             tmp.unlink(missing_ok=True)
         raise OSError(exc.errno, exc.strerror, exc.filename or str(path)) from None
+
+
+def free_space(path: Path) -> int:
+    """Free bytes on the disk of ``path`` (of its nearest existing parent if it does not exist, e.g. removed)."""
+    path = Path(path).absolute()
+    return shutil.disk_usage(next(p for p in (path, *path.parents) if p.exists())).free

@@ -335,29 +335,36 @@ def test_a_full_disk_at_the_start_is_exit_3_in_one_line_and_leaves_no_tmp(small_
     assert not list(folder.glob("*.tmp")), list(folder.iterdir())
 
 
-def test_a_disk_full_mid_run_ends_failed_in_one_line_without_an_abort(small_disk):
-    """A real tmpfs (see small_disk) filled at step 5, the free-space reserve check passed (set to 0: the disk
-    fills between the check and ADIOS2's write, which then fails in C++): the run ends failed (exit 3) with
-    one error line, no abort (ADIOS2's destructor used to throw again: rc -6, nothing written), the history
-    of every step computed kept.  In a child process, so that an abort cannot take pytest with it."""
+@pytest.mark.parametrize("ranks", [1, 2])
+def test_a_disk_full_mid_run_ends_failed_in_one_line_without_an_abort(small_disk, ranks):
+    """A real tmpfs (see small_disk) filled at step 5.  Serial: the free-space reserve set to 0, so that the disk
+    fills between the check and ADIOS2's write, which then fails in C++ (ADIOS2's destructor used to throw
+    again: abort, rc -6, nothing written).  Under mpiexec -n 2: a reserve of 2 MB, found short before ADIOS2
+    or the checkpoint is asked to write (a write failing on one rank only would leave the other waiting in
+    it).  Either way the run ends failed (exit 3) with one error line naming what could not be written, no
+    abort, no hang, the history of the steps computed kept.  In a child process: an abort cannot take pytest."""
+    if ranks > 1 and not MPIEXEC.exists():
+        pytest.skip("no mpiexec next to the Python interpreter")
     folder = small_disk / "run"
     script = f"""
 import sys
+from pathlib import Path
+from mpi4py import MPI
 import hatching_fenicsx.simulation.output as output
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.simulation.runner import run
 from tests.test_reliability import _fill
-from pathlib import Path
-output.FREE_SPACE_RESERVE = 0.0
-fill = lambda sim, row: _fill(Path({str(small_disk)!r})) if row["step"] == 5 else None
+output.FREE_SPACE_RESERVE = {0.0 if ranks == 1 else 2e6}
+fill = lambda sim, row: _fill(Path({str(small_disk)!r})) if row["step"] == 5 and MPI.COMM_WORLD.rank == 0 else None
 params = P.load("case1", {COARSE[1::2]!r} + ["run.max_steps=40", "run.output_interval=0.5"])
 sys.exit(run(params, {str(folder)!r}, progress=False, on_step=fill).exit_status)
 """
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300,
+    launcher = [str(MPIEXEC), "-n", str(ranks)] if ranks > 1 else []
+    done = subprocess.run([*launcher, sys.executable, "-c", script], capture_output=True, text=True, timeout=300,
                           cwd=Path(__file__).parents[1])
     assert done.returncode == errors.EXIT_NUMERICAL_FAILURE, (done.returncode, done.stderr)
-    said = [line for line in done.stderr.splitlines() if "No space left on device" in line]
-    assert len(said) == 1 and "output error" in said[0] and "not written: the checkpoint" in said[0], done.stderr
+    said = [line for line in done.stderr.splitlines() if "output error" in line]
+    assert len(said) == ranks and "not written: the checkpoint" in said[0], done.stderr
     assert "Traceback" not in done.stderr and "terminate" not in done.stderr, done.stderr
     rows = _history(folder)[1:]
     assert int(rows[-1].split(",")[0]) >= 5 and not list(folder.glob("*.tmp"))

@@ -30,7 +30,6 @@ import ctypes
 import io
 import json
 import re
-import shutil
 from pathlib import Path
 
 import dolfinx.fem as fem
@@ -42,7 +41,7 @@ from petsc4py import PETSc
 
 from .. import parameters as P
 from ..errors import DISK_FULL
-from ..files import write_atomic
+from ..files import free_space, write_atomic
 from .history import HISTORY_COLUMNS, format_row, read_rows
 from ..mechanics.mesh import ShellMesh
 from ..mechanics.state import MechanicsState
@@ -94,6 +93,9 @@ def _never_freed(obj) -> None:
 #: free space [bytes] a run keeps on its disk for the final checkpoint, summary and pictures: fields are not
 #: written below it (the run ends, "output error", before the disk is full)
 FREE_SPACE_RESERVE = 200e6
+#: free space [bytes] closing the fields file needs (ADIOS2 writes its metadata and profiling.json then); with
+#: less it is left open: ADIOS2 would fail in C++, under MPI on one rank while the others wait in it for ever
+FIELDS_CLOSE_ROOM = 1e6
 
 
 def _all_ranks(comm, action) -> None:
@@ -152,7 +154,7 @@ class Recorder:
         """OutputError if the folder was removed or its disk is nearly full (checked before each write)."""
         if not self.out_dir.is_dir():
             raise OutputError(f"the output folder {self.out_dir} was removed")
-        free = shutil.disk_usage(self.out_dir).free
+        free = free_space(self.out_dir)
         if free < FREE_SPACE_RESERVE:
             raise OutputError(f"the disk of {self.out_dir} is nearly full ({free / 1e6:.0f} MB free, a run keeps "
                               f"{FREE_SPACE_RESERVE / 1e6:.0f} MB for its final writes)", disk_full=True)
@@ -197,10 +199,13 @@ class Recorder:
         summary["fields"] = {"file": self.fields_name, "steps": len(self.schedule.times),
                              "policy": self.schedule.policy()}
         removed = self.comm.bcast(not (self.out_dir / "history.csv").is_file() if self.root else None)
+        room = self.comm.bcast(free_space(self.out_dir) >= FIELDS_CLOSE_ROOM if self.root else None)
         try:  # ADIOS2 writes its metadata into the folder on closing: it must exist (again)
             _all_ranks(self.comm, lambda: (self.out_dir / self.fields_name).mkdir(parents=True, exist_ok=True)
                        if self.root else None)
-            _all_ranks(self.comm, self._fields.close)
+            _all_ranks(self.comm, lambda: self._fields.close(abandon=not room))
+            if not room:
+                raise OutputError(f"less than {FIELDS_CLOSE_ROOM / 1e6:g} MB free", disk_full=True)
         except OutputError as exc:
             lost[f"{self.fields_name} (not closed: its last states may be unreadable)"] = str(exc)
         if self.root:
@@ -210,7 +215,7 @@ class Recorder:
                     self._open_history(self.state.params)
                     self._history_file.close()
             except OSError as exc:
-                lost["history.csv"] = _one_line(exc)
+                lost["the last rows of history.csv"] = _one_line(exc)
             try:
                 write_atomic(self.out_dir / "summary.json", json.dumps(summary, indent=2, default=float) + "\n")
             except OSError as exc:
@@ -393,13 +398,18 @@ class _FieldOutput:
         self.update()
         self._writer.write(time)
 
-    def close(self) -> None:
-        """Close the VTX writer (ADIOS2 writes its metadata then) and free the projection's solver.  A writer
-        that cannot be closed (a full disk) raises RuntimeError and is never freed (``_never_freed``)."""
+    def close(self, abandon: bool = False) -> None:
+        """Close the VTX writer (ADIOS2 writes its metadata then) and free the projection's solver (collective).
+        A writer that cannot be closed (a full disk) raises RuntimeError; ``abandon``: the writer is not closed
+        (no room on the disk for it: every rank alike).  Either is never freed (``_never_freed``)."""
         try:
-            self._writer.close()
-        except RuntimeError:
-            _never_freed(self._writer)
-            raise
+            if abandon:
+                _never_freed(self._writer)
+                return
+            try:
+                self._writer.close()
+            except RuntimeError:
+                _never_freed(self._writer)
+                raise
         finally:
             self._project.destroy()

@@ -18,6 +18,8 @@ from pathlib import Path
 from mpi4py import MPI
 
 from .. import parameters as P
+from ..errors import DISK_FULL
+from ..files import free_space
 from ..mechanics import mesh as M
 from ..mechanics.forms import VirtualWork
 from ..mechanics.observables import Observables
@@ -39,6 +41,8 @@ SCHEMES: dict[str, type[TimeScheme]] = {"implicit": ImplicitScheme, "explicit": 
 VOLUME_TOLERANCE = 1e-4
 #: the simulation's own entries of a checkpoint's "loop" record (the clock and the accumulated stress work)
 CLOCK_KEYS = ("t", "step", "stress_work", "volume_landing")
+#: room [bytes] a checkpoint needs on its disk besides its arrays (state.json, the files' headers)
+CHECKPOINT_MARGIN = 1e6
 
 
 @dataclass
@@ -214,10 +218,22 @@ class Simulation:
         meta = {**meta, "loop": {**meta.get("loop", {}), **clock}, "controller": self.controller.state(),
                 "scheme": self.scheme.checkpoint_state()}
         with self.timings("checkpoint"):
+            self._check_room(Path(out_dir))
             try:
                 checkpoint.save(out_dir, self.shell_mesh.comm, self.state, meta)
             except OSError as exc:
-                raise OutputError(f"the checkpoint cannot be written ({exc})") from None
+                raise OutputError(f"the checkpoint cannot be written ({exc})", exc.errno in DISK_FULL) from None
+
+    def _check_room(self, out_dir: Path) -> None:
+        """OutputError on every rank if the disk of ``out_dir`` cannot take a checkpoint (its arrays on every
+        rank and ``CHECKPOINT_MARGIN``): decided together, since a write failing on one rank only would leave
+        the others waiting in the checkpoint's barrier."""
+        comm = self.shell_mesh.comm
+        need = comm.allreduce(sum(a.nbytes for a in self.state.snapshot())) + CHECKPOINT_MARGIN
+        free = comm.bcast(free_space(out_dir) if comm.rank == 0 else None)
+        if free < need:
+            raise OutputError(f"the checkpoint cannot be written (it needs {need / 1e6:.2f} MB, the disk of "
+                              f"{out_dir} has {free / 1e6:.2f} MB free)", disk_full=True)
 
     def restore(self, out_dir: Path) -> dict:
         """Continue from the checkpoint in ``out_dir``; returns its metadata (the caller's part included)."""
