@@ -611,7 +611,7 @@ def validate(p: Parameters) -> None:
         stiffest = penalty_range(p)[1]
         _check("contact.penalty", p.contact.penalty, p.contact.penalty <= stiffest,
                f"<= {stiffest:.4g} E_i^a/R_i on this mesh ({PENALTY_STIFFNESS_MAX:g} x the softest E over the "
-               "element size: stiffer springs hold the shells no better and make the solve fail)")
+               "element size: stiffer springs hold the shells no better, they only shrink the time steps)")
     _check("run.t_end", r.t_end, r.t_end >= n.dt_min, f">= numerics.dt_min = {n.dt_min:g} t_i (inf: no limit)")
     if r.scheme == "explicit":
         _check("numerics.rho", n.rho, n.rho > 0, '> 0 with run.scheme = "explicit" (central differences need a mass)')
@@ -710,10 +710,10 @@ def penalty_range(p: Parameters) -> tuple[float, float]:
 
     Softest: the zona's membrane stiffness against a uniform push on its inner face, E_o h_o / R_s^2; softer
     springs overlap the shells by more than the zona expands (warned about).  The publication's 3 and 6 are
-    5 and 10 times it.  Stiffest: ``PENALTY_STIFFNESS_MAX`` E_min / L, L = min(h / n_thickness, pi R_s / n_meridian)
-    of either shell (E_min the softest modulus); stiffer springs hold the shells no better (they already
-    overlap by less than 1/100 of what the element under them gives) but make the Jacobian ill-conditioned
-    and the contact chatter (refused).  The publication's mesh: 2500; coarse meshes ~1000; its 3 is at 0.12 %.
+    5 and 10 times it.  Stiffest: ``PENALTY_STIFFNESS_MAX`` E_min / L, L = min(h / n_thickness, pi R_s / n) of
+    either shell (E_min the softest modulus, n its meridian elements); stiffer springs hold the shells no better
+    (they already overlap by less than 1/100 of what the element under them gives) but only shrink the time
+    steps, and far beyond chatter into nonsense (refused; docs/model.md section 3).  The publication's mesh: 2500.
     """
     g, m = p.geometry, p.mesh
     moduli = [p.blastocyst.E_a, p.blastocyst.E_b, p.zona.E_a, p.zona.E_b]

@@ -9,9 +9,10 @@ physical stops (``status`` "finished") or numerical failures ("failed"):
   shell's current E, where the publication's calculations failed)
 * failed: "unphysical state at t = ...: <why>" (plausibility.py: the shells hold more energy than the pressure
   gave them, or the cavity shrank under a rising pressure), "time step below dt_min (<last reason>)",
-  "stalled (...)" (``numerics.stall_steps`` steps advanced the time by less than the scheme's threshold: ``numerics.stall_time`` for the implicit scheme, 1 % of the
-  reference mesh's stable step per step for the explicit one), "output error: ..." (the folder removed, the
-  disk nearly full, a write refused; what was computed is kept where it can still be written)
+  "stalled (...)" (``numerics.stall_steps`` steps advanced the time by less than the scheme's threshold:
+  ``numerics.stall_time`` for the implicit scheme, 1 % of the reference mesh's stable step per step for the
+  explicit one), "output error: ..." (the folder removed, the disk nearly full or full, a write refused; what
+  was computed is kept where it can still be written, what could not be is named in one error line)
 * interrupted: "interrupted" (SIGINT or SIGTERM; a checkpoint is written, ``--resume`` continues)
 """
 
