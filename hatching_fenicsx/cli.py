@@ -2,8 +2,9 @@
 ``refine``, ``sweep``, ``validate``.
 
 Exit status: 0 success or a physical stop, 2 bad input (one-line message, no
-traceback, nothing computed), 3 a numerical failure of the solve, 4 interrupted
-by SIGINT/SIGTERM (a checkpoint is written: ``hatching run --resume DIR``).
+traceback, nothing computed), 3 a failed run (a numerical failure of the solve,
+an unphysical state, a full disk), 4 interrupted by SIGINT/SIGTERM (a checkpoint
+is written: ``hatching run --resume DIR``).
 """
 
 from __future__ import annotations
@@ -12,7 +13,9 @@ import argparse
 import hashlib
 import json
 import logging
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from .version import __version__
@@ -529,6 +532,8 @@ def main(argv=None) -> int:
     level = logging.DEBUG if getattr(args, "verbose", False) else \
         logging.WARNING if getattr(args, "quiet", False) else logging.INFO
     logging.getLogger("hatching_fenicsx").setLevel(level)
+    if threading.current_thread() is threading.main_thread():  # SIGTERM as SIGINT (a run's own handler takes over)
+        signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
         return args.func(args)
     except (Exception, KeyboardInterrupt) as exc:

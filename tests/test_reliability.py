@@ -303,6 +303,73 @@ def test_a_nearly_full_disk_ends_the_run_before_it_is_full_and_it_resumes(tmp_pa
     assert resumed.termination == "step limit reached" and resumed.history[-1]["step"] == 12
 
 
+@pytest.fixture
+def small_disk(tmp_path):
+    """A real 8 MB tmpfs at tmp_path/disk (mounted as root; the test is skipped where mount is not permitted)."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=8m", "tmpfs", str(disk)], capture_output=True)
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.decode().strip()}")
+    yield disk
+    subprocess.run(["umount", "-l", str(disk)], check=True)
+
+
+def _fill(disk: Path) -> None:
+    """Write zeros into disk/fill until the disk is full."""
+    with open(disk / "fill", "wb") as f:
+        with contextlib.suppress(OSError):
+            while True:
+                f.write(bytes(1 << 20))
+                f.flush()
+
+
+def test_a_full_disk_at_the_start_is_exit_3_in_one_line_and_leaves_no_tmp(small_disk, capsys):
+    """A real full tmpfs (see small_disk) before the run: exit 3 (an output error, not bad input), one line
+    naming the file, and no config.toml.tmp left behind."""
+    _fill(small_disk)
+    folder = small_disk / "run"
+    assert cli.main(["run", "case1", *COARSE, "--set", "run.max_steps=3", "--out", str(folder), "-q"]) == 3
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "No space left on device" in err and "config.toml" in err, err
+    assert not list(folder.glob("*.tmp")), list(folder.iterdir())
+
+
+@pytest.mark.parametrize("ranks", [1, 2])
+def test_a_disk_full_mid_run_ends_failed_in_one_line_without_an_abort(small_disk, ranks):
+    """A real tmpfs (see small_disk) filled at step 5.  Serial: the free-space reserve set to 0, so that the disk
+    fills between the check and ADIOS2's write, which then fails in C++ (ADIOS2's destructor used to throw
+    again: abort, rc -6, nothing written).  Under mpiexec -n 2: a reserve of 2 MB, found short before ADIOS2
+    or the checkpoint is asked to write (a write failing on one rank only would leave the other waiting in
+    it).  Either way the run ends failed (exit 3) with one error line naming what could not be written, no
+    abort, no hang, the history of the steps computed kept.  In a child process: an abort cannot take pytest."""
+    if ranks > 1 and not MPIEXEC.exists():
+        pytest.skip("no mpiexec next to the Python interpreter")
+    folder = small_disk / "run"
+    script = f"""
+import sys
+from pathlib import Path
+from mpi4py import MPI
+import hatching_fenicsx.simulation.output as output
+from hatching_fenicsx import parameters as P
+from hatching_fenicsx.simulation.runner import run
+from tests.test_reliability import _fill
+output.FREE_SPACE_RESERVE = {0.0 if ranks == 1 else 2e6}
+fill = lambda sim, row: _fill(Path({str(small_disk)!r})) if row["step"] == 5 and MPI.COMM_WORLD.rank == 0 else None
+params = P.load("case1", {COARSE[1::2]!r} + ["run.max_steps=40", "run.output_interval=0.5"])
+sys.exit(run(params, {str(folder)!r}, progress=False, on_step=fill).exit_status)
+"""
+    launcher = [str(MPIEXEC), "-n", str(ranks)] if ranks > 1 else []
+    done = subprocess.run([*launcher, sys.executable, "-c", script], capture_output=True, text=True, timeout=300,
+                          cwd=Path(__file__).parents[1])
+    assert done.returncode == errors.EXIT_NUMERICAL_FAILURE, (done.returncode, done.stderr)
+    said = [line for line in done.stderr.splitlines() if "output error" in line]
+    assert len(said) == ranks and "not written: the checkpoint" in said[0], done.stderr
+    assert "Traceback" not in done.stderr and "terminate" not in done.stderr, done.stderr
+    rows = _history(folder)[1:]
+    assert int(rows[-1].split(",")[0]) >= 5 and not list(folder.glob("*.tmp"))
+
+
 def test_a_stalled_run_ends_failed_with_the_reason(tmp_path, capsys):
     """10 steps that advance t by less than 1000 t_i (always, here): the stall detector ends the run, exit 3."""
     argv = ["run", "case1", *COARSE, "--set", "numerics.stall_steps=10", "--set", "numerics.stall_time=1000",
@@ -310,6 +377,46 @@ def test_a_stalled_run_ends_failed_with_the_reason(tmp_path, capsys):
     assert cli.main(argv) == errors.EXIT_NUMERICAL_FAILURE
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["termination"].startswith("stalled (10 steps") and summary["steps"] == 10
+
+
+def test_a_penalty_stiffer_than_the_elements_is_refused_in_one_line(tmp_path, capsys):
+    """contact.penalty = 1e8 on the coarse mesh (it used to run 346 rejected steps into a "finished" nonsense):
+    refused up front, naming the parameter, its value and the bound on this mesh (100 E_min / L = 1000)."""
+    _refused(["run", "case1", *COARSE, "--set", "contact.penalty=1e8", "--out", str(tmp_path)], capsys,
+             "contact.penalty = 100000000.0", "<= 1000 E_i^a/R_i on this mesh")
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_penalty_softer_than_the_zona_is_warned_about(tmp_path, caplog):
+    """contact.penalty = 0.3, below the zona's membrane stiffness E_o h_o / R_s^2 = 0.595: the run warns why."""
+    from hatching_fenicsx.simulation.runner import run
+
+    params = P.load("case1", ["mesh.n_meridian=12", "mesh.n_thickness=1", "contact.penalty=0.3", "run.max_steps=1"])
+    run(params, tmp_path, progress=False)
+    assert "contact.penalty = 0.3 is below 0.595 E_i^a/R_i, the zona's membrane stiffness" in caplog.text
+
+
+@pytest.mark.parametrize("check", ["volume", "energy"])
+def test_an_unphysical_state_ends_the_run_failed_not_finished(tmp_path, monkeypatch, check):
+    """K/delta_n = 1e8 (past the refusal, on a 12 x 1 mesh): the springs chatter, the cavity shrinks under the
+    rising pressure and the shells gain energy no pressure gave them (before: "finished" at a tau1 limit, exit
+    0).  The run ends "failed" (exit 3) with the diagnosis, its history, summary and checkpoint written; each
+    check alone (the other switched off) catches it."""
+    import dataclasses
+    import math
+
+    import hatching_fenicsx.simulation.plausibility as plausibility
+    from hatching_fenicsx.simulation.runner import run
+
+    monkeypatch.setattr(plausibility, {"volume": "ENERGY_FLOOR", "energy": "VOLUME_TOLERANCE"}[check], math.inf)
+    params = P.load("case1", ["mesh.n_meridian=12", "mesh.n_thickness=1", "run.volume_end=1.3"])
+    params = dataclasses.replace(params, contact=dataclasses.replace(params.contact, penalty=1e8))
+    result = run(params, tmp_path, progress=False)
+    assert result.status == "failed" and result.exit_status == errors.EXIT_NUMERICAL_FAILURE
+    said = {"volume": "the cavity shrank under a positive pressure", "energy": "energy made by the numerics"}
+    assert result.termination.startswith("unphysical state at t = ") and said[check] in result.termination
+    assert json.loads((tmp_path / "summary.json").read_text())["termination"] == result.termination
+    assert len(_history(tmp_path)) == 1 + len(result.history) and (tmp_path / "checkpoint" / "state.json").exists()
 
 
 MPIEXEC = Path(sys.executable).with_name("mpiexec")
@@ -352,6 +459,41 @@ def test_a_second_ctrl_c_during_the_final_writes_loses_nothing(tmp_path):
     assert json.loads((tmp_path / "summary.json").read_text())["termination"] == "interrupted"
     assert (tmp_path / "pv.png").read_bytes()[:4] == b"\x89PNG"
     assert (tmp_path / "checkpoint" / "state.json").exists()
+
+
+def _terminate_and_resume(start, resume, folder: Path) -> None:
+    """SIGTERM to the process ``start`` began (its history at 6 rows or more), then the checks: exit 4 without
+    a traceback, summary.json "interrupted", and the checkpoint resumed by ``resume`` for two more steps."""
+    end = time.time() + 120
+    while not (folder / "history.csv").exists() or len(_history(folder)) < 7:
+        assert start.poll() is None and time.time() < end, start.communicate()
+        time.sleep(0.05)
+    start.send_signal(signal.SIGTERM)
+    _, err = start.communicate(timeout=120)
+    assert start.returncode == errors.EXIT_INTERRUPTED and "Traceback" not in err, (start.returncode, err)
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and summary["termination"] == "interrupted"
+    steps = summary["steps"]
+    done = resume(["run", "--resume", str(folder), "--set", f"run.max_steps={steps + 2}", "-q"])
+    assert done.returncode == 0, done.stderr
+    assert _history(folder)[-1].startswith(f"{steps + 2},")
+
+
+def test_sigterm_interrupts_like_ctrl_c(tmp_path):
+    """SIGTERM (kill, timeout, a batch system) mid-run: exit 4, summary.json "interrupted", a checkpoint that
+    resumes (Gmsh's initialisation had reset SIGTERM to its default action: exit 143, nothing written)."""
+    _terminate_and_resume(_start(tmp_path), _run, tmp_path)
+
+
+@pytest.mark.skipif(not MPIEXEC.exists(), reason="no mpiexec next to the Python interpreter")
+def test_sigterm_to_mpiexec_interrupts_every_rank_at_the_same_step(tmp_path):
+    """SIGTERM to ``mpiexec -n 2`` (which forwards it to both ranks): exit 4, one summary, and a checkpoint of
+    both ranks at the same step that ``mpiexec -n 2 ... --resume`` continues."""
+    mpiexec = [str(MPIEXEC), "-n", "2", sys.executable, "-m", "hatching_fenicsx"]
+    start = subprocess.Popen([*mpiexec, "run", "case1", *COARSE, "--until-time", "15", "--out", str(tmp_path),
+                              "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _terminate_and_resume(start, lambda argv: subprocess.run([*mpiexec, *argv], capture_output=True, text=True,
+                                                             timeout=240), tmp_path)
 
 
 @pytest.mark.parametrize("delay", [0.1, 0.2, 0.28, 0.4, 0.6])
