@@ -311,8 +311,8 @@ class Run:
     checkpoint_minutes: float = 10.0  #: ... and at least this often [wall-clock minutes]
     #: "implicit" (Newton, adaptive steps) or "explicit" (central differences, the publication's scheme)
     scheme: str = "implicit"
-    #: stop when the blastocyst is wholly out: none of it inside the zona's current sphere, no contact left
-    #: ("escaped"; simulation.py)
+    #: stop when the blastocyst is wholly out: 99.9 % of it outside the zona's current sphere, no contact left
+    #: ("escaped"; simulation.py, events.WHOLLY_ESCAPED_FRACTION)
     stop_when_escaped: bool = True
 
     def check(self) -> None:

@@ -6,6 +6,7 @@ import math
 from mpi4py import MPI
 
 from hatching_fenicsx import parameters as P
+from hatching_fenicsx.simulation.events import WHOLLY_ESCAPED_FRACTION
 from hatching_fenicsx.simulation.runner import run
 
 COARSE = ["mesh.n_meridian=23", "mesh.n_thickness=2"]
@@ -17,8 +18,8 @@ def test_case1_ends_when_the_blastocyst_is_wholly_out(tmp_path):
     result = run(P.load("case1", COARSE), tmp_path / "run", MPI.COMM_SELF, progress=False)
     assert (result.status, result.termination, result.exit_status) == ("finished", "escaped", 0)
     last, before = result.history[-1], result.history[:-1]
-    assert last["contact_fraction"] == 0 and last["escaped_fraction"] >= 1
-    assert not any(r["contact_fraction"] == 0 and r["escaped_fraction"] >= 1 for r in before)
+    assert last["contact_fraction"] == 0 and last["escaped_fraction"] >= WHOLLY_ESCAPED_FRACTION
+    assert not any(r["contact_fraction"] == 0 and r["escaped_fraction"] >= WHOLLY_ESCAPED_FRACTION for r in before)
     assert last["tau1_blastocyst"] < 1.0  # before the publication's tau_1 = E
 
 

@@ -31,6 +31,9 @@ LIMIT_SLOPE = 0.01
 LIMIT_NEAR_TOP = 0.9  #: a limit point has the pressure at least this fraction of its maximum so far
 HALF_ESCAPED_FRACTION = 0.5
 ESCAPED_FRACTION = 0.9  #: nearly_escaped, and with no contact left escape_complete
+#: the blastocyst is wholly out (run.stop_when_escaped) with no contact left and this share of it outside the zona's
+#: sphere (not 1: the trailing pole's last stress points sit on the sphere; refine 2 of case 1: 0.99997)
+WHOLLY_ESCAPED_FRACTION = 0.999
 
 
 def _event(name: str, row: dict) -> dict:

@@ -34,6 +34,7 @@ from ..schemes.stability import TangentSpectrum
 from ..schemes.stepping import StepController
 from ..timing import Timings
 from . import checkpoint
+from .events import WHOLLY_ESCAPED_FRACTION
 from .output import OutputError
 
 log = logging.getLogger(__name__)
@@ -230,7 +231,8 @@ class Simulation:
             for body, ratio in row["tau1_ratio"].items():
                 if ratio >= self.params.numerics.tau1_limit:
                     return f"tau1 limit in {body}"
-            if r.stop_when_escaped and row.get("contact_fraction") == 0 and row.get("escaped_fraction", 0) >= 1:
+            if (r.stop_when_escaped and row.get("contact_fraction") == 0
+                    and row.get("escaped_fraction", 0) >= WHOLLY_ESCAPED_FRACTION):
                 return "escaped"
         return None
 
