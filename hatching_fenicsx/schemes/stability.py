@@ -178,21 +178,25 @@ class TangentSpectrum:
             self.cavity.load(g)
             self.cavity.volume_derivative(G)
             cavity = (g, G)
-        operator = _InverseOperator(K, self.mass, cavity)
+        operator = None
         try:
+            operator = _InverseOperator(K, self.mass, cavity)
             spectrum = self._solve(operator, count)
-            self.mode.x.array[:] = 0.0
-            if spectrum.mode is not None:
-                self.mode.x.array[: len(spectrum.mode)] = spectrum.mode
-                self.mode.x.scatter_forward()
-                spectrum.shape = self._shape()
-            return spectrum
+        except PETSc.Error as exc:  # K - sigma M singular (an eigenvalue at the shift), or no convergence
+            log.warning("stability: no eigenvalues at this state (%s)", exc)
+            return Spectrum(np.zeros(0), np.zeros(0), [])
         finally:
-            operator.free()
+            if operator is not None:
+                operator.free()
             K.destroy()
-            if cavity is not None:
-                for v in cavity:
-                    v.destroy()
+            for v in cavity or ():
+                v.destroy()
+        self.mode.x.array[:] = 0.0
+        if spectrum.mode is not None:
+            self.mode.x.array[: len(spectrum.mode)] = spectrum.mode
+            self.mode.x.scatter_forward()
+            spectrum.shape = self._shape()
+        return spectrum
 
     def _solve(self, operator: _InverseOperator, count: int) -> Spectrum:
         from slepc4py import SLEPc
