@@ -833,3 +833,13 @@ def from_physical(E_kPa: float, mu_kPa_min: float, units: Units = Units()) -> tu
 def hours(time: float, units: Units) -> float:
     """Normalised time [t_i] in hours."""
     return time * units.t_i_minutes / 60.0
+
+
+def kilopascals(stress: float, units: Units) -> float:
+    """A normalised stress or pressure [E_i^a] in kPa."""
+    return stress * units.E_kPa
+
+
+def picolitres(volume: float, units: Units) -> float:
+    """A normalised volume [R_i^3] in pL (1 pL = 1000 um^3)."""
+    return volume * units.R_i_um ** 3 * 1e-3

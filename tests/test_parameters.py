@@ -174,3 +174,16 @@ def test_a_stored_parameter_set_without_a_later_key_keeps_the_value_it_ran_with(
     without_stop = "\n".join(line for line in text.splitlines() if not line.startswith("stop_when_escaped"))
     assert P.loads(without_stop).run.stop_when_escaped is True
     assert P.loads_stored(without_stop, "stored").run.stop_when_escaped is False
+
+
+def test_physical_units_against_the_publication():
+    """The publication's scale (t_i = 20 min, E_i^a = 7 kPa): 44.4 t_i is 14.8 h, mu_i^a = 93.3 kPa min is the
+    normalised 2/3 (t_i = 3 mu / 2E); with R_i = 50 um the reference cavity 4 pi R_i^3 / 3 is 523.6 pL."""
+    import math
+
+    units = P.Units()
+    assert P.hours(44.4, units) == pytest.approx(14.8)
+    assert P.kilopascals(0.0135, units) == pytest.approx(0.0945)
+    E, mu = P.from_physical(7.0, 93.333333, units)
+    assert E == pytest.approx(1.0) and mu == pytest.approx(2 / 3, rel=1e-6)
+    assert P.picolitres(4 * math.pi / 3, units) == pytest.approx(523.599, rel=1e-5)

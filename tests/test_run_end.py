@@ -3,6 +3,8 @@ first holds, with the status the command line reports."""
 
 import math
 
+import pytest
+
 from mpi4py import MPI
 
 from hatching_fenicsx import parameters as P
@@ -21,6 +23,11 @@ def test_case1_ends_when_the_blastocyst_is_wholly_out(tmp_path):
     assert last["contact_fraction"] == 0 and last["escaped_fraction"] >= WHOLLY_ESCAPED_FRACTION
     assert not any(r["contact_fraction"] == 0 and r["escaped_fraction"] >= WHOLLY_ESCAPED_FRACTION for r in before)
     assert last["tau1_blastocyst"] < 1.0  # before the publication's tau_1 = E
+    # in the publication's units: E_i^a = 7 kPa, R_i = 50 um (V0 = 523.6 pL); all of the blastocyst escaped
+    assert last["pressure_kPa"] == pytest.approx(7 * last["pressure"])
+    assert last["cavity_volume_pL"] == pytest.approx(523.599 * last["volume_ratio"], rel=1e-5)
+    assert last["escaped_volume_pL"] == pytest.approx(523.599 * (1.2**3 - 1) * last["escaped_fraction"], rel=1e-5)
+    assert result.summary["final"]["pressure_kPa"] == pytest.approx(7 * result.summary["final"]["pressure"])
 
 
 def test_a_folded_element_ends_the_run_as_a_failure(tmp_path):

@@ -37,7 +37,8 @@ WHOLLY_ESCAPED_FRACTION = 0.999
 
 
 def _event(name: str, row: dict) -> dict:
-    return {"name": name, **{k: row[k] for k in ("step", "time", "hours", "pressure", "volume_ratio")}}
+    keys = ("step", "time", "hours", "pressure", "pressure_kPa", "volume_ratio", "cavity_volume_pL")
+    return {"name": name, **{k: row[k] for k in keys if k in row}}
 
 
 def _finite(row: dict, key: str) -> bool:
