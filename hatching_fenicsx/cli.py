@@ -350,7 +350,7 @@ def cmd_render(args) -> int:
 
 def cmd_validate(args) -> int:
     """``hatching validate``: the published cases against the publication's statements, validation.md/json."""
-    from .simulation.folder import holds_finished_run
+    from .simulation.folder import holds_complete_run
     from .studies.sweep import check_jobs, under_mpi_launcher
     from .studies.validate import RUNS, parameters_of, run_all, sensitivity, sensitivity_variants, write_report
 
@@ -369,9 +369,9 @@ def cmd_validate(args) -> int:
             if r.label in variant_runs:
                 parameters_of(r, (*args.set, *overrides))
     runs = run_all(args.out, args.jobs, tuple(args.set), args.rerun, labels, not args.report_only)
-    missing = [label for label, folder in runs.items() if not holds_finished_run(folder)]
+    missing = [label for label, folder in runs.items() if not holds_complete_run(folder)]
     for label in missing:
-        print(f"hatching: {label} did not finish (see {runs[label] / 'run.log'}): left out of the report",
+        print(f"hatching: {label} did not go to its end (see {runs[label] / 'run.log'}): left out of the report",
               file=sys.stderr)
     done = {label: folder for label, folder in runs.items() if label not in missing}
     tables = sensitivity(args.out / "sensitivity", done, args.jobs, args.rerun, tuple(args.set),

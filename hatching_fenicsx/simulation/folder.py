@@ -48,10 +48,28 @@ def holds_finished_run(out: Path) -> bool:
         return False
 
 
-def holds_finished_run_of(out: Path, params: P.Parameters) -> bool:
-    """``out`` holds a finished run that computed what these parameters do (it need not be run again)."""
+#: the failures that end a run's path where the model or its discretisation ends (docs/instability.md): what the
+#: run computed before is its whole path, which a validation report reads like a finished run's
+PATH_ENDS = ("element folded", "time step below dt_min", "stalled")
+
+
+def holds_complete_run(out: Path) -> bool:
+    """``out`` holds a run that went to its end: finished, or failed where its path ends (``PATH_ENDS``), not
+    interrupted and not cut short by an output error or an unphysical state."""
+    try:
+        summary = json.loads((Path(out) / "summary.json").read_text())
+        return summary["status"] == "finished" or (summary["status"] == "failed"
+                                                   and summary["termination"].startswith(PATH_ENDS))
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return False
+
+
+def holds_finished_run_of(out: Path, params: P.Parameters, complete: bool = False) -> bool:
+    """``out`` holds a finished run (``complete``: or one failed where its path ends) that computed what these
+    parameters do (it need not be run again)."""
     try:
         stored = P.load_stored(str(Path(out) / "config.toml"))
-        return holds_finished_run(out) and P.computes_the_same(stored, params)
+        done = holds_complete_run(out) if complete else holds_finished_run(out)
+        return done and P.computes_the_same(stored, params)
     except (OSError, ValueError):
         return False

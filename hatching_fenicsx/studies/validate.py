@@ -30,7 +30,7 @@ import numpy as np
 from .. import parameters as P
 from ..mechanics.closed_forms import mean_membrane_stress, membrane_pressure
 from ..simulation.events import detect
-from ..simulation.folder import holds_finished_run, holds_finished_run_of
+from ..simulation.folder import holds_complete_run, holds_finished_run_of
 from ..simulation.history import first_crossing, read_history
 from .report import run_curve
 from .sweep import Case, run_cases
@@ -112,8 +112,8 @@ def pending(out: Path, extra: tuple[str, ...] = (), rerun: bool = False,
     for r in sorted(chosen, key=lambda r: -r.minutes):
         params = parameters_of(r, extra)  # every input checked before anything runs
         folder = out / r.label
-        if not run or not rerun and holds_finished_run_of(folder, params):
-            log.info("%s: reusing the finished run in %s", r.label, folder)
+        if not run or not rerun and holds_finished_run_of(folder, params, complete=True):
+            log.info("%s: reusing the complete run in %s", r.label, folder)
             continue
         if folder.exists():
             shutil.rmtree(folder)
@@ -147,7 +147,7 @@ def sensitivity(out: Path, baseline: dict[str, Path], jobs: int = 1, rerun: bool
                   jobs=jobs)
     tables = {"defaults": statements({k: f for k, f in baseline.items() if k in sensitivity_runs()})}
     for name, folders in variants.items():
-        done = {k: f for k, f in folders.items() if holds_finished_run(f)}
+        done = {k: f for k, f in folders.items() if holds_complete_run(f)}
         unfinished = sorted(set(folders) - set(done))
         tables[f"{name} ({', '.join(unfinished)} did not finish)" if unfinished else name] = \
             statements(done) if done else None
@@ -344,8 +344,9 @@ STATEMENTS = (
      ("case1",), lambda c: c.final["pressure"], "E_i^a"),
     (10, "case 3: tau_1 / E_i^b in the blastocyst at the end of the run (its end: tau_1 >= E_i^b)", 1.0, "lower",
      ("case3",), lambda c: c.h["tau1_blastocyst"][-1] / c.params.blastocyst.E_b, ""),
-    (10, "case 6: largest tau_1 / E_i^b in the blastocyst at t = 107.6 (of the order of 1)", 1.0, "value",
-     ("case6",), lambda c: c.at_time("tau1_blastocyst", 107.6) / c.params.blastocyst.E_b, ""),
+    (10, "case 6: largest tau_1 / E_i^b in the blastocyst when the escape is nearly complete (the publication: "
+         "of the order of 1 at t = 107.6)", 1.0, "value", ("case6",),
+     lambda c: c.at_time("tau1_blastocyst", c.event("nearly_escaped")) / c.params.blastocyst.E_b, ""),
     (12, "medium, soft blastocyst: time of the start of separation, case 2 over case 1 (> 1: retarded)", 1.0,
      "lower", ("case1", "case2"), lambda c1, c2: c2.event("separation_onset") / c1.event("separation_onset"), ""),
     (12, "medium, soft blastocyst: largest tau_1 in the blastocyst up to separation, case 2 over case 1 (> 1)",
