@@ -310,7 +310,7 @@ def test_stiffening_reduces_the_escape_volume_of_case_3_as_published_only_in_nom
     volume = {}
     for case, measure in (("case1", "nominal"), ("case3", "nominal"), ("case3", "log")):
         params = P.load(case, ["mesh.n_meridian=23", "mesh.n_thickness=2", "run.p_end=0.01382",
-                               f"blastocyst.strain_measure={measure}"])
+                               "run.stop_when_escaped=false", f"blastocyst.strain_measure={measure}"])
         result = run(params, shared_dir(tmp_path) / f"{case}{measure}", progress=False)
         assert result.termination == "end pressure reached"
         volume[case, measure] = result.history[-1]["volume_ratio"]
