@@ -309,21 +309,35 @@ def cmd_plot(args) -> int:
     for folder in args.runs:
         if not (folder / "history.csv").is_file():
             raise P.ParameterError(f"{folder} has no history.csv: not a run folder")
+    if args.label and len(args.label) != len(args.runs):
+        raise P.ParameterError(f"plot --label: give one label per run folder ({len(args.runs)}), "
+                               f"got {len(args.label)}")
+    for label in args.label or ():
+        _check_mathtext(label)
     curves = []
     for folder in args.runs:
         try:
             curves.append(run_curve(folder))
-        except (ValueError, KeyError, OSError) as exc:
-            raise P.ParameterError(f"{folder}/history.csv cannot be read as a run's history ({exc})") from None
-    if args.label:
-        if len(args.label) != len(curves):
-            raise P.ParameterError(f"plot --label: give one label per run folder ({len(curves)}), "
-                                   f"got {len(args.label)}")
-        for curve, label in zip(curves, args.label):
-            curve["label"] = label
+        except ValueError as exc:
+            raise P.ParameterError(f"plot: {exc}") from None
+    for curve, label in zip(curves, args.label or ()):
+        curve["label"] = label
     pv_picture(curves, args.out, "p-V of " + ", ".join(c["label"] for c in curves))
     print(f"wrote {args.out}")
     return 0
+
+
+def _check_mathtext(label: str) -> None:
+    """ParameterError for a --label that matplotlib would read as mathtext ($...$) and cannot typeset."""
+    from matplotlib import cbook
+    from matplotlib.mathtext import MathTextParser
+
+    if cbook.is_math_text(label):
+        try:
+            MathTextParser("path").parse(label)
+        except ValueError:
+            raise P.ParameterError(f"plot --label {label!r}: matplotlib cannot typeset it as mathtext; valid is "
+                                   r"plain text, $...$ of valid mathtext, or \$ for a dollar sign") from None
 
 
 def cmd_validate(args) -> int:

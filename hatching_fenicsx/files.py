@@ -1,10 +1,12 @@
-"""Files written whole or not at all: under a temporary name, optionally fsynced, then renamed.
+"""Files written whole or not at all: under a temporary name, optionally fsynced, then renamed; a JSON
+object read back whatever the file holds.
 
 Needs neither DOLFINx nor MPI (the studies that only write reports import it).
 """
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
@@ -20,3 +22,19 @@ def write_atomic(path: Path, data: str | bytes, sync: bool = False) -> None:
             f.flush()
             os.fsync(f.fileno())
     os.replace(tmp, path)
+
+
+def read_json_object(path: Path) -> dict:
+    """The JSON object (``{...}``) in ``path``; ValueError naming the file if it holds anything else (not
+    JSON, not UTF-8, nested too deeply, a list, a number ...); OSError if it cannot be read."""
+    try:
+        data = json.loads(Path(path).read_bytes())
+    except RecursionError:
+        raise ValueError(f"{path}: nested too deeply to be read") from None
+    except ValueError as exc:  # json.JSONDecodeError, UnicodeDecodeError
+        raise ValueError(f"{path}: not JSON ({exc})") from None
+    if not isinstance(data, dict):
+        kind = "null" if data is None else "a boolean" if isinstance(data, bool) else \
+            "a number" if isinstance(data, (int, float)) else "a string" if isinstance(data, str) else "an array"
+        raise ValueError(f"{path}: holds {kind}, not a JSON object {{...}}")
+    return data

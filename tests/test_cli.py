@@ -66,11 +66,44 @@ def test_without_dolfinx_plot_works_and_a_solve_says_what_to_install(tmp_path):
     assert (tmp_path / "pv.png").read_bytes()[:4] == b"\x89PNG"
 
 
-@pytest.mark.parametrize("content", ["", "step,time,pressure,volume_ratio\n", "step,time\n1,x\n"])
-def test_plot_refuses_an_unreadable_history_in_one_line(tmp_path, capsys, content):
+HEADER = "step,time,pressure,volume_ratio\n0,0,0,1\n"
+
+
+@pytest.mark.parametrize("content, words", [
+    ("", "no rows"), ("step,time,pressure,volume_ratio\n", "no rows"), ("step,time\n1,x\n", "line 2"),
+    (HEADER + "1,1,0.001\n", "line 3: 3 cells"), (HEADER + "1,1,0.001,1.1,5\n", "line 3: 5 cells"),
+    ("step,time\n1,2\n", "no column 'pressure'"),
+    (HEADER + "1,1,0.001," + "1" * 140_000 + "\n", "field larger"),
+    (HEADER + "1,1,1e308,1.1\n2,2,-1e308,1.2\n", "a pressure is not a number of magnitude below 1e+100")])
+def test_plot_refuses_a_damaged_history_in_one_line(tmp_path, capsys, content, words):
+    """A history.csv of short or long rows, a huge cell, values that break the axes: one line naming it."""
     (tmp_path / "history.csv").write_text(content)
     assert cli.main(["plot", str(tmp_path), "--out", str(tmp_path / "pv.png")]) == errors.EXIT_BAD_INPUT
-    assert "cannot be read" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "history.csv" in err and words in err, err
+
+
+@pytest.mark.parametrize("summary, words", [
+    ("[1, 2]", "holds an array"), ('"text"', "holds a string"), ("5", "holds a number"), ("null", "holds null"),
+    ("NaN", "holds a number"), ("[" * 5000 + "]" * 5000, "nested too deeply"), ("{", "not JSON"),
+    *((f'{{"events": {e}}}', "events must be a list") for e in ("[1]", '"x"', "[{}]", "null", '{"a": 1}',
+                                                                 '[{"name": "x", "pressure": 1e308, "volume_ratio": 1}]'))])
+def test_plot_refuses_a_damaged_summary_naming_it(tmp_path, capsys, summary, words):
+    (tmp_path / "history.csv").write_text(HEADER)
+    (tmp_path / "summary.json").write_text(summary)
+    assert cli.main(["plot", str(tmp_path), "--out", str(tmp_path / "pv.png")]) == errors.EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "summary.json" in err and words in err, err
+
+
+def test_plot_refuses_a_label_matplotlib_cannot_typeset_and_draws_a_case_name_as_written(tmp_path, capsys):
+    (tmp_path / "history.csv").write_text(HEADER + "1,1,0.001,1.1\n")
+    out = str(tmp_path / "pv.png")
+    assert cli.main(["plot", str(tmp_path), "--label", "$x^$", "--out", out]) == errors.EXIT_BAD_INPUT
+    assert "--label '$x^$'" in capsys.readouterr().err
+    assert cli.main(["plot", str(tmp_path), "--label", "$x^2$", "--out", out]) == 0
+    (tmp_path / "summary.json").write_text('{"case": "$x^$"}')
+    assert cli.main(["plot", str(tmp_path), "--out", out]) == 0
 
 
 def test_plot_refuses_an_unknown_picture_format(tmp_path, capsys):

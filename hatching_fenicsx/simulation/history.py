@@ -51,12 +51,24 @@ PRESSURE_LEVELS = (0.010, 0.0125, 0.0135, 0.015, 0.02, 0.03, 0.04)
 
 
 def read_history(path: Path) -> dict[str, np.ndarray]:
-    """history.csv as columns of floats (empty cells: NaN)."""
-    with open(path) as f:
-        rows = list(csv.DictReader(f))
-    if not rows:
+    """history.csv as columns of floats (empty cells: NaN); ValueError naming the file (and the line) if it is
+    not a header and at least one row of as many numbers or empty cells."""
+    try:
+        with open(path, newline="") as f:
+            lines = list(csv.reader(f))
+    except (csv.Error, UnicodeDecodeError) as exc:  # a cell beyond csv's field size limit, a byte not UTF-8
+        raise ValueError(f"{path} is not a CSV table ({exc})") from None
+    if len(lines) < 2:
         raise ValueError(f"{path} holds no rows")
-    return {k: np.array([float(r[k]) if r[k] != "" else np.nan for r in rows]) for k in rows[0]}
+    header, values = lines[0], []
+    for number, line in enumerate(lines[1:], start=2):
+        try:
+            if len(line) != len(header):
+                raise ValueError(f"{len(line)} cells, the header has {len(header)}")
+            values.append([float(cell) if cell != "" else np.nan for cell in line])
+        except ValueError as exc:
+            raise ValueError(f"{path}, line {number}: {exc}") from None
+    return dict(zip(header, np.array(values).T))
 
 
 def history_rows(folder: Path) -> list[dict]:

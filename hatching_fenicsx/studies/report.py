@@ -3,29 +3,54 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
+from ..files import read_json_object
 from ..simulation.events import detect
 from ..simulation.history import PRESSURE_LEVELS, history_curve, history_rows, volume_at_pressures
 
 #: events shown in the tables, in their order in a hatching run
 TABLE_EVENTS = ("bulging_onset", "separation_onset", "limit_point", "half_escaped", "nearly_escaped", "escape_complete",
                 "termination")
+#: the largest |p| [E_i^a] or V/V0 a p-V picture draws (a run's stay far below it; beyond, the file is damaged)
+PLOTTABLE = 1e100
 
 
 def run_curve(folder: Path) -> dict:
-    """A run folder's p-V curve with its events, labelled 'case [scheme]' (for ``pictures.pv_picture``)."""
+    """A run folder's p-V curve with its events, labelled 'case [scheme]' (for ``pictures.pv_picture``);
+    ValueError naming the file (history.csv or summary.json) that does not hold what a run writes."""
     folder = Path(folder)
     summary_file = folder / "summary.json"
-    summary = json.loads(summary_file.read_text()) if summary_file.is_file() else {}
+    summary = read_json_object(summary_file) if summary_file.exists() else {}
+    events = summary.get("events", [])
+    if not isinstance(events, list) or not all(isinstance(e, dict) and isinstance(e.get("name"), str)
+                                               and _plottable(e.get("pressure")) and _plottable(e.get("volume_ratio"))
+                                               for e in events):
+        raise ValueError(f"{summary_file}: events must be a list of {{name, pressure, volume_ratio}}, each a "
+                         f"number of magnitude below {PLOTTABLE:g}")
+    rows = history_rows(folder)
+    for key in ("pressure", "volume_ratio"):
+        if key not in rows[0]:
+            raise ValueError(f"{folder / 'history.csv'}: no column {key!r}")
+    curve = history_curve(rows, "", events)
+    for key in ("pressure", "volume_ratio"):
+        if not all(_plottable(v) or math.isnan(v) for v in curve[key]):
+            raise ValueError(f"{folder / 'history.csv'}: a {key} is not a number of magnitude below {PLOTTABLE:g} "
+                             "(or an empty cell)")
     label = f"{summary.get('case', folder.name)} [{summary.get('scheme', '?')}]"
-    return history_curve(history_rows(folder), label, summary.get("events", []))
+    return {**curve, "label": label.replace("$", r"\$")}  # drawn as written, never read as mathtext
+
+
+def _plottable(value) -> bool:
+    """A number (not a boolean) of magnitude below PLOTTABLE."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and abs(value) < PLOTTABLE
 
 
 def run_row(folder: Path) -> dict:
     """One run folder (history.csv, summary.json) as a table row."""
     folder = Path(folder)
-    summary = json.loads((folder / "summary.json").read_text())
+    summary = read_json_object(folder / "summary.json")
     history = history_rows(folder)
     events = {e["name"]: e for e in detect(history)}  # from the history: the current event definitions
     return {"case": summary["case"], "scheme": summary["scheme"], "termination": summary["termination"],
