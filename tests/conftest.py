@@ -1,6 +1,29 @@
+from pathlib import Path
+
 import pytest
 
 from hatching_fenicsx import parameters as P
+
+
+def folder_state(folder: Path) -> dict | None:
+    """What ``folder`` holds: {relative path: (size, mtime_ns)} of everything in it; None if it does not exist."""
+    if not folder.exists():
+        return None
+    return {str(path.relative_to(folder)): (path.lstat().st_size, path.lstat().st_mtime_ns)
+            for path in folder.rglob("*")}
+
+
+@pytest.fixture(scope="session", autouse=True)
+def results_left_untouched():
+    """No test writes into results/ of the folder the suite was started in (a user's runs are kept): every
+    test writes under its tmp_path.  Fails the session (an error at its last test's teardown) otherwise."""
+    results = Path.cwd() / "results"
+    before = folder_state(results)
+    yield
+    after = folder_state(results)
+    assert after == before, f"the test suite changed {results}: " + (
+        "created it" if before is None else "removed it" if after is None else
+        ", ".join(sorted(set(before) ^ set(after) | {k for k in before if k in after and before[k] != after[k]})[:5]))
 
 
 @pytest.fixture

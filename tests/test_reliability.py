@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import folder_state
 from hatching_fenicsx import cli, errors
 from hatching_fenicsx import parameters as P
 
@@ -109,6 +110,7 @@ def test_fuzzed_command_lines_end_in_exit_0_or_one_named_line(tmp_path, monkeypa
         raise _Solved
 
     monkeypatch.setattr(runner, "run", stub)
+    monkeypatch.chdir(tmp_path)  # a run without --out claims (and with --overwrite clears) results/NAME: here
     (tmp_path / "a_file").write_text("not a folder")
     rng = random.Random(20261213)
     outcomes = {"accepted": 0, "refused": 0}
@@ -134,6 +136,21 @@ def test_fuzzed_command_lines_end_in_exit_0_or_one_named_line(tmp_path, monkeypa
         kinds[kind] = kinds.get(kind, 0) + 1
     assert outcomes["refused"] > 800 and outcomes["accepted"] > 50, outcomes
     assert all(kinds.get(kind, 0) > 20 for kind in ("out of range", "type", "unknown key", "file")), kinds
+
+
+def test_the_results_check_sees_a_folder_created_changed_or_emptied(tmp_path):
+    """conftest's results_left_untouched compares folder_state before and after the session: it can fail."""
+    results = tmp_path / "results"
+    states = [folder_state(results)]
+    (results / "case1").mkdir(parents=True)
+    states.append(folder_state(results))
+    (results / "case1" / "history.csv").write_text("step\n")
+    states.append(folder_state(results))
+    (results / "case1" / "history.csv").write_text("step\n0\n")
+    states.append(folder_state(results))
+    (results / "case1" / "history.csv").unlink()
+    states.append(folder_state(results))
+    assert states[0] is None and all(a != b for a, b in zip(states, states[1:]))
 
 
 def _run(argv, **kwargs):
