@@ -19,6 +19,7 @@ from .version import __version__
 from . import parameters as P
 from .errors import EXIT_INTERRUPTED, EXIT_NUMERICAL_FAILURE, every_rank_ends_on_error, exit_status
 from .simulation.folder import claim as claim_folder
+from .studies.parameter_sweep import MAX_RUNS
 
 log = logging.getLogger("hatching_fenicsx")
 
@@ -291,7 +292,8 @@ def cmd_sweep(args) -> int:
     overrides = _overrides(args)
     vary = parse_vary(args.vary)
     out = args.out if args.out is not None else Path("results") / f"{params.name}_sweep"
-    rows = run_sweep(args.model, overrides, vary, out, args.jobs, args.ranks, args.engine, args.scheduler)
+    rows = run_sweep(args.model, overrides, vary, out, args.jobs, args.ranks, args.engine, args.scheduler,
+                     args.max_runs)
     if is_writer():
         print(summary_table(rows, list(vary)))
         print(f"wrote {out}/sweep.csv, sweep.json, sweep.png (each run in its folder there)")
@@ -460,6 +462,8 @@ def _add_study_commands(sub, common: argparse.ArgumentParser) -> None:
     _add_model_arguments(swp)
     swp.add_argument("--vary", action="append", default=[], metavar="SECTION.KEY=V1,V2,...",
                      help="the values of a varied parameter, e.g. --vary geometry.theta0=20,30,47 (repeatable)")
+    swp.add_argument("--max-runs", type=int, default=MAX_RUNS, metavar="N",
+                     help=f"start at most N runs (default {MAX_RUNS}): a larger sweep is refused before any work")
     swp.add_argument("--until-volume", type=float, default=None, metavar="X", help="stop every run at V/V0 = X")
     swp.add_argument("--until-time", type=float, default=None, metavar="T", help="stop every run at time T [t_i]")
     swp.add_argument("--jobs", type=int, default=1, metavar="N", help="runs at the same time (processes, or the "

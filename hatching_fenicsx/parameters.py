@@ -19,6 +19,7 @@ import dataclasses
 import difflib
 import math
 import re
+import sys
 import tomllib
 import typing
 from dataclasses import dataclass, field, fields, replace
@@ -54,11 +55,11 @@ class Geometry:
     with_zona: bool = True  #: False: the blastocyst alone (no zona, no contact)
 
     def check(self) -> None:
-        """ParameterError for a radius or opening angle out of range."""
-        for key in ("R_i", "R_s", "R_o"):
-            v = getattr(self, key)
-            _check(f"geometry.{key}", v, _finite(v) and RADIUS_RANGE[0] <= v <= RADIUS_RANGE[1],
-                   f"{RADIUS_RANGE[0]:g} to {RADIUS_RANGE[1]:g} (units of R_i)")
+        """ParameterError for a radius or opening angle out of range (R_i is the unit of length: 1)."""
+        _check("geometry.R_i", self.R_i, self.R_i == 1,
+               "1: lengths are in units of R_i (divide R_s and R_o by R_i; units.R_i_um sets its size)")
+        for key in ("R_s", "R_o"):
+            _check_range(f"geometry.{key}", getattr(self, key), *RADIUS_RANGE, " R_i")
         _check("geometry.R_s", self.R_s, self.R_s >= self.R_i * (1 + MIN_THICKNESS),
                f"R_i < R_s < R_o, each shell at least {MIN_THICKNESS:g} R_i thick (R_i = {self.R_i})")
         _check("geometry.R_o", self.R_o, self.R_o >= self.R_s + MIN_THICKNESS * self.R_i,
@@ -89,11 +90,11 @@ class Shell:
     def check(self, body: str) -> None:
         """ParameterError for a modulus, viscosity, stiffening strain or Poisson's ratio of ``body`` out of range."""
         for key in ("E_a", "E_b"):
-            v = getattr(self, key)
-            _check(f"{body}.{key}", v, _finite(v) and v > 0, "a finite number > 0")
+            _check_range(f"{body}.{key}", getattr(self, key), *MODULUS_RANGE, " E_i^a")
         for key in ("mu_a", "mu_b"):
             v = getattr(self, key)
-            _check(f"{body}.{key}", v, not math.isnan(v) and v > 0, "> 0 (inf: elastic)")
+            _check(f"{body}.{key}", v, not math.isnan(v) and v >= MIN_VISCOSITY,
+                   f">= {MIN_VISCOSITY:g} E_i^a t_i (inf: elastic)")
         _check(f"{body}.eps_s", self.eps_s, not math.isnan(self.eps_s) and self.eps_s > 0, "> 0 (inf: no stiffening)")
         _check(f"{body}.strain_measure", self.strain_measure, self.strain_measure in STRAIN_MEASURES,
                " or ".join(f'"{m}"' for m in STRAIN_MEASURES))
@@ -118,7 +119,7 @@ class Medium:
 
     def check(self) -> None:
         """ParameterError for a negative or infinite viscosity."""
-        _check("medium.c", self.c, _finite(self.c) and self.c >= 0, "a finite number >= 0")
+        _check_range("medium.c", self.c, 0, MAX_MEDIUM_VISCOSITY, " (0: no medium)")
 
 
 @dataclass(frozen=True)
@@ -142,7 +143,7 @@ class Contact:
 
     def check(self) -> None:
         """ParameterError for a penalty, facet kind, area, rounding or rule out of range."""
-        _check("contact.penalty", self.penalty, _finite(self.penalty) and self.penalty > 0, "a finite number > 0")
+        _check_range("contact.penalty", self.penalty, *PENALTY_RANGE, " E_i^a / R_i")
         _check("contact.facet", self.facet, self.facet in ("smooth", "quadratic", "segment"),
                '"smooth", "quadratic" or "segment"')
         _check("contact.end_facet", self.end_facet, self.end_facet in ("vertices", "quadratic"),
@@ -212,7 +213,7 @@ class Numerics:
 
     def check(self) -> None:
         """ParameterError for a density, element, rule, Newmark pair, step, tolerance or limit out of range."""
-        _check("numerics.rho", self.rho, _finite(self.rho) and self.rho >= 0, "a finite number >= 0")
+        _check_range("numerics.rho", self.rho, 0, MAX_DENSITY, " (0: quasi-static)")
         _check("numerics.element", self.element, self.element in ("S", "Q"), '"S" (serendipity) or "Q" (Lagrange)')
         _check("numerics.error_norm", self.error_norm, self.error_norm in ("max", "rms"), '"max" or "rms"')
         for key in ("stress_points", "mass_points", "pressure_points"):
@@ -224,14 +225,12 @@ class Numerics:
         _check("numerics.newmark_gamma", gamma, 0.5 <= gamma <= 1.0, "0.5 <= gamma <= 1")
         _check("numerics.newmark_beta", beta, gamma / 2 - 1e-12 <= beta <= 1.0 if _finite(beta) else False,
                f"gamma/2 = {gamma / 2:g} <= beta <= 1 (unconditionally stable)")
-        for key in ("dt_initial", "dt_min", "dt_max", "error_tolerance", "newton_rtol", "newton_atol", "newton_stol",
-                    "tau1_limit"):
-            v = getattr(self, key)
-            _check(f"numerics.{key}", v, _finite(v) and v > 0, "a finite number > 0")
+        for key in ("dt_initial", "dt_min", "dt_max"):
+            _check_range(f"numerics.{key}", getattr(self, key), *STEP_RANGE, " t_i")
+        for key, (low, high, unit) in NUMERICS_RANGES.items():
+            _check_range(f"numerics.{key}", getattr(self, key), low, high, unit)
         _check("numerics.step_integral_gain", self.step_integral_gain,
                _finite(self.step_integral_gain) and 0 < self.step_integral_gain <= 1, "0 < gain <= 1")
-        _check("numerics.newton_rtol", self.newton_rtol, self.newton_rtol < 1,
-               "0 < newton_rtol < 1 (a fraction of the first residual)")
         _check("numerics.newton_update_fraction", self.newton_update_fraction,
                not math.isnan(self.newton_update_fraction) and self.newton_update_fraction > 0,
                "> 0, a fraction of error_tolerance (inf: no condition on the update)")
@@ -317,10 +316,9 @@ class Units:
     R_i_um: float = 50.0  #: the length unit R_i in micrometres (not given in the publication)
 
     def check(self) -> None:
-        """ParameterError for a unit that is not a finite positive number."""
+        """ParameterError for a unit outside UNIT_RANGE (a physical scale, not a number for its own sake)."""
         for key in ("t_i_minutes", "E_kPa", "R_i_um"):
-            v = getattr(self, key)
-            _check(f"units.{key}", v, _finite(v) and v > 0, "a finite number > 0")
+            _check_range(f"units.{key}", getattr(self, key), *UNIT_RANGE)
 
 
 @dataclass(frozen=True)
@@ -463,6 +461,11 @@ def load_stored(path: str) -> Parameters:
     return loads_stored(text, label)
 
 
+#: the refusal of a value too deeply nested for the TOML reader (Python's recursion limit)
+NESTED_TOO_DEEPLY = "arrays or inline tables nested too deeply to be read (valid: a parameter is a number, string " \
+    "or boolean)"
+
+
 def _parse_toml(text: str, label: str) -> dict[str, Any]:
     """The TOML document as a dict; a syntax error names its line and quotes it."""
     try:
@@ -477,6 +480,8 @@ def _parse_toml(text: str, label: str) -> dict[str, Any]:
         raise ParameterError(f"malformed TOML in {label}: {exc}") from None
     except ValueError as exc:  # an integer beyond Python's 4300-digit conversion limit
         raise ParameterError(f"malformed TOML in {label}: {exc}".split("; use")[0]) from None
+    except RecursionError:
+        raise ParameterError(f"malformed TOML in {label}: {NESTED_TOO_DEEPLY}") from None
 
 
 def _shown(value: Any, limit: int = 60) -> str:
@@ -521,9 +526,13 @@ def _coerce(key: str, value: Any, kind: type) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ParameterError(f"{key} = {_shown(value)}: expected a number")
         try:
-            return float(value)
+            number = float(value)
         except OverflowError:
             raise ParameterError(f"{key} = {_shown(value)}: expected a number of magnitude below 1.8e308") from None
+        if 0 < abs(number) < sys.float_info.min:
+            raise ParameterError(f"{key} = {_shown(value)}: a subnormal number, expected 0 or a magnitude of at "
+                                 f"least {sys.float_info.min:.3g}")
+        return number
     if kind is str:
         if not isinstance(value, str):
             raise ParameterError(f"{key} = {_shown(value)}: expected a string")
@@ -566,6 +575,8 @@ def parse_override(text: str) -> tuple[str, Any]:
         value = tomllib.loads(f"v = {raw}")["v"]
     except ValueError:  # not a TOML value (TOMLDecodeError), or an integer beyond 4300 digits
         value = raw
+    except RecursionError:
+        raise ParameterError(f"{key} = {_shown(raw)}: {NESTED_TOO_DEEPLY}") from None
     return key, value
 
 
@@ -584,6 +595,11 @@ def _check(name: str, value, ok: bool, valid: str) -> None:
         raise ParameterError(f"{name} = {_shown(value)} is out of range: valid is {valid}")
 
 
+def _check_range(name: str, value: float, low: float, high: float, unit: str = "") -> None:
+    """ParameterError unless ``low <= value <= high`` (which excludes NaN and, for a finite ``high``, inf)."""
+    _check(name, value, low <= value <= high, f"{low:g} to {high:g}{unit}")
+
+
 def _finite(x: float) -> bool:
     return math.isfinite(x)
 
@@ -591,8 +607,9 @@ def _finite(x: float) -> bool:
 def validate(p: Parameters) -> None:
     """Raise :class:`ParameterError` for the first out-of-range or inconsistent parameter: each section's own
     ranges (its ``check``), then what ties sections together."""
-    _check("name", p.name, 0 < len(p.name) <= 100 and p.name not in (".", "..")
-           and not any(c in p.name for c in "/\\\0"), "1 to 100 characters without / \\ or NUL (a folder name)")
+    _check("name", p.name, 0 < len(p.name) <= 100 and p.name not in (".", "..") and p.name.isprintable()
+           and p.name == p.name.strip() and not any(c in p.name for c in "/\\"),
+           "1 to 100 printable characters without / or \\, not starting or ending with a space (a folder name)")
     p.geometry.check()
     for body in ("blastocyst", "zona"):
         getattr(p, body).check(body)
@@ -703,6 +720,24 @@ def zona_meridian_elements(p: Parameters) -> int:
 #: radii allowed [R_i] (Gmsh's geometry tolerance is relative to the model size) and the thinnest shell [R_i]
 RADIUS_RANGE = (1e-3, 1e3)
 MIN_THICKNESS = 1e-3
+#: the ranges of a meaningful value (beyond them a typo, or a number the solver's arithmetic overflows on):
+#: Young's moduli [E_i^a], the smallest viscosity [E_i^a t_i], the penalty [E_i^a / R_i], the medium's
+#: viscosity c_N and the density rho_N (normalised), time steps [t_i], the physical units (minutes, kPa, um)
+MODULUS_RANGE = (1e-6, 1e6)
+MIN_VISCOSITY = 1e-9
+PENALTY_RANGE = (1e-6, 1e9)
+MAX_MEDIUM_VISCOSITY = 1e9
+MAX_DENSITY = 1e6
+STEP_RANGE = (1e-15, 1e6)
+UNIT_RANGE = (1e-9, 1e9)
+#: numerics.KEY: (low, high, unit) of the tolerances and the stress limit
+NUMERICS_RANGES = {
+    "error_tolerance": (1e-12, 0.1, " R_i (a local error on the displacement increment)"),
+    "newton_rtol": (1e-14, 0.5, " (a fraction of the step's first residual)"),
+    "newton_atol": (1e-30, 1e-3, " (a residual norm, E_i^a R_i^2)"),
+    "newton_stol": (1e-30, 1e-3, " (an update norm relative to the solution norm)"),
+    "tau1_limit": (1e-6, 1e6, " (times the shell's current E)"),
+}
 #: rough memory of one cell in a run: Jacobian, MUMPS factors, quadrature fields, forms [bytes]
 BYTES_PER_CELL = 60e3
 

@@ -99,7 +99,7 @@ def test_points_are_the_product_of_the_values():
 
 @pytest.mark.parametrize("argv, message", [
     (["--vary", "geometry.theta0=15,200"], "geometry.theta0 = 200.0 is out of range: valid is 0 <= theta0 < 180"),
-    (["--vary", "zona.E_a=2,-1"], "zona.E_a = -1.0 is out of range: valid is a finite number > 0"),
+    (["--vary", "zona.E_a=2,-1"], "zona.E_a = -1.0 is out of range: valid is 1e-06 to 1e+06 E_i^a"),
     (["--vary", "zona.E_x=1,2"], "unknown parameter 'zona.E_x'"),
     (["--vary", "zona.E_a="], "--vary 'zona.E_a='"),
     (["--vary", "zona.E_a=2,2"], "a value is repeated"),
@@ -109,11 +109,30 @@ def test_points_are_the_product_of_the_values():
     (["--vary", "zona.E_a=2,3", "--engine", "spark"], "--engine 'spark': valid are local"),
     (["--vary", "zona.E_a=2,3", "--scheduler", "tcp://127.0.0.1:8786"], "only with --engine dask"),
     (["--vary", "zona.E_a=2,3", "--jobs", "0"], "--jobs 0"),
+    (["--vary", "geometry.theta0=[1]"], "geometry.theta0 = [1]: expected a number"),
+    (["--vary", "geometry.theta0={a=1}"], "geometry.theta0 = {'a': 1}: expected a number"),
+    (["--vary", "geometry.theta0=20," + "[" * 600 + "]" * 600], "geometry.theta0 = '[[[[[[[[[[[[[[[[[[[[[[[[[[[[["),
+    (["--vary", "petsc.ksp_type=[1],[2]"], "petsc.ksp_type = [1]: expected a string, number or boolean"),
+    ([f"--vary={key}={','.join(str(1.5 + k / 100) for k in range(60))}" for key in
+      ("zona.E_a", "blastocyst.E_a", "contact.penalty")], "216000 runs (60 x 60 x 60), more than --max-runs 1000"),
+    (["--vary", "zona.E_a=2,3", "--max-runs", "0"], "--max-runs 0"),
+    (["--vary", "zona.E_a=2,3,4", "--max-runs", "2"], "give --max-runs 3"),
 ])
 def test_sweep_command_refuses_bad_input_before_running(tmp_path, capsys, argv, message):
     assert cli.main(["sweep", "case1", *argv, "--out", str(tmp_path / "sweep")]) == errors.EXIT_BAD_INPUT
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1 and not (tmp_path / "sweep").exists()
+
+
+def test_a_sweep_beyond_max_runs_says_its_size_before_checking_its_points(tmp_path, caplog, monkeypatch):
+    """A confirmed sweep of more than MAX_RUNS runs logs its size first (checking 216,000 points takes minutes)."""
+    import hatching_fenicsx.studies.parameter_sweep as S
+
+    monkeypatch.setattr(S, "MAX_RUNS", 2)
+    with caplog.at_level("INFO", logger="hatching_fenicsx"):
+        assert cli.main(["sweep", "case1", "--vary", "zona.E_a=2,3,-1", "--max-runs", "3",
+                         "--out", str(tmp_path / "sweep")]) == errors.EXIT_BAD_INPUT
+    assert "sweep of 3 runs (3)" in caplog.text and not (tmp_path / "sweep").exists()
 
 
 def test_dask_engine_without_distributed_names_the_extra(monkeypatch):

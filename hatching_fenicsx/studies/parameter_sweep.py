@@ -35,6 +35,8 @@ from .sweep import Case, check_engine, check_jobs, is_writer, run_cases
 
 log = logging.getLogger(__name__)
 
+#: the most runs a sweep starts unless told more (``--max-runs``): a larger product of values is likely a typo
+MAX_RUNS = 1000
 BODIES = ("blastocyst", "zona")
 THETA0 = "geometry.theta0"
 #: the columns of sweep.csv after the varied parameters
@@ -55,6 +57,8 @@ def parse_vary(texts: list[str]) -> dict[str, tuple]:
         if key in vary:
             raise ParameterError(f"--vary {key}: given twice; give all its values in one --vary {key}=...")
         values = tuple(P.parse_override(f"{key}={item}")[1] for item in items)
+        for value in values:  # the key known and each value of its type (not an array or table)
+            P.set_value(P.Parameters(), key, value)
         if len(set(values)) != len(values):
             raise ParameterError(f"--vary {text!r}: a value is repeated")
         vary[key] = values
@@ -93,11 +97,22 @@ def point_folder(out: Path, point: dict) -> Path:
     return Path(out) / "".join(c if c.isalnum() or c in "._-+" else "_" for c in name)
 
 
-def check_sweep(model: str, overrides: list[str], vary: dict[str, tuple]) -> list[dict]:
-    """The points of the sweep, every one's parameters checked (one line naming the first bad one)."""
+def check_sweep(model: str, overrides: list[str], vary: dict[str, tuple], max_runs: int = MAX_RUNS) -> list[dict]:
+    """The points of the sweep, every one's parameters checked (one line naming the first bad one); a sweep of
+    more than ``max_runs`` runs is refused before any is checked (and one of more than MAX_RUNS says its
+    size)."""
     both = sorted({P.parse_override(text)[0] for text in overrides} & set(vary))
     if both:
         raise ParameterError(f"--vary {both[0]} is also given with --set: give it once")
+    if max_runs < 1:
+        raise ParameterError(f"--max-runs {max_runs}: give a whole number >= 1")
+    count = math.prod(len(values) for values in vary.values())
+    sizes = " x ".join(str(len(values)) for values in vary.values())
+    if count > max_runs:
+        raise ParameterError(f"sweep: the --vary values make {count} runs ({sizes}), more than --max-runs "
+                             f"{max_runs}: give --max-runs {count} to start them all")
+    if count > MAX_RUNS:  # confirmed with max_runs: checking them takes a while (about 5 ms a run)
+        log.info("sweep of %d runs (%s): checking the parameters of each, then starting them", count, sizes)
     points = sweep_points(vary)
     for point in points:
         P.load(model, [*overrides, *point_overrides(point)])
@@ -105,10 +120,11 @@ def check_sweep(model: str, overrides: list[str], vary: dict[str, tuple]) -> lis
 
 
 def run_sweep(model: str, overrides: list[str], vary: dict[str, tuple], out: Path, jobs: int = 1, ranks: int = 1,
-              engine: str = "local", scheduler: str | None = None) -> list[dict]:
-    """Run every point of the sweep (checked first) on ``engine``, write ``out/sweep.csv``, ``sweep.json``
-    and ``sweep.png``; return the rows (one per point, in the order of :func:`sweep_points`)."""
-    points = check_sweep(model, overrides, vary)
+              engine: str = "local", scheduler: str | None = None, max_runs: int = MAX_RUNS) -> list[dict]:
+    """Run every point of the sweep (checked first; at most ``max_runs``) on ``engine``, write
+    ``out/sweep.csv``, ``sweep.json`` and ``sweep.png``; return the rows (one per point, in the order of
+    :func:`sweep_points`)."""
+    points = check_sweep(model, overrides, vary, max_runs)
     check_jobs(jobs, ranks)
     check_engine(engine, scheduler)
     out = Path(out)
