@@ -17,7 +17,7 @@ from pathlib import Path
 
 from .version import __version__
 from . import parameters as P
-from .errors import EXIT_INTERRUPTED, EXIT_NUMERICAL_FAILURE, every_rank_ends_on_error, exit_status
+from .errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_NUMERICAL_FAILURE, every_rank_ends_on_error, exit_status
 from .simulation.folder import claim as claim_folder
 from .studies.parameter_sweep import MAX_RUNS
 
@@ -494,6 +494,13 @@ def _add_study_commands(sub, common: argparse.ArgumentParser) -> None:
 
 def main(argv=None) -> int:
     """Run the command line ``argv`` (default sys.argv); returns the exit status (module docstring)."""
+    for arg in sys.argv[1:] if argv is None else argv:  # a byte not UTF-8 is held as a lone surrogate, which
+        try:                                             # DOLFINx's start-up (its argv) cannot take
+            arg.encode()
+        except UnicodeEncodeError:
+            print(f"hatching: error: argument {arg.encode(errors='surrogateescape')!r} is not UTF-8 text "
+                  "(valid: file names and values in UTF-8)", file=sys.stderr)
+            return EXIT_BAD_INPUT
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")

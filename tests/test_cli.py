@@ -180,3 +180,13 @@ def test_plot_labels_one_per_run(tmp_path, capsys):
     assert cli.main(["plot", str(run_dir), str(run_dir), "--label", "a", "b", "--out", out]) == 0
     assert cli.main(["plot", str(run_dir), "--label", "a", "b", "--out", out]) == errors.EXIT_BAD_INPUT
     assert "one label per run folder (1), got 2" in capsys.readouterr().err
+
+
+def test_an_argument_that_is_not_utf8_is_refused_before_dolfinx_starts(tmp_path):
+    """A byte 0xff in argv (a file name in another encoding): one line, exit 2 (DOLFINx's log start-up failed)."""
+    done = subprocess.run([sys.executable.encode(), b"-m", b"hatching_fenicsx", b"run", b"case1", b"--until-time",
+                           b"1", b"--out", str(tmp_path).encode() + b"/o\xff"], capture_output=True, timeout=120)
+    assert done.returncode == errors.EXIT_BAD_INPUT, done.stderr
+    assert done.stderr == b"hatching: error: argument b'" + str(tmp_path).encode() + \
+        b"/o\\xff' is not UTF-8 text (valid: file names and values in UTF-8)\n"
+    assert list(tmp_path.iterdir()) == []
