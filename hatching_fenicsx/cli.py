@@ -174,9 +174,10 @@ def cmd_run(args) -> int:
     from mpi4py import MPI
 
     from .schemes import solver_options
-    from .simulation.runner import run
+    from .simulation.runner import check_snapshots, run
 
     solver_options.check(params)
+    check_snapshots(params, args.snapshots, args.snapshot_pressures)
     comm = MPI.COMM_WORLD
     out, refused = comm.bcast(_claimed_folder(
         lambda: args.resume if args.resume is not None else _out_dir(args, params), ["."], args.overwrite,

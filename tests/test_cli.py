@@ -190,3 +190,19 @@ def test_an_argument_that_is_not_utf8_is_refused_before_dolfinx_starts(tmp_path)
     assert done.stderr == b"hatching: error: argument b'" + str(tmp_path).encode() + \
         b"/o\\xff' is not UTF-8 text (valid: file names and values in UTF-8)\n"
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("option, words", [
+    (["--snapshots", "nan", "1.001"], "--snapshots nan is out of range: valid is a finite V/V0 > 1"),
+    (["--snapshots", "1.5", "inf"], "--snapshots inf"), (["--snapshots", "0"], "--snapshots 0"),
+    (["--snapshots", "-2"], "--snapshots -2"), (["--snapshots", "1"], "--snapshots 1 "),
+    (["--snapshot-pressures", "-1"], "--snapshot-pressures -1 is out of range: valid is a finite pressure > 0"),
+    (["--snapshot-pressures", "0"], "--snapshot-pressures 0"), (["--snapshot-pressures", "nan"], "nan"),
+    (["--snapshot-pressures", "inf"], "inf")])
+def test_snapshots_that_cannot_be_drawn_are_refused_before_any_work(tmp_path, capsys, option, words):
+    out = tmp_path / "run"
+    assert cli.main(["run", "case1", "--set", "mesh.n_meridian=23", "--set", "mesh.n_thickness=1", *option,
+                     "--out", str(out)]) == errors.EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and words in err, err
+    assert not out.exists()

@@ -142,6 +142,7 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     A run checkpoints every ``run.checkpoint_steps`` steps and ``run.checkpoint_minutes``
     minutes, and when it ends; SIGINT/SIGTERM end it after the current step ("interrupted").
     """
+    check_snapshots(params, snapshots, snapshot_pressures)
     options = _Options(progress, on_step, snapshots, snapshot_pressures, snapshot_last, resume)
     with _Interruption(comm) as interruption:
         job = _Run(params, Path(out_dir), comm, sim, options, interruption)
@@ -151,15 +152,28 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     return result
 
 
+def check_snapshots(params: P.Parameters, snapshots, snapshot_pressures) -> None:
+    """ParameterError for a requested snapshot that cannot be drawn: V/V0 values finite and > 1 (a run starts at
+    1), pressures finite and > 0 [E_i^a] (and only when the pressure is prescribed)."""
+    for x in snapshots:
+        if not (math.isfinite(x) and x > 1):
+            raise P.ParameterError(f"--snapshots {x:g} is out of range: valid is a finite V/V0 > 1 (a run starts "
+                                   "at V/V0 = 1)")
+    for p in snapshot_pressures:
+        if not (math.isfinite(p) and p > 0):
+            raise P.ParameterError(f"--snapshot-pressures {p:g} is out of range: valid is a finite pressure > 0 "
+                                   "E_i^a")
+    if snapshot_pressures and params.loading.mode != "pressure":
+        raise P.ParameterError(f"--snapshot-pressures with loading.mode = {params.loading.mode!r}: valid only "
+                               'with "pressure" (the pressure is an output here: draw at volumes with --snapshots)')
+
+
 class _Run:
     """One call of :func:`run`: the Simulation stepped by a loop that records, draws and checkpoints."""
 
     def __init__(self, params: P.Parameters, out_dir: Path, comm: MPI.Comm, sim: Simulation | None,
                  options: _Options, interruption: _Interruption):
         self.wall_start = time.perf_counter()
-        if options.snapshot_pressures and params.loading.mode != "pressure":
-            raise P.ParameterError(f"--snapshot-pressures with loading.mode = {params.loading.mode!r}: valid only "
-                                   'with "pressure" (the pressure is an output here: draw at volumes with --snapshots)')
         self.params, self.out_dir, self.comm, self.options, self.interruption = \
             params, out_dir, comm, options, interruption
         self.title = f"{params.name} [{params.run.scheme}]"
