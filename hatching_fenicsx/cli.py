@@ -61,11 +61,19 @@ def _out_dir(args, params: P.Parameters) -> Path:
         out = Path("results") / f"{params.name}-{hashlib.sha1(key.encode()).hexdigest()[:8]}"
     else:
         out = Path("results") / params.name
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise P.ParameterError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
+    _make_folder(out)
     return out
+
+
+def _make_folder(path: Path) -> None:
+    """``path`` and its parents as folders; ParameterError naming what is in the way."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise P.ParameterError(f"--out {path}: a file of that name is in the way (valid: a folder, or a name not "
+                               "used yet)") from None
+    except OSError as exc:
+        raise P.ParameterError(f"--out {path}: cannot create the folder ({exc.strerror})") from None
 
 
 _held_locks = []  # open lock files of the folders this process writes into (released by _release_folders)
@@ -77,7 +85,7 @@ def _claimed_folder(locate, subfolders, overwrite: bool, resume: bool) -> tuple[
     try:
         out = locate()
         for sub in subfolders:
-            (out / sub).mkdir(parents=True, exist_ok=True)
+            _make_folder(out / sub)
             _held_locks.append(claim_folder(out / sub, overwrite, resume))
     except P.ParameterError as exc:
         return None, str(exc)
@@ -499,8 +507,12 @@ def main(argv=None) -> int:
         try:                                             # DOLFINx's start-up (its argv) cannot take
             arg.encode()
         except UnicodeEncodeError:
-            print(f"hatching: error: argument {arg.encode(errors='surrogateescape')!r} is not UTF-8 text "
-                  "(valid: file names and values in UTF-8)", file=sys.stderr)
+            try:
+                shown = repr(arg.encode(errors="surrogateescape"))  # the bytes as given
+            except UnicodeEncodeError:  # a surrogate no byte decodes to (given from Python)
+                shown = ascii(arg)
+            print(f"hatching: error: argument {shown} is not UTF-8 text (valid: file names and values in UTF-8)",
+                  file=sys.stderr)
             return EXIT_BAD_INPUT
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -19,6 +19,7 @@ import dataclasses
 import difflib
 import math
 import re
+import stat
 import sys
 import tomllib
 import typing
@@ -369,9 +370,20 @@ def _read_toml_text(source: str) -> tuple[str, str]:
         text = resources.files("hatching_fenicsx.presets").joinpath(f"{source}.toml").read_text()
         return text, f"preset {source}"
     path = Path(source)
-    if path.suffix == ".toml" or path.exists():
-        if not path.is_file():
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        mode = None
+    except (OSError, ValueError) as exc:  # a symbolic link loop, a name too long, a NUL in it
+        raise ParameterError(f"parameter file {source!r} cannot be read ({getattr(exc, 'strerror', None) or exc})") \
+            from None
+    if path.suffix == ".toml" or mode is not None:
+        if mode is None:
             raise ParameterError(f"parameter file {source!r} does not exist")
+        if not stat.S_ISREG(mode):
+            kind = "a folder" if stat.S_ISDIR(mode) else "a named pipe" if stat.S_ISFIFO(mode) else \
+                "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "not a regular file"
+            raise ParameterError(f"parameter file {source!r} is {kind}: valid is a TOML file")
         try:
             return path.read_bytes().decode("utf-8"), str(path)
         except UnicodeDecodeError as exc:
@@ -451,7 +463,8 @@ def loads_stored(text: str, label: str) -> Parameters:
     takes its ``VALUE_BEFORE_ADDED``, so that the run continues as it was computed."""
     data = _parse_toml(text, label)
     missing = [f"{key}={value}" for key, value in VALUE_BEFORE_ADDED.items()
-               if key.partition(".")[2] not in data.get(key.partition(".")[0], {})]
+               if isinstance(data.get(key.partition(".")[0]), dict)  # else from_dict names the section
+               and key.partition(".")[2] not in data[key.partition(".")[0]]]
     return _from_toml_data(data, label, missing)
 
 

@@ -6,6 +6,7 @@ import sys
 import pytest
 
 from hatching_fenicsx import cli, errors
+from hatching_fenicsx import parameters as P
 
 
 def test_version_is_the_installed_package_version(capsys):
@@ -206,3 +207,41 @@ def test_snapshots_that_cannot_be_drawn_are_refused_before_any_work(tmp_path, ca
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and words in err, err
     assert not out.exists()
+
+
+COARSE_CASE1 = ["case1", "--set", "mesh.n_meridian=23", "--set", "mesh.n_thickness=2", "--until-volume", "1.2"]
+
+
+@pytest.mark.parametrize("files, words", [
+    ({"config.toml": "contact = 5\n"}, "config.toml cannot be read (contact in"),
+    ({"summary.json": "[1]"}, "summary.json: holds an array"),
+    ({"checkpoint/state.json": '{"parameters": 5, "loop": {}, "ranks": 1, "history_rows": 1}'},
+     "its parameters are int, not TOML text"),
+    ({"checkpoint/state.json": "[1]"}, "state.json is damaged"),
+    ({"summary.json": '{"status": "finished"}'}, "summary.json has no 'wall_seconds'"),
+    ({"summary.json": '{"status": "finished", "wall_seconds": 1, "steps": 1, "newton_iterations": 1, '
+                      '"residual_assemblies": 1, "termination": "x"}', "history.csv": "step\n1,2\n"},
+     "history.csv, line 2: 2 cells"),
+])
+def test_a_resumed_comparison_refuses_a_damaged_run_folder_naming_the_damage(tmp_path, capsys, files, words):
+    """compare --resume over cmp/implicit holding a damaged config.toml, summary.json, state.json or history:
+    one line naming the file, exit 2, the folder kept as it was."""
+    folder = tmp_path / "cmp" / "implicit"
+    (folder / "checkpoint").mkdir(parents=True)
+    (folder / "config.toml").write_text(P.to_toml(P.load(COARSE_CASE1[0], [*COARSE_CASE1[2:6:2],
+                                                                          "run.volume_end=1.2"])))
+    for name, text in files.items():
+        (folder / name).write_text(text)
+    kept = {p.name: p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+    assert cli.main(["compare", *COARSE_CASE1, "--out", str(tmp_path / "cmp"), "--resume"]) == errors.EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "implicit holds a" in err and words in err, err
+    assert {p.name: p.read_bytes() for p in folder.rglob("*") if p.is_file() and p.name != ".lock"} == kept
+
+
+def test_a_comparison_whose_scheme_folder_is_a_file_says_so(tmp_path, capsys):
+    (tmp_path / "cmp").mkdir()
+    (tmp_path / "cmp" / "implicit").write_text("")
+    assert cli.main(["compare", *COARSE_CASE1, "--out", str(tmp_path / "cmp")]) == errors.EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "cmp/implicit: a file of that name is in the way" in err, err

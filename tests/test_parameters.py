@@ -2,6 +2,7 @@
 
 import dataclasses
 import math
+import re
 import tomllib
 
 import pytest
@@ -150,6 +151,22 @@ def test_malformed_and_unknown_toml(tmp_path):
     deep.write_text("[geometry]\nR_s = " + "[" * 600 + "]" * 600 + "\n")
     with pytest.raises(P.ParameterError, match="malformed TOML in .*deep.toml: arrays or inline tables nested too"):
         P.load(str(deep))
+
+
+def test_a_parameter_file_that_is_not_a_file_is_named_for_what_it_is(tmp_path):
+    """A folder, a device, a named pipe (never opened: reading it would wait), a symbolic link loop."""
+    import os
+
+    (tmp_path / "dir.toml").mkdir()
+    os.mkfifo(tmp_path / "pipe.toml")
+    (tmp_path / "loop.toml").symlink_to(tmp_path / "loop.toml")
+    for source, words in ((tmp_path / "dir.toml", "is a folder"), ("/dev/null", "is a device"),
+                          (tmp_path / "pipe.toml", "is a named pipe"),
+                          (tmp_path / "loop.toml", "cannot be read (Too many levels of symbolic links)"),
+                          ("a\0.toml", "cannot be read (embedded null byte)"),
+                          (tmp_path / "none.toml", "does not exist")):
+        with pytest.raises(P.ParameterError, match=re.escape(words)):
+            P.load(str(source))
 
 
 @pytest.mark.parametrize("argv", [

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import parameters as P
-from ..files import write_atomic
+from ..files import read_json_object, write_atomic
 
 SAFE_ON_RESUME = ("run.t_end", "run.p_end", "run.volume_end", "run.max_steps", "run.output_interval",
                   "run.checkpoint_steps", "run.checkpoint_minutes")
@@ -69,13 +69,16 @@ def read_meta(out_dir: Path) -> dict:
     if not meta_path.is_file():
         raise P.ParameterError(f"--resume {out_dir}: no checkpoint there ({meta_path} is missing)")
     try:
-        meta = json.loads(meta_path.read_text())
+        meta = read_json_object(meta_path)
         meta["loop"], meta["ranks"], meta["history_rows"]  # noqa: B018  (the keys a resume needs)
-    except (OSError, ValueError, KeyError, TypeError) as exc:
+    except (OSError, ValueError, KeyError) as exc:
         raise P.ParameterError(f"--resume {out_dir}: the checkpoint {meta_path} is damaged ({exc})") from None
     if "parameters" not in meta:
         raise P.ParameterError(f"--resume {out_dir}: the checkpoint was written by an older version "
                                "(no parameters in state.json): run the case again")
+    if not isinstance(meta["parameters"], str):
+        raise P.ParameterError(f"--resume {out_dir}: the checkpoint {meta_path} is damaged (its parameters are "
+                               f"{type(meta['parameters']).__name__}, not TOML text)")
     return meta
 
 

@@ -3,16 +3,16 @@
 from __future__ import annotations
 
 import fcntl
-import json
 import shutil
 from pathlib import Path
 from typing import IO
 
 from .. import parameters as P
+from ..files import read_json_object
 
-#: what a run writes into its folder (cleared by an overwrite)
-RUN_FILES = ("history.csv", "summary.json", "config.toml", "pv.png", "movie.gif", "checkpoint", "fields*.bp",
-             "snapshot_*.png")
+#: the single files a run writes into its folder, and everything it writes there (cleared by an overwrite)
+SINGLE_FILES = ("history.csv", "summary.json", "config.toml", "pv.png", "movie.gif")
+RUN_FILES = (*SINGLE_FILES, "checkpoint", "fields*.bp", "snapshot_*.png")
 
 
 def claim(out: Path, overwrite: bool, resume: bool) -> IO:
@@ -30,6 +30,11 @@ def claim(out: Path, overwrite: bool, resume: bool) -> IO:
         lock.close()
         raise P.ParameterError(f"{out} holds a run ({found[0].name}, ...): give another --out, "
                              "--overwrite to replace it, or --resume to continue it")
+    in_the_way = [name for name in SINGLE_FILES if resume and (out / name).exists() and not (out / name).is_file()]
+    if in_the_way:
+        lock.close()
+        raise P.ParameterError(f"{out / in_the_way[0]} is not a file (a folder?): the resumed run rewrites it; "
+                               "remove it first")
     for path in found if not resume else ():
         shutil.rmtree(path) if path.is_dir() else path.unlink()
     return lock
@@ -43,8 +48,8 @@ def run_files(out: Path) -> list[Path]:
 def holds_finished_run(out: Path) -> bool:
     """``out`` holds a run that ended at one of its end criteria or physical stops."""
     try:
-        return json.loads((Path(out) / "summary.json").read_text())["status"] == "finished"
-    except (OSError, ValueError, KeyError):
+        return read_json_object(Path(out) / "summary.json").get("status") == "finished"
+    except (OSError, ValueError):
         return False
 
 

@@ -10,13 +10,15 @@ import numpy as np
 from mpi4py import MPI
 
 from .. import parameters as P
-from ..files import write_atomic
+from ..files import read_json_object, write_atomic
 from ..simulation import checkpoint
 from ..simulation.folder import holds_finished_run_of, run_files
 from ..simulation.history import VOLUME_LEVELS, history_rows, pressure_at_volumes
 from ..simulation.runner import run
 
 
+#: what the comparison takes of each scheme's summary.json
+SUMMARY_KEYS = ("wall_seconds", "steps", "newton_iterations", "residual_assemblies", "termination", "status")
 #: V/V0 points per decade at which the whole common p-V curve is compared (besides VOLUME_LEVELS)
 CURVE_POINTS_PER_DECADE = 200
 
@@ -35,8 +37,7 @@ def compare(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD
     for scheme in ("implicit", "explicit"):
         scheme_params = replace(params, run=replace(params.run, scheme=scheme))
         summary, histories[scheme] = _run_or_read(scheme_params, out_dir / scheme, comm, progress, resume)
-        results[scheme] = {k: summary[k] for k in ("wall_seconds", "steps", "newton_iterations",
-                                                  "residual_assemblies", "termination", "status")}
+        results[scheme] = {k: summary[k] for k in SUMMARY_KEYS}
         results[scheme]["pressure_at_volume"] = pressure_at_volumes(histories[scheme])
     curves = {scheme: ([r["pressure"] for r in h], [r["volume_ratio"] for r in h]) for scheme, h in histories.items()}
     differences = _relative_differences(results["implicit"]["pressure_at_volume"],
@@ -64,24 +65,46 @@ def _run_or_read(params: P.Parameters, folder: Path, comm: MPI.Comm, progress, r
     """(summary, history rows) of the run of ``params`` in ``folder``: read if finished there (``resume``),
     else run, continuing its checkpoint if there is one (``resume``)."""
     if resume and holds_finished_run_of(folder, params):
-        return json.loads((folder / "summary.json").read_text()), history_rows(folder)
+        try:
+            summary = read_json_object(folder / "summary.json")
+            missing = [key for key in SUMMARY_KEYS if key not in summary]
+            if missing:
+                raise ValueError(f"{folder / 'summary.json'} has no {missing[0]!r}")
+            return summary, history_rows(folder)
+        except ValueError as exc:
+            raise P.ParameterError(f"{folder} holds a finished run that is damaged ({exc}): it is kept; compare "
+                                   "into another folder, or remove it to run again") from None
     continuing = resume and checkpoint.holds_checkpoint_of(folder, params)
     if resume and not continuing and run_files(folder):
-        raise P.ParameterError(f"{folder} holds a run of other parameters ({_first_difference(folder, params)}): "
-                               "it is kept; compare into another folder, or remove it to run again")
+        raise P.ParameterError(f"{folder} holds a run {_why_not_resumed(folder, params)}: it is kept; compare "
+                               "into another folder, or remove it to run again")
     result = run(params, folder, comm, progress=progress, resume=continuing)
     if result.status == "interrupted":
         raise KeyboardInterrupt
     return result.summary, result.history
 
 
-def _first_difference(folder: Path, params: P.Parameters) -> str:
-    """The first parameter in which the run in ``folder`` (its config.toml) differs from ``params``."""
+def _why_not_resumed(folder: Path, params: P.Parameters) -> str:
+    """Why the run in ``folder`` is neither read back nor continued: the first parameter in which it (its
+    config.toml) differs from ``params``, or what of it is damaged or missing."""
     try:
         found = P.differences(P.load_stored(str(folder / "config.toml")), params)
-    except (OSError, ValueError):
-        return "no readable config.toml"
-    return found[0] if found else "the same parameters, but neither finished nor checkpointed"
+    except P.ParameterError as exc:
+        return f"whose config.toml cannot be read ({exc})"
+    if found:
+        return f"of other parameters ({found[0]})"
+    try:
+        finished = f"its summary.json says {read_json_object(folder / 'summary.json').get('status')!r}"
+    except OSError as exc:
+        finished = f"summary.json: {exc.strerror}"
+    except ValueError as exc:
+        finished = str(exc)
+    try:
+        checkpoint.read_meta(folder)
+        resumable = "the checkpoint's own parameters differ"
+    except P.ParameterError as exc:
+        resumable = str(exc).partition(": ")[2]  # without its "--resume FOLDER"
+    return f"of these parameters, neither finished ({finished}) nor resumable ({resumable})"
 
 
 def _relative_differences(implicit: dict[str, float], explicit: dict[str, float]) -> dict[str, float]:
