@@ -3,12 +3,16 @@ output errors, MPI error paths, the stall detector.
 
 The fuzzer drives the real ``cli.main`` in-process with generated TOML files, ``--set`` overrides and command
 options (the solve itself replaced by a stub, so that an accepted input costs nothing): every case ends with
-exit 0 or a one-line exit 2 naming what is wrong, never a traceback.
+exit 0 or a one-line exit 2 naming what is wrong, never a traceback.  A second fuzzer (its own generators,
+``GENERATORS``) does the same for plots of damaged files, sweeps, resumes of damaged run folders, deep nesting and
+argv bytes that are not UTF-8: ``HATCHING_FUZZ_CASES`` and ``HATCHING_FUZZ_SEED`` set its size and seed.
 """
 
 import contextlib
+import functools
 import io
 import json
+import os
 import random
 import re
 import signal
@@ -23,6 +27,7 @@ import pytest
 from conftest import folder_state
 from hatching_fenicsx import cli, errors
 from hatching_fenicsx import parameters as P
+from hatching_fenicsx.simulation.history import HISTORY_COLUMNS
 
 COARSE = ["--set", "mesh.n_meridian=24", "--set", "mesh.n_thickness=2"]
 KEYS = [f"{section}.{key}" for section in P.SECTIONS if section != P.FREE_SECTION
@@ -136,6 +141,261 @@ def test_fuzzed_command_lines_end_in_exit_0_or_one_named_line(tmp_path, monkeypa
         kinds[kind] = kinds.get(kind, 0) + 1
     assert outcomes["refused"] > 800 and outcomes["accepted"] > 50, outcomes
     assert all(kinds.get(kind, 0) > 20 for kind in ("out of range", "type", "unknown key", "file")), kinds
+
+
+#: cases and seed of the second fuzzer (a longer run by hand: HATCHING_FUZZ_CASES=5000 HATCHING_FUZZ_SEED=7
+#: pytest tests/test_reliability.py -k hostile -s, which prints its figures)
+FUZZ_CASES = int(os.environ.get("HATCHING_FUZZ_CASES", "300"))
+FUZZ_SEED = int(os.environ.get("HATCHING_FUZZ_SEED", "20261224"))
+HEADERS = ["step,time,pressure,volume_ratio", ",".join(HISTORY_COLUMNS), "step,time", "pressure,volume_ratio", "",
+           "step,time,pressure,volume_ratio,step"]
+CELLS = ["0", "1", "1.1", "-1", "", "nan", "inf", "-inf", "1e308", "-1e308", "1e100", "5e-324", "x", '"1,2"', "1e999",
+         "0x10", "1" * 400, " ", "True"]
+JSON_LEAVES = ["1", "-1.5", "NaN", "Infinity", "null", "true", '"x"', '"$x^$"', "1e308", '"finished"', "[]", "{}"]
+LABELS = ["a", "$x^$", "$x^2$", "$", "\\$", "$\\frac{1}$", "", " ", "$\\alpha$", "x" * 500, "$" * 7, "a\nb"]
+ARGV_BYTES = [chr(0xDC00 + b) for b in (0x80, 0xBF, 0xC0, 0xFE, 0xFF)]  # how Python holds argv's bytes not UTF-8
+
+
+def _nested(rng: random.Random) -> str:
+    """An array or inline table nested 1 to 3,000 deep (the TOML reader recurses on each level)."""
+    depth = rng.choice([1, 2, 50, 300, 450, 600, 1000, 3000, rng.randint(1, 3000)])
+    if rng.random() < 0.5:
+        return "[" * depth + rng.choice(["", "1", '"x"']) + "]" * depth
+    return "{a = " * depth + "1" + "}" * depth
+
+
+def _json(rng: random.Random, depth: int = 0) -> str:
+    """A random JSON document: leaves, arrays and objects (sometimes with a summary's keys), some nested deep."""
+    draw = rng.random()
+    if draw < 0.02:
+        return "[" * 5000 + "]" * 5000
+    if depth > 3 or draw < 0.4:
+        return rng.choice(JSON_LEAVES)
+    if draw < 0.6:
+        return "[" + ", ".join(_json(rng, depth + 1) for _ in range(rng.randint(0, 3))) + "]"
+    keys = rng.sample(["case", "scheme", "status", "events", "name", "pressure", "volume_ratio", "steps",
+                       "wall_seconds", "termination", "newton_iterations", "residual_assemblies"], rng.randint(0, 6))
+    return "{" + ", ".join(f'"{k}": {_json(rng, depth + 1)}' for k in keys) + "}"
+
+
+def _damaged_bytes(rng: random.Random, data: bytes) -> bytes:
+    """``data`` as written, cut short, with a byte not UTF-8, or with bytes swapped."""
+    draw = rng.random()
+    if draw < 0.6 or not data:
+        return data
+    if draw < 0.75:
+        return data[:rng.randrange(len(data))]
+    if draw < 0.9:
+        k = rng.randrange(len(data))
+        return data[:k] + bytes([rng.choice([0x80, 0xFF, 0x00])]) + data[k:]
+    return bytes(rng.sample(list(data), len(data)))
+
+
+def _history_csv(rng: random.Random) -> bytes:
+    """A history.csv: a run's (p rising, V/V0 from 1), or of random header and cells, then maybe damaged."""
+    if rng.random() < 0.4:
+        rows = [f"{k},{k * 0.5},{k * 1e-3},{1 + k * 0.1}" for k in range(rng.randint(1, 20))]
+        return _damaged_bytes(rng, "\n".join(["step,time,pressure,volume_ratio", *rows]).encode())
+    lines = [rng.choice(HEADERS)]
+    width = len(lines[0].split(","))
+    for _ in range(rng.randint(0, 5)):
+        cells = width + rng.choice([0, 0, 0, 0, -1, 1, -width])
+        lines.append(",".join(rng.choice(CELLS) for _ in range(max(cells, 0))))
+    if rng.random() < 0.05:
+        lines.append("1,1," + "9" * 140_000 + ",1")  # beyond csv's field size limit
+    return _damaged_bytes(rng, "\n".join(lines).encode())
+
+
+def _events(rng: random.Random) -> str:
+    event = '{"name": %s, "pressure": %s, "volume_ratio": %s}' % tuple(rng.choice(JSON_LEAVES) for _ in range(3))
+    return rng.choice(["[1]", '"x"', "[{}]", "null", '{"a": 1}', "[]", f"[{event}]",
+                       '[{"name": "limit_point", "pressure": 0.01, "volume_ratio": 1.5}]'])
+
+
+def _summary_json(rng: random.Random) -> bytes:
+    if rng.random() < 0.5:
+        text = _json(rng)
+    else:
+        text = '{"case": %s, "scheme": %s, "status": %s, "events": %s}' % (
+            rng.choice(JSON_LEAVES), rng.choice(JSON_LEAVES), rng.choice(['"finished"', '"failed"', "5", "null"]),
+            _events(rng))
+    return _damaged_bytes(rng, text.encode())
+
+
+def _put(rng: random.Random, path: Path, data: bytes) -> None:
+    """``data`` written at ``path``, or (sometimes) a folder, a symbolic link loop or nothing there instead."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    draw = rng.random()
+    if draw < 0.05:
+        path.mkdir()
+    elif draw < 0.08:
+        path.symlink_to(path)
+    elif draw > 0.1:
+        path.write_bytes(data)
+
+
+def _plot_case(rng: random.Random, case: Path) -> list[str]:
+    """``plot`` of 1 to 3 run folders: a third of the cases as a run wrote them, the others damaged."""
+    clean = rng.random() < 0.3
+    folders = []
+    for k in range(rng.randint(1, 3)):
+        folder = case / f"run{k}"
+        folder.mkdir()
+        history = "step,time,pressure,volume_ratio\n0,0,0,1\n1,1,0.001,1.1\n".encode() if clean else _history_csv(rng)
+        _put(rng, folder / "history.csv", history) if not clean else (folder / "history.csv").write_bytes(history)
+        if rng.random() < 0.7:
+            summary = '{"case": "c$x", "events": [{"name": "limit_point", "pressure": 0.001, "volume_ratio": 1.1}]}'
+            _put(rng, folder / "summary.json", _summary_json(rng)) if not clean else \
+                (folder / "summary.json").write_text(summary)
+        folders.append(str(folder))
+    pictures = ["pv.png", "pv.svg"] if clean else ["pv.png", "pv.svg", "pv.pdf", "pv.txt", "no/pv.png"]
+    argv = ["plot", *folders, "--out", str(case / rng.choice(pictures))]
+    if rng.random() < 0.5:
+        count = len(folders) if clean else rng.choice([len(folders), len(folders), 1, 2])
+        argv += ["--label", *(rng.choice(LABELS[:3] if clean else LABELS) for _ in range(count))]
+    return argv
+
+
+def _sweep_case(rng: random.Random, case: Path) -> list[str]:
+    argv = ["sweep", rng.choice(["case1", "closed"]), *COARSE, "--out", str(case / "sweep")]
+    for _ in range(rng.randint(0, 3)):
+        key = rng.choice(KEYS + [f"petsc.{rng.choice(PETSC_KEYS)}", "nosuch.key", "geometry"])
+        count = rng.choice([1, 2, 3, 5, 60])
+        values = [_nested(rng) if rng.random() < 0.05 else rng.choice(VALUES + ["[1]", "{a=1}", "[1, [2]]"])
+                  for _ in range(count)]
+        if count == 60 and rng.random() < 0.7:
+            values = [f"{1 + k / 100:g}" for k in range(count)]  # large products: --max-runs
+        argv += ["--vary", f"{key}={','.join(values)}"]
+    if rng.random() < 0.3:
+        argv += ["--max-runs", rng.choice(["-1", "0", "1", "5", "100"])]
+    return argv
+
+
+@functools.cache
+def _stored(scheme: str) -> str:
+    """The config.toml a coarse case 1 run to V/V0 = 1.2 of ``scheme`` writes (to_toml reads the source: slow)."""
+    return P.to_toml(P.load("case1", [*COARSE[1::2], "run.volume_end=1.2", f"run.scheme={scheme}"]))
+
+
+def _damaged_run_folder(rng: random.Random, folder: Path, scheme: str) -> None:
+    """A run folder as a run of ``_stored(scheme)`` leaves it (config.toml, summary.json, history.csv,
+    checkpoint/state.json and its arrays), each file kept, damaged, replaced by something else or missing."""
+    import hashlib
+
+    text = _stored(scheme)
+    meta = {"run_id": "x", "parameters": text, "parameters_sha256": hashlib.sha256(text.encode()).hexdigest(),
+            "loop": {"t": 1.0, "step": 3}, "history_rows": 3, "ranks": 1}
+    for key in rng.sample(list(meta), rng.choice([0, 0, 1, 2])):  # a key removed or of another type
+        if rng.random() < 0.5:
+            del meta[key]
+        else:
+            meta[key] = json.loads(rng.choice(JSON_LEAVES))
+    config = rng.choice([text, text.replace("[contact]", "contact = 5\n[x]"), "contact = 5\n", "[geometry\n",
+                         text.replace("pdot = 0.000375", "pdot = 1"), f"[geometry]\nR_s = {_nested(rng)}\n"])
+    _put(rng, folder / "config.toml", _damaged_bytes(rng, config.encode()))
+    if rng.random() < 0.7:
+        _put(rng, folder / "summary.json", _summary_json(rng))
+    if rng.random() < 0.7:
+        _put(rng, folder / "history.csv", _history_csv(rng))
+    if rng.random() < 0.8:
+        state = json.dumps(meta) if rng.random() < 0.7 else _json(rng)
+        _put(rng, folder / "checkpoint" / "state.json", _damaged_bytes(rng, state.encode()))
+        _put(rng, folder / "checkpoint" / "rank0-of-1.npz", bytes(rng.randrange(256) for _ in range(64)))
+
+
+def _resume_case(rng: random.Random, case: Path) -> list[str]:
+    """``run --resume`` or ``compare --resume`` over damaged run folders."""
+    until = ["--until-volume", "1.2"]
+    if rng.random() < 0.5:
+        _damaged_run_folder(rng, case / "run", "implicit")
+        return ["run", "--resume", str(case / "run"), *rng.choice([[], ["--set", "run.max_steps=8"], until])]
+    for scheme in P.SCHEMES:
+        if rng.random() < 0.7:
+            _damaged_run_folder(rng, case / "cmp" / scheme, scheme)
+        elif rng.random() < 0.3:
+            (case / "cmp").mkdir(exist_ok=True)
+            (case / "cmp" / scheme).write_text("a file where the scheme's folder goes")
+    return ["compare", "case1", *COARSE, *until, "--out", str(case / "cmp"), "--resume"]
+
+
+def _nested_case(rng: random.Random, case: Path) -> list[str]:
+    """Deep nesting in --set, petsc.*, a TOML file or --vary."""
+    where = rng.choice(["set", "petsc", "toml", "vary"])
+    if where == "toml":
+        (case / "deep.toml").write_text(f'name = "deep"\n[{rng.choice(["geometry", "petsc"])}]\nR_s = {_nested(rng)}\n')
+        return ["show", str(case / "deep.toml")]
+    if where == "vary":
+        return ["sweep", "case1", "--vary", f"geometry.theta0=20,{_nested(rng)}", "--out", str(case / "s")]
+    key = rng.choice(KEYS) if where == "set" else f"petsc.{rng.choice(PETSC_KEYS)}"
+    return ["show", "case1", "--set", f"{key}={_nested(rng)}"]
+
+
+def _with_bytes_not_utf8(rng: random.Random, argv: list[str]) -> list[str]:
+    """``argv`` with a byte that is not UTF-8 put into one of its arguments."""
+    k = rng.randrange(len(argv))
+    at = rng.randint(0, len(argv[k]))
+    return [*argv[:k], argv[k][:at] + rng.choice(ARGV_BYTES) + argv[k][at:], *argv[k + 1:]]
+
+
+GENERATORS = {"plot": _plot_case, "sweep": _sweep_case, "resume": _resume_case, "nested": _nested_case}
+
+
+def hostile_case(rng: random.Random, case: Path) -> tuple[str, list[str]]:
+    """(kind, command line) of a kind in GENERATORS (its files in ``case``), sometimes ("bytes") with a byte in
+    argv that is not UTF-8."""
+    kind = rng.choice(list(GENERATORS))
+    argv = GENERATORS[kind](rng, case)
+    return ("bytes", _with_bytes_not_utf8(rng, argv)) if rng.random() < 0.08 else (kind, argv)
+
+
+def test_hostile_inputs_end_in_exit_0_or_one_line(tmp_path, monkeypatch):
+    """FUZZ_CASES generated plots of damaged files, sweeps, resumes of damaged folders, deep nesting and argv bytes
+    (the solves replaced by a stub): each ends with exit 0 or one line, exit 2; no traceback."""
+    import time as clock
+
+    import hatching_fenicsx.simulation.runner as runner
+    import hatching_fenicsx.studies.compare as compare
+    import hatching_fenicsx.studies.parameter_sweep as parameter_sweep
+
+    def stub(*args, **kwargs):
+        raise _Solved
+
+    for module, name in ((runner, "run"), (compare, "run"), (parameter_sweep, "run_cases")):
+        monkeypatch.setattr(module, name, stub)
+    monkeypatch.chdir(tmp_path)
+    rng = random.Random(FUZZ_SEED)
+    outcomes: dict[str, int] = {}
+    failures = []
+    seconds: dict[str, float] = {}
+    start = clock.perf_counter()
+    for k in range(FUZZ_CASES):
+        case = tmp_path / f"c{k}"
+        case.mkdir()
+        kind, argv = hostile_case(rng, case)
+        started = clock.perf_counter()
+        err = io.StringIO()
+        try:
+            with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
+                status = cli.main(argv)
+        except _Solved:
+            status = 0
+        except Exception as exc:  # noqa: BLE001  (a traceback a user would see: collected, then reported)
+            failures.append((argv, f"{type(exc).__name__}: {exc}"[:300]))
+            continue
+        message = err.getvalue().strip()
+        ok = status == 0 or (status == errors.EXIT_BAD_INPUT and len(message.splitlines()) == 1
+                             and message.startswith("hatching: error:"))
+        if not ok:
+            failures.append((argv, f"exit {status}: {message[:300]}"))
+        outcomes[f"{kind} {status}"] = outcomes.get(f"{kind} {status}", 0) + 1
+        seconds[kind] = seconds.get(kind, 0) + clock.perf_counter() - started
+    elapsed = clock.perf_counter() - start
+    print(f"hostile fuzzer: {FUZZ_CASES} cases, seed {FUZZ_SEED}, {elapsed:.1f} s, {len(failures)} failures, {outcomes}, "
+          + ", ".join(f"{c} {t:.1f} s" for c, t in seconds.items()))
+    assert not failures, [(" ".join(a)[:300], m) for a, m in failures[:5]]
+    assert all(outcomes.get(f"{kind} 2", 0) > FUZZ_CASES / 40 for kind in [*GENERATORS, "bytes"]), outcomes
+    assert all(outcomes.get(f"{kind} 0", 0) > FUZZ_CASES / 200 for kind in ("plot", "resume")), outcomes
+    assert outcomes.get("bytes 0", 0) == 0, outcomes
 
 
 def test_the_results_check_sees_a_folder_created_changed_or_emptied(tmp_path):
@@ -271,6 +531,14 @@ def test_resume_refuses_an_edited_checkpoint_and_a_damaged_history(short_run, ca
 def test_resume_refuses_options_it_would_ignore(short_run, capsys, option):
     argv = ["run", *option[-1:]] if option == ["case2"] else ["run", *option]
     _refused([*argv, "--resume", str(short_run)], capsys, "cannot be given with --resume")
+
+
+def test_a_resume_refuses_a_folder_where_its_config_toml_goes(short_run, capsys):
+    """config.toml replaced by a folder: one line naming it before any work (was a raw rename error)."""
+    (short_run / "config.toml").unlink()
+    (short_run / "config.toml").mkdir()
+    _refused(["run", "--resume", str(short_run), "--set", "run.max_steps=8"], capsys, "config.toml is not a file")
+    assert _history(short_run)[-1].startswith("6,")
 
 
 def test_a_truncated_checkpoint_is_refused_in_one_line(short_run, capsys):
