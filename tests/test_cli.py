@@ -72,6 +72,7 @@ HEADER = "step,time,pressure,volume_ratio\n0,0,0,1\n"
 
 @pytest.mark.parametrize("content, words", [
     ("", "no rows"), ("step,time,pressure,volume_ratio\n", "no rows"), ("step,time\n1,x\n", "line 2"),
+    ("\n\n", "no rows"), (HEADER + "\n\n1,1,0.001\n", "line 5: 3 cells"),
     (HEADER + "1,1,0.001\n", "line 3: 3 cells"), (HEADER + "1,1,0.001,1.1,5\n", "line 3: 5 cells"),
     ("step,time\n1,2\n", "no column 'pressure'"),
     (HEADER + "1,1,0.001," + "1" * 140_000 + "\n", "field larger"),

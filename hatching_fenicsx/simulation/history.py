@@ -55,13 +55,14 @@ def read_history(path: Path) -> dict[str, np.ndarray]:
     not a header and at least one row of as many numbers or empty cells."""
     try:
         with open(path, newline="") as f:
-            lines = list(csv.reader(f))
+            reader = csv.reader(f)
+            lines = [(reader.line_num, line) for line in reader if line]  # (line number, cells), blank lines left out
     except (csv.Error, UnicodeDecodeError) as exc:  # a cell beyond csv's field size limit, a byte not UTF-8
         raise ValueError(f"{path} is not a CSV table ({exc})") from None
     if len(lines) < 2:
         raise ValueError(f"{path} holds no rows")
-    header, values = lines[0], []
-    for number, line in enumerate(lines[1:], start=2):
+    header, values = lines[0][1], []
+    for number, line in lines[1:]:
         try:
             if len(line) != len(header):
                 raise ValueError(f"{len(line)} cells, the header has {len(header)}")
