@@ -145,7 +145,7 @@ def test_fuzzed_command_lines_end_in_exit_0_or_one_named_line(tmp_path, monkeypa
 
 #: cases and seed of the second fuzzer (a longer run by hand: HATCHING_FUZZ_CASES=5000 HATCHING_FUZZ_SEED=7
 #: pytest tests/test_reliability.py -k hostile -s, which prints its figures)
-FUZZ_CASES = int(os.environ.get("HATCHING_FUZZ_CASES", "250"))
+FUZZ_CASES = int(os.environ.get("HATCHING_FUZZ_CASES", "500"))
 FUZZ_SEED = int(os.environ.get("HATCHING_FUZZ_SEED", "20261224"))
 HEADERS = ["step,time,pressure,volume_ratio", ",".join(HISTORY_COLUMNS), "step,time", "pressure,volume_ratio", "",
            "step,time,pressure,volume_ratio,step"]
