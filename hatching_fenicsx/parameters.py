@@ -119,7 +119,7 @@ class Medium:
     c: float = 0.0  #: normalised viscosity c_N = c R_i^2 / (E_i^a t_i)
 
     def check(self) -> None:
-        """ParameterError for a negative or infinite viscosity."""
+        """ParameterError for a viscosity outside 0 to MAX_MEDIUM_VISCOSITY."""
         _check_range("medium.c", self.c, 0, MAX_MEDIUM_VISCOSITY, " (0: no medium)")
 
 
