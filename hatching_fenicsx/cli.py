@@ -20,8 +20,9 @@ from pathlib import Path
 
 from .version import __version__
 from . import parameters as P
-from .errors import EXIT_INTERRUPTED, EXIT_NUMERICAL_FAILURE, every_rank_ends_on_error, exit_status
+from .errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_NUMERICAL_FAILURE, every_rank_ends_on_error, exit_status
 from .simulation.folder import claim as claim_folder
+from .studies.parameter_sweep import MAX_RUNS
 
 log = logging.getLogger("hatching_fenicsx")
 
@@ -68,11 +69,19 @@ def _out_dir(args, params: P.Parameters) -> Path:
         out = Path("results") / f"{params.name}-{hashlib.sha1(key.encode()).hexdigest()[:8]}"
     else:
         out = Path("results") / params.name
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise P.ParameterError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
+    _make_folder(out)
     return out
+
+
+def _make_folder(path: Path) -> None:
+    """``path`` and its parents as folders; ParameterError naming what is in the way."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise P.ParameterError(f"--out {path}: a file of that name is in the way (valid: a folder, or a name not "
+                               "used yet)") from None
+    except OSError as exc:
+        raise P.ParameterError(f"--out {path}: cannot create the folder ({exc.strerror})") from None
 
 
 _held_locks = []  # open lock files of the folders this process writes into (released by _release_folders)
@@ -84,7 +93,7 @@ def _claimed_folder(locate, subfolders, overwrite: bool, resume: bool) -> tuple[
     try:
         out = locate()
         for sub in subfolders:
-            (out / sub).mkdir(parents=True, exist_ok=True)
+            _make_folder(out / sub)
             _held_locks.append(claim_folder(out / sub, overwrite, resume))
     except P.ParameterError as exc:
         return None, str(exc)
@@ -181,9 +190,10 @@ def cmd_run(args) -> int:
     from mpi4py import MPI
 
     from .schemes import solver_options
-    from .simulation.runner import run
+    from .simulation.runner import check_snapshots, run
 
     solver_options.check(params)
+    check_snapshots(params, args.snapshots, args.snapshot_pressures)
     comm = MPI.COMM_WORLD
     out, refused = comm.bcast(_claimed_folder(
         lambda: args.resume if args.resume is not None else _out_dir(args, params), ["."], args.overwrite,
@@ -301,7 +311,8 @@ def cmd_sweep(args) -> int:
     overrides = _overrides(args)
     vary = parse_vary(args.vary)
     out = args.out if args.out is not None else Path("results") / f"{params.name}_sweep"
-    rows = run_sweep(args.model, overrides, vary, out, args.jobs, args.ranks, args.engine, args.scheduler)
+    rows = run_sweep(args.model, overrides, vary, out, args.jobs, args.ranks, args.engine, args.scheduler,
+                     args.max_runs)
     if is_writer():
         print(summary_table(rows, list(vary)))
         print(f"wrote {out}/sweep.csv, sweep.json, sweep.png (each run in its folder there)")
@@ -319,18 +330,19 @@ def cmd_plot(args) -> int:
     for folder in args.runs:
         if not (folder / "history.csv").is_file():
             raise P.ParameterError(f"{folder} has no history.csv: not a run folder")
+    if args.label and len(args.label) != len(args.runs):
+        raise P.ParameterError(f"plot --label: give one label per run folder ({len(args.runs)}), "
+                               f"got {len(args.label)}")
+    for label in args.label or ():
+        _check_mathtext(label)
     curves = []
     for folder in args.runs:
         try:
             curves.append(run_curve(folder))
-        except (ValueError, KeyError, OSError) as exc:
-            raise P.ParameterError(f"{folder}/history.csv cannot be read as a run's history ({exc})") from None
-    if args.label:
-        if len(args.label) != len(curves):
-            raise P.ParameterError(f"plot --label: give one label per run folder ({len(curves)}), "
-                                   f"got {len(args.label)}")
-        for curve, label in zip(curves, args.label):
-            curve["label"] = label
+        except ValueError as exc:
+            raise P.ParameterError(f"plot: {exc}") from None
+    for curve, label in zip(curves, args.label or ()):
+        curve["label"] = label
     pv_picture(curves, args.out, "p-V of " + ", ".join(c["label"] for c in curves))
     print(f"wrote {args.out}")
     return 0
@@ -346,6 +358,19 @@ def cmd_render(args) -> int:
         out = render(args.run, time=args.time, volume=args.volume, out=args.out, field=args.field, cut=args.cut)
     print(f"wrote {out}")
     return 0
+
+
+def _check_mathtext(label: str) -> None:
+    """ParameterError for a --label that matplotlib would read as mathtext ($...$) and cannot typeset."""
+    from matplotlib import cbook
+    from matplotlib.mathtext import MathTextParser
+
+    if cbook.is_math_text(label):
+        try:
+            MathTextParser("path").parse(label)
+        except ValueError:
+            raise P.ParameterError(f"plot --label {label!r}: matplotlib cannot typeset it as mathtext; valid is "
+                                   r"plain text, $...$ of valid mathtext, or \$ for a dollar sign") from None
 
 
 def cmd_validate(args) -> int:
@@ -496,6 +521,8 @@ def _add_study_commands(sub, common: argparse.ArgumentParser) -> None:
     _add_model_arguments(swp, "output folder (default results/NAME_sweep; each run in OUT/KEY1_V1__KEY2_V2)")
     swp.add_argument("--vary", action="append", default=[], metavar="SECTION.KEY=V1,V2,...",
                      help="the values of a varied parameter, e.g. --vary geometry.theta0=20,30,47 (repeatable)")
+    swp.add_argument("--max-runs", type=int, default=MAX_RUNS, metavar="N",
+                     help=f"start at most N runs (default {MAX_RUNS}): a larger sweep is refused before any work")
     swp.add_argument("--until-volume", type=float, default=None, metavar="X", help="stop every run at V/V0 = X")
     swp.add_argument("--until-time", type=float, default=None, metavar="T", help="stop every run at time T [t_i]")
     swp.add_argument("--jobs", type=int, default=1, metavar="N", help="runs at the same time (processes, or the "
@@ -526,6 +553,17 @@ def _add_study_commands(sub, common: argparse.ArgumentParser) -> None:
 
 def main(argv=None) -> int:
     """Run the command line ``argv`` (default sys.argv); returns the exit status (module docstring)."""
+    for arg in sys.argv[1:] if argv is None else argv:  # a byte not UTF-8 is held as a lone surrogate, which
+        try:                                             # DOLFINx's start-up (its argv) cannot take
+            arg.encode()
+        except UnicodeEncodeError:
+            try:
+                shown = repr(arg.encode(errors="surrogateescape"))  # the bytes as given
+            except UnicodeEncodeError:  # a surrogate no byte decodes to (given from Python)
+                shown = ascii(arg)
+            print(f"hatching: error: argument {shown} is not UTF-8 text (valid: file names and values in UTF-8)",
+                  file=sys.stderr)
+            return EXIT_BAD_INPUT
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")

@@ -6,6 +6,7 @@ import sys
 import pytest
 
 from hatching_fenicsx import cli, errors
+from hatching_fenicsx import parameters as P
 
 from conftest import without_solver
 
@@ -65,11 +66,45 @@ def test_without_dolfinx_plot_works_and_a_solve_says_what_to_install(tmp_path):
     assert (tmp_path / "pv.png").read_bytes()[:4] == b"\x89PNG"
 
 
-@pytest.mark.parametrize("content", ["", "step,time,pressure,volume_ratio\n", "step,time\n1,x\n"])
-def test_plot_refuses_an_unreadable_history_in_one_line(tmp_path, capsys, content):
+HEADER = "step,time,pressure,volume_ratio\n0,0,0,1\n"
+
+
+@pytest.mark.parametrize("content, words", [
+    ("", "no rows"), ("step,time,pressure,volume_ratio\n", "no rows"), ("step,time\n1,x\n", "line 2"),
+    ("\n\n", "no rows"), (HEADER + "\n\n1,1,0.001\n", "line 5: 3 cells"),
+    (HEADER + "1,1,0.001\n", "line 3: 3 cells"), (HEADER + "1,1,0.001,1.1,5\n", "line 3: 5 cells"),
+    ("step,time\n1,2\n", "no column 'pressure'"),
+    (HEADER + "1,1,0.001," + "1" * 140_000 + "\n", "field larger"),
+    (HEADER + "1,1,1e308,1.1\n2,2,-1e308,1.2\n", "a pressure is not a number of magnitude below 1e+100")])
+def test_plot_refuses_a_damaged_history_in_one_line(tmp_path, capsys, content, words):
+    """A history.csv of short or long rows, a huge cell, values that break the axes: one line naming it."""
     (tmp_path / "history.csv").write_text(content)
     assert cli.main(["plot", str(tmp_path), "--out", str(tmp_path / "pv.png")]) == errors.EXIT_BAD_INPUT
-    assert "cannot be read" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "history.csv" in err and words in err, err
+
+
+@pytest.mark.parametrize("summary, words", [
+    ("[1, 2]", "holds an array"), ('"text"', "holds a string"), ("5", "holds a number"), ("null", "holds null"),
+    ("NaN", "holds a number"), ("[" * 5000 + "]" * 5000, "nested too deeply"), ("{", "not JSON"),
+    *((f'{{"events": {e}}}', "events must be a list") for e in ("[1]", '"x"', "[{}]", "null", '{"a": 1}',
+                                                                 '[{"name": "x", "pressure": 1e308, "volume_ratio": 1}]'))])
+def test_plot_refuses_a_damaged_summary_naming_it(tmp_path, capsys, summary, words):
+    (tmp_path / "history.csv").write_text(HEADER)
+    (tmp_path / "summary.json").write_text(summary)
+    assert cli.main(["plot", str(tmp_path), "--out", str(tmp_path / "pv.png")]) == errors.EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "summary.json" in err and words in err, err
+
+
+def test_plot_refuses_a_label_matplotlib_cannot_typeset_and_draws_a_case_name_as_written(tmp_path, capsys):
+    (tmp_path / "history.csv").write_text(HEADER + "1,1,0.001,1.1\n")
+    out = str(tmp_path / "pv.png")
+    assert cli.main(["plot", str(tmp_path), "--label", "$x^$", "--out", out]) == errors.EXIT_BAD_INPUT
+    assert "--label '$x^$'" in capsys.readouterr().err
+    assert cli.main(["plot", str(tmp_path), "--label", "$x^2$", "--out", out]) == 0
+    (tmp_path / "summary.json").write_text('{"case": "$x^$"}')
+    assert cli.main(["plot", str(tmp_path), "--out", out]) == 0
 
 
 def test_plot_refuses_an_unknown_picture_format(tmp_path, capsys):
@@ -146,3 +181,67 @@ def test_plot_labels_one_per_run(tmp_path, capsys):
     assert cli.main(["plot", str(run_dir), str(run_dir), "--label", "a", "b", "--out", out]) == 0
     assert cli.main(["plot", str(run_dir), "--label", "a", "b", "--out", out]) == errors.EXIT_BAD_INPUT
     assert "one label per run folder (1), got 2" in capsys.readouterr().err
+
+
+def test_an_argument_that_is_not_utf8_is_refused_before_dolfinx_starts(tmp_path):
+    """A byte 0xff in argv (a file name in another encoding): one line, exit 2 (DOLFINx's log start-up failed)."""
+    done = subprocess.run([sys.executable.encode(), b"-m", b"hatching_fenicsx", b"run", b"case1", b"--until-time",
+                           b"1", b"--out", str(tmp_path).encode() + b"/o\xff"], capture_output=True, timeout=120)
+    assert done.returncode == errors.EXIT_BAD_INPUT, done.stderr
+    assert done.stderr == b"hatching: error: argument b'" + str(tmp_path).encode() + \
+        b"/o\\xff' is not UTF-8 text (valid: file names and values in UTF-8)\n"
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("option, words", [
+    (["--snapshots", "nan", "1.001"], "--snapshots nan is out of range: valid is a finite V/V0 > 1"),
+    (["--snapshots", "1.5", "inf"], "--snapshots inf"), (["--snapshots", "0"], "--snapshots 0"),
+    (["--snapshots", "-2"], "--snapshots -2"), (["--snapshots", "1"], "--snapshots 1 "),
+    (["--snapshot-pressures", "-1"], "--snapshot-pressures -1 is out of range: valid is a finite pressure > 0"),
+    (["--snapshot-pressures", "0"], "--snapshot-pressures 0"), (["--snapshot-pressures", "nan"], "nan"),
+    (["--snapshot-pressures", "inf"], "inf")])
+def test_snapshots_that_cannot_be_drawn_are_refused_before_any_work(tmp_path, capsys, option, words):
+    out = tmp_path / "run"
+    assert cli.main(["run", "case1", "--set", "mesh.n_meridian=23", "--set", "mesh.n_thickness=1", *option,
+                     "--out", str(out)]) == errors.EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and words in err, err
+    assert not out.exists()
+
+
+COARSE_CASE1 = ["case1", "--set", "mesh.n_meridian=23", "--set", "mesh.n_thickness=2", "--until-volume", "1.2"]
+
+
+@pytest.mark.parametrize("files, words", [
+    ({"config.toml": "contact = 5\n"}, "config.toml cannot be read (contact in"),
+    ({"summary.json": "[1]"}, "summary.json: holds an array"),
+    ({"checkpoint/state.json": '{"parameters": 5, "loop": {}, "ranks": 1, "history_rows": 1}'},
+     "its parameters are int, not TOML text"),
+    ({"checkpoint/state.json": "[1]"}, "state.json is damaged"),
+    ({"summary.json": '{"status": "finished"}'}, "summary.json has no 'wall_seconds'"),
+    ({"summary.json": '{"status": "finished", "wall_seconds": 1, "steps": 1, "newton_iterations": 1, '
+                      '"residual_assemblies": 1, "termination": "x"}', "history.csv": "step\n1,2\n"},
+     "history.csv, line 2: 2 cells"),
+])
+def test_a_resumed_comparison_refuses_a_damaged_run_folder_naming_the_damage(tmp_path, capsys, files, words):
+    """compare --resume over cmp/implicit holding a damaged config.toml, summary.json, state.json or history:
+    one line naming the file, exit 2, the folder kept as it was."""
+    folder = tmp_path / "cmp" / "implicit"
+    (folder / "checkpoint").mkdir(parents=True)
+    (folder / "config.toml").write_text(P.to_toml(P.load(COARSE_CASE1[0], [*COARSE_CASE1[2:6:2],
+                                                                          "run.volume_end=1.2"])))
+    for name, text in files.items():
+        (folder / name).write_text(text)
+    kept = {p.name: p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+    assert cli.main(["compare", *COARSE_CASE1, "--out", str(tmp_path / "cmp"), "--resume"]) == errors.EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "implicit holds a" in err and words in err, err
+    assert {p.name: p.read_bytes() for p in folder.rglob("*") if p.is_file() and p.name != ".lock"} == kept
+
+
+def test_a_comparison_whose_scheme_folder_is_a_file_says_so(tmp_path, capsys):
+    (tmp_path / "cmp").mkdir()
+    (tmp_path / "cmp" / "implicit").write_text("")
+    assert cli.main(["compare", *COARSE_CASE1, "--out", str(tmp_path / "cmp")]) == errors.EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "cmp/implicit: a file of that name is in the way" in err, err

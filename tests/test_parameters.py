@@ -2,6 +2,7 @@
 
 import dataclasses
 import math
+import re
 import tomllib
 
 import pytest
@@ -63,32 +64,49 @@ def test_opening_is_whole_elements():
 BAD = [
     ("geometry.R_s=0.9", "geometry.R_s", "R_i < R_s < R_o"),
     ("geometry.R_o=1.1", "geometry.R_o", "R_i < R_s < R_o"),
-    ("geometry.R_i=-1", "geometry.R_i", "0.001 to 1000"),
+    ("geometry.R_i=-1", "geometry.R_i", "1: lengths are in units of R_i"),
+    ("geometry.R_i=500", "geometry.R_i", "1: lengths are in units of R_i"),
+    ("geometry.R_o=5000", "geometry.R_o", "0.001 to 1000 R_i"),
     ("geometry.theta0=180", "geometry.theta0", "0 <= theta0 < 180"),
     ("geometry.theta0=-5", "geometry.theta0", "0 <= theta0 < 180"),
     ("blastocyst.nu=0.5", "blastocyst.nu", "0 <= nu < 0.5"),
     ("zona.nu=-0.1", "zona.nu", "0 <= nu < 0.5"),
-    ("blastocyst.E_a=0", "blastocyst.E_a", "> 0"),
-    ("zona.E_b=-3", "zona.E_b", "> 0"),
-    ("blastocyst.E_a=inf", "blastocyst.E_a", "finite"),
+    ("blastocyst.E_a=0", "blastocyst.E_a", "1e-06 to 1e+06 E_i^a"),
+    ("zona.E_b=-3", "zona.E_b", "1e-06 to 1e+06"),
+    ("blastocyst.E_a=inf", "blastocyst.E_a", "1e-06 to 1e+06"),
     ("blastocyst.mu_a=0", "blastocyst.mu_a", "inf: elastic"),
     ("zona.mu_b=nan", "zona.mu_b", "inf: elastic"),
     ("blastocyst.eps_s=0", "blastocyst.eps_s", "> 0"),
     ("blastocyst.strain_measure=hencky", "blastocyst.strain_measure", '"nominal" or "log" or "green"'),
     ("contact.area=deformed", "contact.area", '"current" or "reference"'),
     ('name="../../x"', "name", "without /"),
-    ('name="a\\u0000b"', "name", "NUL"),
-    (f'name="{"x" * 300}"', "name", "1 to 100 characters"),
+    ('name="a\\u0000b"', "name", "printable"),
+    (f'name="{"x" * 300}"', "name", "1 to 100 printable characters"),
     ("loading.pdot=0", "loading.pdot", "finite run.t_end"),
     ("run.volume_end=0.9", "run.volume_end", "> 1"),
-    ("contact.penalty=0", "contact.penalty", "> 0"),
-    ("contact.penalty=inf", "contact.penalty", "finite"),
+    ("contact.penalty=0", "contact.penalty", "1e-06 to 1e+09 E_i^a / R_i"),
+    ("contact.penalty=5e-324", "contact.penalty", "a subnormal number"),
+    ("blastocyst.nu=5e-324", "blastocyst.nu", "a subnormal number"),
+    ("zona.mu_a=1e-310", "zona.mu_a", "a subnormal number"),
+    ("numerics.rho=2e-320", "numerics.rho", "a subnormal number"),
+    ("numerics.newton_rtol=4e-320", "numerics.newton_rtol", "a subnormal number"),
+    ("blastocyst.mu_b=1e-300", "blastocyst.mu_b", ">= 1e-09 E_i^a t_i (inf: elastic)"),
+    ("numerics.tau1_limit=1e-300", "numerics.tau1_limit", "1e-06 to 1e+06 (times the shell's current E)"),
+    ("numerics.newton_stol=2", "numerics.newton_stol", "1e-30 to 0.001"),
+    ("numerics.newton_atol=1e308", "numerics.newton_atol", "1e-30 to 0.001"),
+    ("numerics.error_tolerance=5", "numerics.error_tolerance", "1e-12 to 0.1 R_i"),
+    ("numerics.dt_max=1e308", "numerics.dt_max", "1e-15 to 1e+06 t_i"),
+    ("units.E_kPa=1e-300", "units.E_kPa", "1e-09 to 1e+09"),
+    ('name="a\\nb"', "name", "printable"),
+    ('name=" "', "name", "not starting or ending with a space"),
+    ('name="x "', "name", "not starting or ending with a space"),
+    ("contact.penalty=inf", "contact.penalty", "1e-06 to 1e+09"),
     ("mesh.n_thickness=0", "mesh.n_thickness", ">= 1"),
     ("mesh.refine=-2", "mesh.refine", ">= 1"),
     ("mesh.n_meridian=2.5", "mesh.n_meridian", "whole number"),
     ("mesh.refine=true", "mesh.refine", "whole number"),
     ("mesh.refine=1000", "mesh.refine", "would need about"),
-    ("medium.c=-1", "medium.c", ">= 0"),
+    ("medium.c=-1", "medium.c", "0 to 1e+09 (0: no medium)"),
     ("contact.end_facet=cubic", "contact.end_facet", '"vertices" or "quadratic"'),
     ("contact.facet=cubic", "contact.facet", '"smooth", "quadratic" or "segment"'),
     ("numerics.step_integral_gain=0", "numerics.step_integral_gain", "0 < gain <= 1"),
@@ -96,7 +114,9 @@ BAD = [
     ("numerics.jacobian_lag=13", "numerics.jacobian_lag", "1 to max_newton_iterations = 12"),
     ("numerics.element=P", "numerics.element", '"S"'),
     ('numerics.error_norm="l2"', "numerics.error_norm", '"max" or "rms"'),
-    ("numerics.dt_min=0", "numerics.dt_min", "> 0"),
+    ("numerics.dt_min=0", "numerics.dt_min", "1e-15 to 1e+06 t_i"),
+    ("geometry.theta0=" + "[" * 600 + "]" * 600, "geometry.theta0", "nested too deeply"),
+    ("petsc.ksp_type=" + "[" * 600 + "]" * 600, "petsc.ksp_type", "nested too deeply"),
     ("loading.pdot=abc", "loading.pdot", "expected a number"),
     ("geometry.thetta0=3", "did you mean 'geometry.theta0'", ""),
     ("geometri.theta0=3", "did you mean 'geometry'", ""),
@@ -127,6 +147,26 @@ def test_malformed_and_unknown_toml(tmp_path):
         P.load(str(missing))
     with pytest.raises(P.ParameterError, match="did you mean 'case1'"):
         P.load("cse1")
+    deep = tmp_path / "deep.toml"
+    deep.write_text("[geometry]\nR_s = " + "[" * 600 + "]" * 600 + "\n")
+    with pytest.raises(P.ParameterError, match="malformed TOML in .*deep.toml: arrays or inline tables nested too"):
+        P.load(str(deep))
+
+
+def test_a_parameter_file_that_is_not_a_file_is_named_for_what_it_is(tmp_path):
+    """A folder, a device, a named pipe (never opened: reading it would wait), a symbolic link loop."""
+    import os
+
+    (tmp_path / "dir.toml").mkdir()
+    os.mkfifo(tmp_path / "pipe.toml")
+    (tmp_path / "loop.toml").symlink_to(tmp_path / "loop.toml")
+    for source, words in ((tmp_path / "dir.toml", "is a folder"), ("/dev/null", "is a device"),
+                          (tmp_path / "pipe.toml", "is a named pipe"),
+                          (tmp_path / "loop.toml", "cannot be read (Too many levels of symbolic links)"),
+                          ("a\0.toml", "cannot be read (embedded null byte)"),
+                          (tmp_path / "none.toml", "does not exist")):
+        with pytest.raises(P.ParameterError, match=re.escape(words)):
+            P.load(str(source))
 
 
 @pytest.mark.parametrize("argv", [

@@ -33,7 +33,7 @@ from typing import Callable
 import numpy as np
 
 from .. import parameters as P
-from ..files import write_atomic
+from ..files import read_json_object, write_atomic
 
 SAFE_ON_RESUME = ("run.t_end", "run.p_end", "run.volume_end", "run.max_steps", "run.output_interval",
                   "run.checkpoint_steps", "run.checkpoint_minutes")
@@ -121,11 +121,9 @@ def read_meta(out_dir: Path) -> dict:
     if not meta_path.is_file():
         raise P.ParameterError(f"--resume {out_dir}: no checkpoint there ({meta_path} is missing)")
     try:
-        meta = json.loads(meta_path.read_text())
+        meta = read_json_object(meta_path)
     except (OSError, ValueError) as exc:
         raise P.ParameterError(f"--resume {out_dir}: the checkpoint {meta_path} is damaged ({exc})") from None
-    if not isinstance(meta, dict):
-        raise P.ParameterError(f"--resume {out_dir}: the checkpoint {meta_path} is damaged (not a JSON object)")
     if "format" not in meta and "sha256" not in meta:
         raise P.ParameterError(f"--resume {out_dir}: the checkpoint was written by an older version "
                                "(no checksum in state.json): run the case again")
