@@ -216,7 +216,7 @@ COARSE_CASE1 = ["case1", "--set", "mesh.n_meridian=23", "--set", "mesh.n_thickne
     ({"config.toml": "contact = 5\n"}, "config.toml cannot be read (contact in"),
     ({"summary.json": "[1]"}, "summary.json: holds an array"),
     ({"checkpoint/state.json": '{"parameters": 5, "loop": {}, "ranks": 1, "history_rows": 1}'},
-     "its parameters are int, not TOML text"),
+     "no checksum in state.json"),
     ({"checkpoint/state.json": "[1]"}, "state.json is damaged"),
     ({"summary.json": '{"status": "finished"}'}, "summary.json has no 'wall_seconds'"),
     ({"summary.json": '{"status": "finished", "wall_seconds": 1, "steps": 1, "newton_iterations": 1, '

@@ -91,7 +91,7 @@ BAD = [
     ("numerics.rho=2e-320", "numerics.rho", "a subnormal number"),
     ("numerics.newton_rtol=4e-320", "numerics.newton_rtol", "a subnormal number"),
     ("blastocyst.mu_b=1e-300", "blastocyst.mu_b", ">= 1e-09 E_i^a t_i (inf: elastic)"),
-    ("numerics.tau1_limit=1e-300", "numerics.tau1_limit", "1e-06 to 1e+06 (times the shell's current E)"),
+    ("numerics.tau1_limit=1e-300", "numerics.tau1_limit", "1e-06 to inf (times the shell's current E"),
     ("numerics.newton_stol=2", "numerics.newton_stol", "1e-30 to 0.001"),
     ("numerics.newton_atol=1e308", "numerics.newton_atol", "1e-30 to 0.001"),
     ("numerics.error_tolerance=5", "numerics.error_tolerance", "1e-12 to 0.1 R_i"),

@@ -635,10 +635,11 @@ def test_a_disk_full_mid_run_ends_failed_in_one_line_without_an_abort(small_disk
 import sys
 from pathlib import Path
 from mpi4py import MPI
+sys.path.insert(0, {str(Path(__file__).parent)!r})  # test_reliability's own imports (conftest)
 import hatching_fenicsx.simulation.output as output
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.simulation.runner import run
-from tests.test_reliability import _fill
+from test_reliability import _fill
 output.FREE_SPACE_RESERVE = {0.0 if ranks == 1 else 2e6}
 fill = lambda sim, row: _fill(Path({str(small_disk)!r})) if row["step"] == 5 and MPI.COMM_WORLD.rank == 0 else None
 params = P.load("case1", {COARSE[1::2]!r} + ["run.max_steps=40", "run.output_interval=0.5"])

@@ -62,11 +62,12 @@ def holds_complete_run(out: Path) -> bool:
     """``out`` holds a run that went to its end: finished, or failed where its path ends (``PATH_ENDS``), not
     interrupted and not cut short by an output error or an unphysical state."""
     try:
-        summary = json.loads((Path(out) / "summary.json").read_text())
-        return summary["status"] == "finished" or (summary["status"] == "failed"
-                                                   and summary["termination"].startswith(PATH_ENDS))
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        summary = read_json_object(Path(out) / "summary.json")
+    except (OSError, ValueError):
         return False
+    termination = summary.get("termination")
+    return summary.get("status") == "finished" or (summary.get("status") == "failed" and isinstance(termination, str)
+                                                   and termination.startswith(PATH_ENDS))
 
 
 def holds_finished_run_of(out: Path, params: P.Parameters, complete: bool = False) -> bool:
