@@ -174,11 +174,12 @@ class Simulation:
         """The history row of the committed state (with the last step's dt [t_i], Newton iterations and
         rejections)."""
         p = self.params
-        ob = self.observables
+        ob, g = self.observables, p.geometry
+        pressure, volume_ratio = self.pressure(), ob.volume_ratio()
         row = {"step": self.steps, "time": self.t, "hours": P.hours(self.t, p.units), "dt": dt,
-               "pressure": self.pressure(), "volume_ratio": ob.volume_ratio(),
-               "pressure_kPa": P.kilopascals(self.pressure(), p.units),
-               "cavity_volume_pL": P.picolitres(ob.volume_ratio() * ob.V0, p.units),
+               "pressure": pressure, "volume_ratio": volume_ratio,
+               "pressure_kPa": P.kilopascals(pressure, p.units),
+               "cavity_volume_pL": P.picolitres(volume_ratio * ob.V0, p.units),
                "newton_its": newton_iterations, "rejected": rejected}
         extremes = {b: ob.extremes(b) for b in self.forms.bodies}
         for body in ("blastocyst", "zona"):
@@ -191,12 +192,10 @@ class Simulation:
         if self.interface is not None:
             row.update(self.interface.observables())
             row["escaped_fraction"] = ob.escaped_fraction()
-            g = p.geometry  # the blastocyst's material volume (nearly incompressible: its reference volume)
-            row["escaped_volume_pL"] = P.picolitres(row["escaped_fraction"] * 4 * math.pi * (g.R_s**3 - g.R_i**3) / 3,
-                                                    p.units)
+            blastocyst = 4 * math.pi * (g.R_s**3 - g.R_i**3) / 3  # its material volume (nearly incompressible)
+            row["escaped_volume_pL"] = P.picolitres(row["escaped_fraction"] * blastocyst, p.units)
         row["stiffened_fraction"] = extremes["blastocyst"].stiffened_fraction
-        g = p.geometry
-        row["membrane_stress"] = mean_membrane_stress(row["pressure"], row["volume_ratio"], g.R_i, g.R_s)
+        row["membrane_stress"] = mean_membrane_stress(pressure, volume_ratio, g.R_i, g.R_s)
         worst = self.element_quality.worst()
         row["element_quality"], row["smallest_angle"] = worst.quality, worst.smallest_angle
         row["element_quality_at"] = (worst.body, worst.polar_angle)
