@@ -47,6 +47,18 @@ class _Solved(Exception):
     """Raised by the stub solve: the input was accepted."""
 
 
+def _main_quietly(argv: list[str]) -> tuple[int, str]:
+    """(exit status, what it wrote to stderr) of ``cli.main(argv)``, its output captured; the stub solve's
+    _Solved counts as exit 0."""
+    err = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
+            status = cli.main(argv)
+    except _Solved:
+        status = 0
+    return status, err.getvalue().strip()
+
+
 def _toml_case(rng: random.Random, path: Path) -> str:
     """A generated parameter file: random sections and keys with random values, sometimes not TOML at all."""
     lines = [f'name = "{rng.choice(["ok", "a b", "../up", "x" * 120, ""])}"'] if rng.random() < 0.3 else []
@@ -122,13 +134,7 @@ def test_fuzzed_command_lines_end_in_exit_0_or_one_named_line(tmp_path, monkeypa
     kinds: dict[str, int] = {}
     for k in range(1200):
         argv = fuzz_case(rng, tmp_path, k)
-        err = io.StringIO()
-        try:
-            with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
-                status = cli.main(argv)
-        except _Solved:
-            status = 0
-        message = err.getvalue().strip()
+        status, message = _main_quietly(argv)
         if status == 0:
             outcomes["accepted"] += 1
             continue
@@ -373,16 +379,11 @@ def test_hostile_inputs_end_in_exit_0_or_one_line(tmp_path, monkeypatch):
         case.mkdir()
         kind, argv = hostile_case(rng, case)
         started = clock.perf_counter()
-        err = io.StringIO()
         try:
-            with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
-                status = cli.main(argv)
-        except _Solved:
-            status = 0
+            status, message = _main_quietly(argv)
         except Exception as exc:  # noqa: BLE001  (a traceback a user would see: collected, then reported)
             failures.append((argv, f"{type(exc).__name__}: {exc}"[:300]))
             continue
-        message = err.getvalue().strip()
         ok = status == 0 or (status == errors.EXIT_BAD_INPUT and len(message.splitlines()) == 1
                              and message.startswith("hatching: error:"))
         if not ok:
