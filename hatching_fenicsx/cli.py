@@ -179,10 +179,30 @@ def _resume_parameters(args) -> P.Parameters:
     return requested
 
 
+def _finished_termination(folder: Path, params: P.Parameters) -> str | None:
+    """How the run in ``folder`` ended if it finished with these parameters (those of its last checkpoint, not
+    of a config.toml edited since): a resume has nothing to do; else None."""
+    from .files import read_json_object
+    from .simulation import checkpoint
+
+    try:
+        summary = read_json_object(folder / "summary.json")
+    except (OSError, ValueError):
+        return None
+    stored = checkpoint.stored_parameters(folder, checkpoint.read_meta(folder))
+    if summary.get("status") != "finished" or not P.computes_the_same(stored, params):
+        return None
+    return str(summary.get("termination"))
+
+
 def cmd_run(args) -> int:
     """``hatching run``: one run (or ``--resume``) into its folder; exit 0 finished, 3 failed, 4 interrupted."""
     if args.resume is not None:
         params = _resume_parameters(args)
+        if (finished := _finished_termination(args.resume, params)) is not None:
+            print(f"{args.resume}: the run is finished ({finished}); nothing to do: a later run.* end (--set or "
+                  "--until-*) continues it")
+            return 0
     else:
         if args.model is None:
             raise P.ParameterError("run: give a preset or TOML file, or --resume DIR")
@@ -263,8 +283,11 @@ def cmd_compare(args) -> int:
         for scheme, r in report["schemes"].items():
             print(f"{scheme:10s} {r['wall_seconds']:9.1f} {r['steps']:9d} {r['residual_assemblies']:10d}  {r['termination']}")
         ratios = report["ratios_explicit_over_implicit"]
+        difference = report["max_relative_pressure_difference"]
+        shown = f"{100 * difference:.3g} %" if difference is not None else \
+            "none to compare (the two runs reached no V/V0 level in common)"
         print(f"explicit/implicit: wall {ratios['wall_seconds']:.1f}x, steps {ratios['steps']:.0f}x; "
-              f"max relative pressure difference at equal V/V0: {report['max_relative_pressure_difference']}")
+              f"max relative pressure difference at equal V/V0: {shown}")
         print(f"wrote {out}/compare.json, compare.png")
     return 0
 
@@ -396,6 +419,9 @@ def cmd_validate(args) -> int:
                 parameters_of(r, (*args.set, *overrides))
     runs = run_all(args.out, args.jobs, tuple(args.set), args.rerun, labels, not args.report_only)
     missing = [label for label, folder in runs.items() if not holds_complete_run(folder)]
+    if args.report_only and len(missing) == len(runs):
+        raise P.ParameterError(f"validate --report-only: {args.out} holds no complete run to report on (run "
+                               "hatching validate without --report-only first)")
     for label in missing:
         print(f"hatching: {label} did not go to its end (see {runs[label] / 'run.log'}): left out of the report",
               file=sys.stderr)
@@ -567,6 +593,9 @@ def main(argv=None) -> int:
             return EXIT_BAD_INPUT
     parser = build_parser()
     args = parser.parse_args(argv)
+    if getattr(args, "verbose", False) and getattr(args, "quiet", False):
+        print("hatching: error: -v (--verbose) and -q (--quiet) exclude each other: give one", file=sys.stderr)
+        return EXIT_BAD_INPUT
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     level = logging.DEBUG if getattr(args, "verbose", False) else \
         logging.WARNING if getattr(args, "quiet", False) else logging.INFO

@@ -245,3 +245,32 @@ def test_a_comparison_whose_scheme_folder_is_a_file_says_so(tmp_path, capsys):
     assert cli.main(["compare", *COARSE_CASE1, "--out", str(tmp_path / "cmp")]) == errors.EXIT_BAD_INPUT
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "cmp/implicit: a file of that name is in the way" in err, err
+
+
+def test_verbose_and_quiet_exclude_each_other(capsys):
+    assert cli.main(["-v", "presets", "-q"]) == errors.EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "-v (--verbose) and -q (--quiet) exclude each other" in err
+
+
+def test_validate_report_only_without_runs_says_so_in_one_line(tmp_path, capsys):
+    assert cli.main(["validate", "--out", str(tmp_path / "none"), "--report-only"]) == errors.EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "holds no complete run" in err
+    assert not (tmp_path / "none" / "validation.md").exists()
+
+
+def test_resuming_a_finished_run_changes_nothing_and_says_so(tmp_path, capsys):
+    """A finished run resumed with its own parameters: exit 0, one line saying so, every file as it was; with a
+    later end it continues."""
+    out = tmp_path / "run"
+    assert cli.main(["run", *COARSE_CASE1, "--out", str(out)]) == 0
+    capsys.readouterr()
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file() and p.name != ".lock"}
+    assert cli.main(["run", "--resume", str(out)]) == 0
+    said = capsys.readouterr().out
+    assert "the run is finished (end volume reached); nothing to do" in said
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file() and p.name != ".lock"} == before
+    assert cli.main(["run", "--resume", str(out), "--until-volume", "1.3"]) == 0
+    assert "end volume reached" in capsys.readouterr().out
+    assert (out / "summary.json").read_bytes() != before[out / "summary.json"]
