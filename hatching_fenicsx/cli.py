@@ -30,6 +30,9 @@ log = logging.getLogger("hatching_fenicsx")
 #: --out's default as _out_dir chooses it (run, mesh, compare)
 OUT_HELP = ("output folder (default results/NAME; with --set, --refine, --until-* or --scheme "
             "results/NAME-<hash of those>)")
+#: --resume of the studies whose runs take hours (refine, sweep)
+STUDY_RESUME_HELP = ("continue each run checkpointed in its folder under --out (interrupted, or stopped by SIGTERM) "
+                     "and keep each finished one, where its parameters are the study's; the others run anew")
 
 
 def _add_model_arguments(parser: argparse.ArgumentParser, out_help: str = OUT_HELP) -> None:
@@ -306,7 +309,7 @@ def cmd_refine(args) -> int:
         params = _parameters(args, refine=r)
     out = args.out if args.out is not None else Path("results") / f"{params.name}_refine"
     report = refinement_study(args.model, overrides, levels, out, jobs=args.jobs, ranks=args.ranks,
-                              scale_time_tolerance=not args.same_time_tolerance)
+                              scale_time_tolerance=not args.same_time_tolerance, resume=args.resume)
     print(f"{'refine':>6s} {'cells':>7s} {'dofs':>7s} {'steps':>6s} {'wall s':>8s}  termination")
     for row in report["levels"]:
         print(f"{row['refine']:6d} {row['cells'] or 0:7d} {row['dofs'] or 0:7d} {row['steps'] or 0:6d} "
@@ -336,7 +339,7 @@ def cmd_sweep(args) -> int:
     vary = parse_vary(args.vary)
     out = args.out if args.out is not None else Path("results") / f"{params.name}_sweep"
     rows = run_sweep(args.model, overrides, vary, out, args.jobs, args.ranks, args.engine, args.scheduler,
-                     args.max_runs)
+                     args.max_runs, resume=args.resume)
     if is_writer():
         print(summary_table(rows, list(vary)))
         print(f"wrote {out}/sweep.csv, sweep.json, sweep.png (each run in its folder there)")
@@ -542,6 +545,7 @@ def _add_study_commands(sub, common: argparse.ArgumentParser) -> None:
     ref.add_argument("--ranks", type=int, default=1, metavar="N", help="MPI ranks of each level's run")
     ref.add_argument("--same-time-tolerance", action="store_true",
                      help="the same numerics.error_tolerance on every level (default: divided by refine)")
+    ref.add_argument("--resume", action="store_true", help=STUDY_RESUME_HELP)
     ref.set_defaults(func=cmd_refine)
     swp = sub.add_parser("sweep", parents=[common], help="a run for every combination of the --vary values, "
                                                          "write sweep.csv/json/png")
@@ -560,6 +564,7 @@ def _add_study_commands(sub, common: argparse.ArgumentParser) -> None:
     swp.add_argument("--scheduler", default=None, metavar="ADDRESS",
                      help="with --engine dask: an existing cluster's scheduler (tcp://host:8786); default a "
                           "LocalCluster of --jobs workers")
+    swp.add_argument("--resume", action="store_true", help=STUDY_RESUME_HELP)
     swp.set_defaults(func=cmd_sweep)
     val = sub.add_parser("validate", parents=[common], help="run the published cases, compare with the publication's statements")
     val.add_argument("--out", type=Path, default=Path("results/validation"), help="run folders (one per case)")

@@ -31,6 +31,32 @@ def test_refinement_study_converges_to_the_closed_form(tmp_path):
     assert [row["error_tolerance"] for row in report["levels"]] == pytest.approx([1e-3, 5e-4, 2.5e-4])
 
 
+def test_a_resumed_refinement_study_continues_its_levels_bit_for_bit(tmp_path):
+    """``resume``: each level stopped after 8 steps (an end that does not shape the steps) continues from its
+    checkpoint to the study's end and ends as the whole run does, row for row; a level already at the study's
+    end is kept untouched; changed physics runs anew."""
+    from hatching_fenicsx.studies.sweep import _resumed_end_criteria
+
+    split, whole = tmp_path / "split", tmp_path / "whole"
+    refinement_study("closed", [*TINY, "run.volume_end=1.04", "run.max_steps=8"], [1, 2], split)
+    run_ids = [json.loads((split / level / "summary.json").read_text())["run_id"] for level in ("refine_1", "refine_2")]
+    resumed = refinement_study("closed", [*TINY, "run.volume_end=1.04"], [1, 2], split, resume=True)
+    refinement_study("closed", [*TINY, "run.volume_end=1.04"], [1, 2], whole)
+    for level in ("refine_1", "refine_2"):
+        assert (split / level / "history.csv").read_text() == (whole / level / "history.csv").read_text()
+        assert "max_steps = 8" not in (split / level / "config.toml").read_text()
+    assert [row["exit_status"] for row in resumed["levels"]] == [0, 0]
+    assert [json.loads((split / level / "summary.json").read_text())["run_id"]
+            for level in ("refine_1", "refine_2")] == run_ids  # the same runs, continued
+    history = split / "refine_1" / "history.csv"
+    before = history.stat().st_mtime_ns
+    refinement_study("closed", [*TINY, "run.volume_end=1.04"], [1, 2], split, resume=True)
+    assert history.stat().st_mtime_ns == before  # finished at this end: nothing to do
+    other = Case("refine 1", "closed", split / "refine_1", (*TINY, "run.volume_end=1.04", "contact.penalty=4.0"),
+                 resume=True)
+    assert _resumed_end_criteria(other) is None  # other physics: not a continuation
+
+
 def test_observed_order_and_richardson_of_a_known_sequence():
     values = [1 + 0.5**2, 1 + 0.25**2, 1 + 0.125**2]  # Q(h) = 1 + h^2
     result = observed_order(values, 2.0)

@@ -31,7 +31,7 @@ from ..simulation.events import detect
 from ..simulation.history import history_rows
 from ..files import write_atomic
 from ..parameters import ParameterError
-from .sweep import Case, check_engine, check_jobs, is_writer, run_cases
+from .sweep import Case, check_engine, check_jobs, is_writer, override_text, run_cases
 
 log = logging.getLogger(__name__)
 
@@ -72,13 +72,6 @@ def sweep_points(vary: dict[str, tuple]) -> list[dict]:
     return [dict(zip(vary, values)) for values in itertools.product(*vary.values())]
 
 
-def _override(key: str, value) -> str:
-    """``key=value`` with the value exactly as TOML reads it back (a string quoted, a float's repr)."""
-    if isinstance(value, bool):
-        return f"{key}={str(value).lower()}"
-    return f"{key}={json.dumps(value) if isinstance(value, str) else repr(value)}"
-
-
 def _text(value) -> str:
     """A value in a folder name, a legend or a table (``inf``, ``true``, ``4.286``, ``2``)."""
     if isinstance(value, bool):
@@ -88,7 +81,7 @@ def _text(value) -> str:
 
 def point_overrides(point: dict) -> list[str]:
     """The ``--set`` overrides of one point of the sweep."""
-    return [_override(key, value) for key, value in point.items()]
+    return [override_text(key, value) for key, value in point.items()]
 
 
 def point_folder(out: Path, point: dict) -> Path:
@@ -120,8 +113,10 @@ def check_sweep(model: str, overrides: list[str], vary: dict[str, tuple], max_ru
 
 
 def run_sweep(model: str, overrides: list[str], vary: dict[str, tuple], out: Path, jobs: int = 1, ranks: int = 1,
-              engine: str = "local", scheduler: str | None = None, max_runs: int = MAX_RUNS) -> list[dict]:
-    """Run every point of the sweep (checked first; at most ``max_runs``) on ``engine``, write
+              engine: str = "local", scheduler: str | None = None, max_runs: int = MAX_RUNS,
+              resume: bool = False) -> list[dict]:
+    """Run every point of the sweep (checked first; at most ``max_runs``; ``resume``: a point's checkpointed run
+    in its folder is continued, a finished one kept) on ``engine``, write
     ``out/sweep.csv``, ``sweep.json`` and ``sweep.png``; return the rows (one per point, in the order of
     :func:`sweep_points`)."""
     points = check_sweep(model, overrides, vary, max_runs)
@@ -133,7 +128,7 @@ def run_sweep(model: str, overrides: list[str], vary: dict[str, tuple], out: Pat
     except OSError as exc:
         raise ParameterError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
     cases = [Case(point_folder(out, point).name, model, point_folder(out, point),
-                  (*overrides, *point_overrides(point))) for point in points]
+                  (*overrides, *point_overrides(point)), resume=resume) for point in points]
     results = run_cases(cases, jobs=jobs, ranks=ranks, engine=engine, scheduler=scheduler)
     rows = [{**point, **run_figures(result.case.out, result.summary), "exit_status": result.exit_status,
              "folder": str(result.case.out)} for point, result in zip(points, results)]

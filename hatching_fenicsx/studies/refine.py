@@ -159,12 +159,13 @@ def comparable(report: dict) -> list[dict]:
 
 
 def refinement_study(model: str, overrides: list[str], levels: list[int], out: Path, jobs: int = 1,
-                     ranks: int = 1, scale_time_tolerance: bool = True) -> dict:
-    """Run the levels (``jobs`` at a time), write ``out/refine.json`` and ``out/refine.png``; return the report."""
+                     ranks: int = 1, scale_time_tolerance: bool = True, resume: bool = False) -> dict:
+    """Run the levels (``jobs`` at a time; ``resume``: a level's checkpointed run in its folder is continued, a
+    finished one kept), write ``out/refine.json`` and ``out/refine.png``; return the report."""
     check_same_opening(model, overrides, levels)
     out = Path(out)
     cases = [Case(f"refine {r}", model, out / f"refine_{r}",
-                  tuple(level_overrides(model, overrides, r, scale_time_tolerance))) for r in levels]
+                  tuple(level_overrides(model, overrides, r, scale_time_tolerance)), resume=resume) for r in levels]
     results = run_cases(cases, jobs=jobs, ranks=ranks)
     rows, curves, per_level = [], [], []
     for r, case, result in zip(levels, cases, results):

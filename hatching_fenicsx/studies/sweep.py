@@ -56,6 +56,7 @@ class Case:
     snapshots: tuple[float, ...] = ()  #: V/V0 values to draw
     snapshot_pressures: tuple[float, ...] = ()  #: pressures [E_i^a] to draw (the stepper lands on each)
     snapshot_last: bool = False  #: draw the last state too
+    resume: bool = False  #: continue the checkpoint of this case's run in ``out`` (kept if finished) instead of a new run
 
 
 @dataclass
@@ -172,7 +173,36 @@ def _engine(engine: str, jobs: int, scheduler: str | None):
         yield partial(client.submit, pure=False), dask_completed
 
 
+def override_text(key: str, value) -> str:
+    """``key=value`` with the value exactly as TOML reads it back (a string quoted, a float's repr)."""
+    if isinstance(value, bool):
+        return f"{key}={str(value).lower()}"
+    return f"{key}={json.dumps(value) if isinstance(value, str) else repr(value)}"
+
+
+def _resumed_end_criteria(case: Case) -> list[str] | None:
+    """With ``case.resume``, if its folder holds a checkpoint of a run of the case's parameters but for its end
+    criteria (``checkpoint.SAFE_ON_RESUME``): the overrides that set those to the case's; else None."""
+    if not case.resume:
+        return None
+    from .. import parameters as P
+    from ..simulation import checkpoint
+
+    try:
+        stored = checkpoint.stored_parameters(case.out, checkpoint.read_meta(case.out))
+    except ParameterError:  # none, damaged or of an older version: the case runs anew
+        return None
+    requested = P.load(case.model, [*case.overrides, f"run.scheme={case.scheme}"])
+    changed = [d.partition(":")[0] for d in P.differences(stored, requested)]
+    if any(key not in checkpoint.SAFE_ON_RESUME for key in changed):
+        return None
+    values = P.flat(requested)
+    return [override_text(key, values[key]) for key in changed]
+
+
 def _run_arguments(case: Case) -> list[str]:
+    if (ends := _resumed_end_criteria(case)) is not None:  # from its last checkpoint; a finished run is kept
+        return ["run", "--resume", str(case.out), *(arg for end in ends for arg in ("--set", end))]
     args = ["run", case.model, "--out", str(case.out), "--scheme", case.scheme, "--overwrite"]  # the sweep's own folder
     for override in case.overrides:
         args += ["--set", override]
@@ -201,7 +231,7 @@ def _run_one(case: Case, ranks: int) -> CaseResult:
         status = _run_here(case)
     else:
         case.out.mkdir(parents=True, exist_ok=True)
-        with open(case.out / "run.log", "w") as logfile:
+        with open(case.out / "run.log", "a" if case.resume else "w") as logfile:
             status = subprocess.run(_command(case, ranks), stdout=logfile, stderr=subprocess.STDOUT).returncode
     return _result(case, status, time.perf_counter() - start)
 
@@ -212,19 +242,22 @@ def _run_here(case: Case) -> int:
 
     from .. import parameters as P
     from ..errors import every_rank_ends_on_error, exit_status
-    from ..simulation.folder import claim
+    from ..simulation.folder import claim, holds_finished_run_of
     from ..simulation.runner import run
 
     comm = MPI.COMM_WORLD
-    lock, refused = None, None
+    lock, refused, resume = None, None, False
     try:
         params = P.load(case.model, [*case.overrides, f"run.scheme={case.scheme}"])
+        resume = comm.bcast(_resumed_end_criteria(case) is not None if comm.rank == 0 else None)
     except ParameterError as exc:  # the same on every rank
         refused = exit_status(exc)
-    if refused is None and comm.rank == 0:  # the sweep's own folder: cleared
+    if resume and holds_finished_run_of(case.out, params):
+        return 0
+    if refused is None and comm.rank == 0:  # the sweep's own folder: cleared unless resumed
         try:
             case.out.mkdir(parents=True, exist_ok=True)
-            lock = claim(case.out, overwrite=True, resume=False)
+            lock = claim(case.out, overwrite=not resume, resume=resume)
         except (ParameterError, OSError) as exc:
             refused = exit_status(exc)
     refused = comm.bcast(refused)
@@ -234,7 +267,7 @@ def _run_here(case: Case) -> int:
     try:
         with every_rank_ends_on_error(comm):
             return run(params, case.out, comm, snapshots=case.snapshots, snapshot_pressures=case.snapshot_pressures,
-                       snapshot_last=case.snapshot_last).exit_status
+                       snapshot_last=case.snapshot_last, resume=resume).exit_status
     except ParameterError as exc:  # serial, or raised alike on every rank before any collective work
         log.error("%s: %s", case.label, exc)
         return exit_status(exc)[0]
