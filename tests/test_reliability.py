@@ -795,6 +795,19 @@ def test_ctrl_c_during_start_up_says_interrupted_without_a_traceback(tmp_path, d
     assert proc.returncode in (0, errors.EXIT_INTERRUPTED), (proc.returncode, err)
 
 
+def test_a_simulation_closed_before_its_first_solve_leaves_no_petsc_warning(tmp_path):
+    """A run stopped before Newton's first factorisation (SIGTERM in its first step, a bad end criterion) ends
+    without PETSc's "options you set that were not used" (MUMPS's options are read at the first factorisation)."""
+    script = ("import hatching_fenicsx\n"
+              "from hatching_fenicsx import parameters as P\n"
+              "from hatching_fenicsx.simulation.simulation import Simulation\n"
+              "with Simulation(P.load('closed', ['mesh.n_meridian=8', 'mesh.n_thickness=1'])):\n"
+              "    pass\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "not used" not in done.stdout + done.stderr, done.stdout + done.stderr
+
+
 def _communicators_left(comm) -> int:
     """How many more communicators this process can create (MPICH: ~2000 context ids in all)."""
     from mpi4py import MPI

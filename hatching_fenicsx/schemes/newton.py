@@ -104,9 +104,10 @@ class NewtonSolver:
         self.u, self.bcs = u, bcs
         self.mass_terms = mass_terms  #: M w(u), added to the form's residual and Jacobian (None: none)
         self.timings = timings if timings is not None else Timings()
+        self._options = solver_options.solver_options(params)
         self._problem = dolfinx.fem.petsc.NonlinearProblem(
             residual, u, bcs=bcs, J=ufl.derivative(residual, u),
-            petsc_options_prefix=solver_options.PREFIX, petsc_options=solver_options.solver_options(params))
+            petsc_options_prefix=solver_options.PREFIX, petsc_options=self._options)
         self.snes = self._problem.solver  #: the PETSc SNES (its tolerances may be set directly)
         self.snes.setConvergenceHistory(reset=True)
         self.snes.setFunction(self._residual_callback, self._problem.b)
@@ -250,6 +251,10 @@ class NewtonSolver:
         run instead (callbacks held weakly) would make MUMPS's collective clean-up hang under MPI."""
         for obj in (self.snes, self.matrix, self._problem.A, self._problem.b, self._problem.x):
             obj.destroy()
+        database = PETSc.Options()  # options read only at the first factorisation (MUMPS's): a run stopped before
+        for key in self._options:   # it would leave them for PETSc's "options you set that were not used" warning
+            if database.hasName(solver_options.PREFIX + key):
+                database.delValue(solver_options.PREFIX + key)
 
     def solve(self, lag: int) -> tuple[str, bool, int, list[float]]:
         """Newton from the current u with a Jacobian at every ``lag``-th iteration, the first included (1: full
