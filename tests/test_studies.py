@@ -35,7 +35,7 @@ def test_a_resumed_refinement_study_continues_its_levels_bit_for_bit(tmp_path):
     """``resume``: each level stopped after 8 steps (an end that does not shape the steps) continues from its
     checkpoint to the study's end and ends as the whole run does, row for row; a level already at the study's
     end is kept untouched; changed physics runs anew."""
-    from hatching_fenicsx.studies.sweep import _resumed_end_criteria
+    from hatching_fenicsx.studies.sweep import _kept, _resumed_end_criteria
 
     split, whole = tmp_path / "split", tmp_path / "whole"
     refinement_study("closed", [*TINY, "run.volume_end=1.04", "run.max_steps=8"], [1, 2], split)
@@ -55,6 +55,14 @@ def test_a_resumed_refinement_study_continues_its_levels_bit_for_bit(tmp_path):
     other = Case("refine 1", "closed", split / "refine_1", (*TINY, "run.volume_end=1.04", "contact.penalty=4.0"),
                  resume=True)
     assert _resumed_end_criteria(other) is None  # other physics: not a continuation
+    same = Case("refine 1", "closed", split / "refine_1", (*TINY, "run.volume_end=1.04"), resume=True)
+    summary_file = split / "refine_1" / "summary.json"
+    summary = json.loads(summary_file.read_text())
+    for status, termination, kept in (("finished", "end volume reached", 0),
+                                      ("failed", "element folded (quality -0.1 ...)", 3),  # its path's end
+                                      ("failed", "output error (disk full)", None), ("interrupted", "interrupted", None)):
+        summary_file.write_text(json.dumps({**summary, "status": status, "termination": termination}))
+        assert _kept(same) == kept, (status, termination)
 
 
 def test_observed_order_and_richardson_of_a_known_sequence():

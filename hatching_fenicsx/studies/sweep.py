@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 
+from ..errors import EXIT_NUMERICAL_FAILURE
 from ..parameters import ParameterError
 
 log = logging.getLogger(__name__)
@@ -225,8 +226,25 @@ def _command(case: Case, ranks: int) -> list[str]:
     return cmd
 
 
+def _kept(case: Case) -> int | None:
+    """With ``case.resume``: the exit status of the run its folder holds if that run went to its end (finished,
+    or failed where its path ends: ``folder.holds_complete_run``) with the case's parameters; else None."""
+    if not case.resume:
+        return None
+    from .. import parameters as P
+    from ..simulation.folder import holds_finished_run, holds_finished_run_of
+
+    params = P.load(case.model, [*case.overrides, f"run.scheme={case.scheme}"])
+    if not holds_finished_run_of(case.out, params, complete=True):
+        return None
+    return 0 if holds_finished_run(case.out) else EXIT_NUMERICAL_FAILURE
+
+
 def _run_one(case: Case, ranks: int) -> CaseResult:
     start = time.perf_counter()
+    if (status := _kept(case)) is not None:
+        log.info("%s: kept the complete run in %s", case.label, case.out)
+        return _result(case, status, time.perf_counter() - start)
     if under_mpi_launcher():
         status = _run_here(case)
     else:
@@ -242,7 +260,7 @@ def _run_here(case: Case) -> int:
 
     from .. import parameters as P
     from ..errors import every_rank_ends_on_error, exit_status
-    from ..simulation.folder import claim, holds_finished_run_of
+    from ..simulation.folder import claim
     from ..simulation.runner import run
 
     comm = MPI.COMM_WORLD
@@ -252,8 +270,6 @@ def _run_here(case: Case) -> int:
         resume = comm.bcast(_resumed_end_criteria(case) is not None if comm.rank == 0 else None)
     except ParameterError as exc:  # the same on every rank
         refused = exit_status(exc)
-    if resume and holds_finished_run_of(case.out, params):
-        return 0
     if refused is None and comm.rank == 0:  # the sweep's own folder: cleared unless resumed
         try:
             case.out.mkdir(parents=True, exist_ok=True)
