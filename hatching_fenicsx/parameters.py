@@ -139,7 +139,9 @@ class Contact:
     points_per_facet: int = 3  #: Gauss points per interface facet
     rim: bool = False  #: add the zona's opening rim face to the contact surface
     coupling: bool = True  #: keep the Jacobian blocks coupling the shells (False only to compare)
-    end_rounding: float = 1.0  #: springs fade out over this many facet lengths beyond the rim corner (0: at once)
+    #: springs fade out over this many facet lengths of the unrefined mesh (mesh.refine = 1) beyond the rim corner
+    #: (0: at once): a rounded corner of a fixed length, the same on every refinement level
+    end_rounding: float = 1.0
     #: master surface: "smooth" (the facets' quartics with shared vertex tangents: C1), "quadratic" (the
     #: element's facets) or "segment" (straight, as in the publication)
     facet: str = "smooth"

@@ -112,7 +112,9 @@ class PenaltyInterface:
         p = state.params
         self.penalty = p.contact.penalty  #: K/delta_n [E_i^a / R_i]
         self.coupling = p.contact.coupling  #: False: the Jacobian without the blocks coupling the bodies
-        self.end_rounding = p.contact.end_rounding
+        #: facet lengths of this mesh over which a spring fades beyond the rim corner: contact.end_rounding
+        #: facets of the unrefined mesh, so that the rounded corner keeps its length under mesh.refine
+        self.end_rounding = p.contact.end_rounding * p.mesh.refine
         self.current_area = p.contact.area == "current"
         self.comm = state.shell_mesh.comm
         self.R_i = p.geometry.R_i
