@@ -105,6 +105,11 @@ def test_stability_history_and_bifurcation_event(tmp_path):
     events = {e["name"]: e for e in result.summary["events"]}
     first_negative = next(r for r in analysed if r["lowest_eigenvalue"] <= 0)
     assert events["bifurcation"]["step"] == first_negative["step"]
+    assert all(math.isfinite(r.get("mode_radius", math.nan)) == math.isfinite(r["lowest_eigenvalue"]) for r in rows)
+    # the first mode to lose stability on this sphere (nu = 0.499) has its largest amplitude at the inner surface
+    # (docs/instability.md, "The jump the first probe saw")
+    assert first_negative["mode_radius"] == pytest.approx(params.geometry.R_i)
+    assert events["bifurcation"]["mode_polar_angle_deg"] == pytest.approx(first_negative["mode_polar_angle"])
     g = params.geometry
     p, v = first_negative["pressure"], first_negative["volume_ratio"]
     assert events["bifurcation"]["membrane_stress"] == pytest.approx(p * v * 0.5 * (g.R_i + g.R_s)

@@ -33,13 +33,17 @@ ENERGY_COLUMNS = [
     "kinetic_energy", "external_work", "stress_work", "stored_energy", "viscous_dissipation", "medium_dissipation",
     "spring_energy", "numerical_dissipation", "energy_error", "relative_energy_error",
 ]
+#: where the lowest mode of a step's stability analysis lives (schemes/stability.py ModeShape; empty at the steps
+#: not analysed): the reference polar angle [deg] and radius [R_i] of its largest amplitude (radius < R_s: in the
+#: blastocyst, > R_s: in the zona) and its spread (the fraction of the nodes above 0.2 of it: ~1 global)
+MODE_COLUMNS = ["mode_polar_angle", "mode_radius", "mode_spread"]
 HISTORY_COLUMNS = [
     "step", "time", "hours", "dt", "pressure", "volume_ratio", "tau1_max", "newton_its", "rejected",
     "contact_fraction", "zona_contact_fraction", "max_penetration", "contact_force", "escaped_fraction",
     "stiffened_fraction",
     "tau1_blastocyst", "tau1_zona",
     "eps_max_blastocyst", "eps_max_zona", *ENERGY_COLUMNS,
-    "membrane_stress", "element_quality", "smallest_angle", "lowest_eigenvalue",
+    "membrane_stress", "element_quality", "smallest_angle", "lowest_eigenvalue", *MODE_COLUMNS,
     "pressure_kPa", "cavity_volume_pL", "escaped_volume_pL",
 ]
 #: the columns that hold whole numbers

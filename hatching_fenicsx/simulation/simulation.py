@@ -200,6 +200,8 @@ class Simulation:
         row["element_quality"], row["smallest_angle"] = worst.quality, worst.smallest_angle
         row["element_quality_at"] = (worst.body, worst.polar_angle)
         row["lowest_eigenvalue"], row["stability_mode_at"] = self._lowest_eigenvalue()
+        if (shape := row["stability_mode_at"]) is not None:
+            row["mode_polar_angle"], row["mode_radius"], row["mode_spread"] = shape.polar_angle, shape.radius, shape.spread
         row.update(self.scheme.energies())
         return row
 
