@@ -10,7 +10,6 @@ is written: ``hatching run --resume DIR``).
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import logging
 import signal
@@ -21,15 +20,15 @@ from pathlib import Path
 from .version import __version__
 from . import parameters as P
 from .errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_NUMERICAL_FAILURE, every_rank_ends_on_error, exit_status
-from .simulation.folder import claim as claim_folder
+from .simulation.folder import claim as claim_folder, default_folder
 from .studies.parameter_sweep import MAX_RUNS
 
 log = logging.getLogger("hatching_fenicsx")
 
 
 #: --out's default as _out_dir chooses it (run, mesh, compare)
-OUT_HELP = ("output folder (default results/NAME; with --set, --refine, --until-* or --scheme "
-            "results/NAME-<hash of those>)")
+OUT_HELP = ("output folder (default results/NAME-<hash>: the case's name and 8 hex digits of its parameters, "
+            "the end criteria left out)")
 
 
 def _add_model_arguments(parser: argparse.ArgumentParser, out_help: str = OUT_HELP) -> None:
@@ -40,16 +39,13 @@ def _add_model_arguments(parser: argparse.ArgumentParser, out_help: str = OUT_HE
     parser.add_argument("--out", type=Path, default=None, help=out_help)
 
 
-def _variant(args) -> list[str]:
-    """The overrides that make a variant of the model: --set, the --until-* end criteria, --scheme."""
-    scheme = getattr(args, "scheme", None)
-    return [*args.set, *_until_overrides(args), *([f"run.scheme={scheme}"] if scheme is not None else [])]
-
-
 def _overrides(args, refine: int | None = None) -> list[str]:
-    """:func:`_variant`, then --refine (or ``refine``) as mesh.refine."""
+    """The overrides of the model: --set, the --until-* end criteria, --scheme, then --refine (or ``refine``)
+    as mesh.refine."""
+    scheme = getattr(args, "scheme", None)
     refine = refine if refine is not None else getattr(args, "refine", None)
-    return _variant(args) + ([f"mesh.refine={refine}"] if refine is not None else [])
+    return [*args.set, *_until_overrides(args), *([f"run.scheme={scheme}"] if scheme is not None else []),
+            *([f"mesh.refine={refine}"] if refine is not None else [])]
 
 
 def _parameters(args, refine: int | None = None) -> P.Parameters:
@@ -60,15 +56,8 @@ def _parameters(args, refine: int | None = None) -> P.Parameters:
 
 
 def _out_dir(args, params: P.Parameters) -> Path:
-    """--out, or results/NAME, or results/NAME-<hash of the overrides> when there are any (so that a
-    variant never replaces the preset's own run)."""
-    if args.out is not None:
-        out = args.out
-    elif (variant := _variant(args)) or args.refine is not None:
-        key = "\n".join(sorted([*variant, f"refine={args.refine}"]))
-        out = Path("results") / f"{params.name}-{hashlib.sha1(key.encode()).hexdigest()[:8]}"
-    else:
-        out = Path("results") / params.name
+    """--out, or results/NAME-<hash of the parameters> (folder.default_folder), made."""
+    out = args.out if args.out is not None else default_folder(params, args.model)
     _make_folder(out)
     return out
 
@@ -251,7 +240,9 @@ def cmd_run(args) -> int:
 
 def _until_overrides(args) -> list[str]:
     overrides = []
-    for key, value in (("run.t_end", getattr(args, "until_time", None)), ("run.p_end", getattr(args, "until_pressure", None)),
+    for key, value in (("run.t_end", getattr(args, "until_time", None)),
+                       ("run.t_end_hours", getattr(args, "until_hours", None)),
+                       ("run.p_end", getattr(args, "until_pressure", None)),
                        ("run.volume_end", getattr(args, "until_volume", None))):
         if value is not None:
             overrides.append(f"{key}={value}")
@@ -344,30 +335,10 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    """``hatching plot``: the p-V curves of run folders in one picture (png, pdf or svg)."""
-    from .simulation.pictures import pv_picture
-    from .studies.report import run_curve
+    """``hatching plot``: the p-V curves of run folders in one picture (studies/report.plot)."""
+    from .studies.report import plot
 
-    formats = ("png", "pdf", "svg")
-    if args.out.suffix.lstrip(".").lower() not in formats:
-        raise P.ParameterError(f"plot --out {args.out}: give a picture file ending in " + ", ".join(f".{f}" for f in formats))
-    for folder in args.runs:
-        if not (folder / "history.csv").is_file():
-            raise P.ParameterError(f"{folder} has no history.csv: not a run folder")
-    if args.label and len(args.label) != len(args.runs):
-        raise P.ParameterError(f"plot --label: give one label per run folder ({len(args.runs)}), "
-                               f"got {len(args.label)}")
-    for label in args.label or ():
-        _check_mathtext(label)
-    curves = []
-    for folder in args.runs:
-        try:
-            curves.append(run_curve(folder))
-        except ValueError as exc:
-            raise P.ParameterError(f"plot: {exc}") from None
-    for curve, label in zip(curves, args.label or ()):
-        curve["label"] = label
-    pv_picture(curves, args.out, "p-V of " + ", ".join(c["label"] for c in curves))
+    plot(args.runs, args.out, args.label, args.units)
     print(f"wrote {args.out}")
     return 0
 
@@ -382,19 +353,6 @@ def cmd_render(args) -> int:
         out = render(args.run, time=args.time, volume=args.volume, out=args.out, field=args.field, cut=args.cut)
     print(f"wrote {out}")
     return 0
-
-
-def _check_mathtext(label: str) -> None:
-    """ParameterError for a --label that matplotlib would read as mathtext ($...$) and cannot typeset."""
-    from matplotlib import cbook
-    from matplotlib.mathtext import MathTextParser
-
-    if cbook.is_math_text(label):
-        try:
-            MathTextParser("path").parse(label)
-        except ValueError:
-            raise P.ParameterError(f"plot --label {label!r}: matplotlib cannot typeset it as mathtext; valid is "
-                                   r"plain text, $...$ of valid mathtext, or \$ for a dollar sign") from None
 
 
 def cmd_validate(args) -> int:
@@ -463,7 +421,12 @@ def build_parser() -> argparse.ArgumentParser:
     plot = sub.add_parser("plot", parents=[common], help="overlay the p-V curves of run folders into pv.png")
     plot.add_argument("runs", nargs="+", type=Path, help="run folders (with history.csv and summary.json)")
     plot.add_argument("--out", type=Path, default=Path("pv.png"), help="picture to write (default pv.png)")
-    plot.add_argument("--label", nargs="+", default=None, metavar="TEXT", help="legend labels, one per run folder")
+    plot.add_argument("--label", nargs="+", default=None, metavar="TEXT",
+                      help="legend labels, one per run folder (default 'case [scheme]', and the folder's name where "
+                           "runs share it)")
+    plot.add_argument("--units", default="normalised", choices=("normalised", "physical"),
+                      help="normalised: p / E_i^a and V / V0 (the default); physical: p in kPa and V in pL (the "
+                           "runs' units.*); either with a time axis in hours where the runs share their pressure rate")
     plot.set_defaults(func=cmd_plot)
     _add_render_command(sub, common)
     _add_study_commands(sub, common)
@@ -495,6 +458,15 @@ def _add_render_command(sub, common: argparse.ArgumentParser) -> None:
     render.set_defaults(func=cmd_render)
 
 
+def _add_time_ends(parser: argparse.ArgumentParser, whom: str) -> None:
+    """--until-time (run.t_end) and --until-hours (run.t_end_hours) of ``parser``; ``whom``: "", "both ", ..."""
+    parser.add_argument("--until-time", type=float, default=None, metavar="T",
+                        help=f"stop {whom}at time T [t_i] (run.t_end)")
+    parser.add_argument("--until-hours", type=float, default=None, metavar="H",
+                        help=f"stop {whom}at H hours (run.t_end_hours; t_i = units.t_i_minutes, 20 min as in the "
+                             "publication: 44.4 t_i = 14.8 h)")
+
+
 def _add_run_command(sub, common: argparse.ArgumentParser) -> None:
     """``hatching run`` and its options."""
     run = sub.add_parser("run", parents=[common], help="run a case, write history.csv, summary.json, config.toml, fields.bp")
@@ -506,7 +478,7 @@ def _add_run_command(sub, common: argparse.ArgumentParser) -> None:
     run.add_argument("--scheme", default=None, choices=P.SCHEMES,
                      help="implicit (Newton, adaptive steps; the default) or explicit (central differences, "
                           "the publication's)")
-    run.add_argument("--until-time", type=float, default=None, metavar="T", help="stop at time T [t_i]")
+    _add_time_ends(run, "")
     run.add_argument("--until-pressure", type=float, default=None, metavar="P", help="stop at p = P [E_i^a]")
     run.add_argument("--until-volume", type=float, default=None, metavar="X", help="stop at V/V0 = X")
     run.add_argument("--snapshots", type=float, nargs="+", default=[], metavar="X",
@@ -525,7 +497,7 @@ def _add_study_commands(sub, common: argparse.ArgumentParser) -> None:
     cmp = sub.add_parser("compare", parents=[common], help="run the implicit and the explicit scheme, write compare.json/png")
     _add_model_arguments(cmp)
     cmp.add_argument("--until-volume", type=float, default=None, metavar="X", help="stop both at V/V0 = X")
-    cmp.add_argument("--until-time", type=float, default=None, metavar="T", help="stop both at time T [t_i]")
+    _add_time_ends(cmp, "both ")
     cmp.add_argument("--overwrite", action="store_true",
                      help="replace the runs in --out/implicit and --out/explicit")
     cmp.add_argument("--resume", action="store_true",
@@ -537,7 +509,7 @@ def _add_study_commands(sub, common: argparse.ArgumentParser) -> None:
     ref.add_argument("--levels", type=int, nargs="+", default=[3], metavar="N",
                      help="one number N: refine 1, 2, 4 ... (N levels, default 3); several: those refine factors")
     ref.add_argument("--until-volume", type=float, default=None, metavar="X", help="stop every level at V/V0 = X")
-    ref.add_argument("--until-time", type=float, default=None, metavar="T", help="stop every level at time T [t_i]")
+    _add_time_ends(ref, "every level ")
     ref.add_argument("--jobs", type=int, default=1, metavar="N", help="levels run at the same time (processes)")
     ref.add_argument("--ranks", type=int, default=1, metavar="N", help="MPI ranks of each level's run")
     ref.add_argument("--same-time-tolerance", action="store_true",
@@ -551,7 +523,7 @@ def _add_study_commands(sub, common: argparse.ArgumentParser) -> None:
     swp.add_argument("--max-runs", type=int, default=MAX_RUNS, metavar="N",
                      help=f"start at most N runs (default {MAX_RUNS}): a larger sweep is refused before any work")
     swp.add_argument("--until-volume", type=float, default=None, metavar="X", help="stop every run at V/V0 = X")
-    swp.add_argument("--until-time", type=float, default=None, metavar="T", help="stop every run at time T [t_i]")
+    _add_time_ends(swp, "every run ")
     swp.add_argument("--jobs", type=int, default=1, metavar="N", help="runs at the same time (processes, or the "
                                                                          "workers of the Dask LocalCluster)")
     swp.add_argument("--ranks", type=int, default=1, metavar="N", help="MPI ranks of each run")

@@ -301,6 +301,9 @@ class Run:
     """What to compute and when to stop."""
 
     t_end: float = math.inf  #: stop at this time [t_i]
+    #: stop at this time in hours (units.t_i_minutes: t_i = 20 min, the publication's, unless set); the run ends at
+    #: the earlier of t_end and t_end_hours (:func:`end_time`)
+    t_end_hours: float = math.inf
     p_end: float = math.inf  #: stop at this pressure [E_i^a]
     volume_end: float = math.inf  #: stop at this V/V0
     max_steps: int = 100_000_000  #: stop after this many accepted steps (a safety net)
@@ -316,7 +319,7 @@ class Run:
 
     def check(self) -> None:
         """ParameterError for an end criterion, scheme, checkpoint cadence or interval out of range."""
-        for key in ("t_end", "p_end"):
+        for key in ("t_end", "t_end_hours", "p_end"):
             v = getattr(self, key)
             _check(f"run.{key}", v, not math.isnan(v) and v > 0, "> 0 (inf: no limit)")
         _check("run.volume_end", self.volume_end, not math.isnan(self.volume_end) and self.volume_end > 1,
@@ -479,7 +482,7 @@ def computes_the_same(a: Parameters, b: Parameters) -> bool:
 VALUE_BEFORE_ADDED = {"contact.end_facet": "quadratic", "numerics.step_integral_gain": 0.7, "numerics.jacobian_lag": 1,
                       "numerics.newton_update_fraction": math.inf, "numerics.stability_every": 0,
                       "blastocyst.stiffening": "reversible", "zona.stiffening": "reversible",
-                      "run.stop_when_escaped": False, "numerics.quality_limit": -1.0}
+                      "run.stop_when_escaped": False, "numerics.quality_limit": -1.0, "run.t_end_hours": math.inf}
 
 
 def loads_stored(text: str, label: str) -> Parameters:
@@ -668,6 +671,8 @@ def validate(p: Parameters) -> None:
                f"<= {stiffest:.4g} E_i^a/R_i on this mesh ({PENALTY_STIFFNESS_MAX:g} x the softest E over the "
                "element size: stiffer springs hold the shells no better, they only shrink the time steps)")
     _check("run.t_end", r.t_end, r.t_end >= n.dt_min, f">= numerics.dt_min = {n.dt_min:g} t_i (inf: no limit)")
+    _check("run.t_end_hours", r.t_end_hours, end_time(p) >= n.dt_min,
+           f">= numerics.dt_min = {n.dt_min:g} t_i = {hours(n.dt_min, p.units):.3g} h (inf: no limit)")
     if r.scheme == "explicit":
         _check("numerics.rho", n.rho, n.rho > 0, '> 0 with run.scheme = "explicit" (central differences need a mass)')
         _check("loading.mode", p.loading.mode, p.loading.mode != "volume",
@@ -739,22 +744,24 @@ def _validate_drive(p: Parameters) -> None:
         v = getattr(ld, key)
         _check(f"loading.{key}", v, _finite(v) and v >= 0, "a finite number >= 0")
     if ld.mode == "pressure":
-        _check("loading.pdot", ld.pdot, ld.pdot > 0 or math.isfinite(r.t_end),
-               "> 0, or 0 with a finite run.t_end (a constant zero pressure never ends by itself)")
+        _check("loading.pdot", ld.pdot, ld.pdot > 0 or math.isfinite(end_time(p)),
+               "> 0, or 0 with a finite run.t_end or run.t_end_hours (a constant zero pressure never ends by itself)")
     if ld.mode == "volume":
         _check("loading.vdot", ld.vdot, (ld.vdot > 0) != bool(ld.volume_table),
                '> 0 with loading.volume_table = "", or 0 with a table (mode "volume")')
         if ld.volume_table:
             read_volume_table(ld.volume_table, p.units)
         else:
-            _check("run.t_end", r.t_end, math.isfinite(r.t_end) or math.isfinite(r.volume_end),
-                   "finite, or a finite run.volume_end (a volume rising for ever never ends by itself)")
+            _check("run.t_end", r.t_end, math.isfinite(end_time(p)) or math.isfinite(r.volume_end),
+                   "finite (or run.t_end_hours), or a finite run.volume_end (a volume rising for ever never ends by "
+                   "itself)")
     elif ld.volume_table:
         _check("loading.volume_table", ld.volume_table, False, '"" (a table needs loading.mode = "volume")')
     if ld.mode == "influx":
         _check("loading.influx", ld.influx, ld.influx > 0, '> 0 (mode "influx")')
-        _check("run.t_end", r.t_end, math.isfinite(r.t_end) or math.isfinite(r.volume_end),
-               'finite, or a finite run.volume_end (mode "influx" tends to a steady state, p = influx/leak)')
+        _check("run.t_end", r.t_end, math.isfinite(end_time(p)) or math.isfinite(r.volume_end),
+               'finite (or run.t_end_hours), or a finite run.volume_end (mode "influx" tends to a steady state, '
+               'p = influx/leak)')
 
 
 #: contact.penalty's bound: the springs of an interface facet of length l, K/delta_n x l, at most this many times as
@@ -880,6 +887,17 @@ def from_physical(E_kPa: float, mu_kPa_min: float, units: Units = Units()) -> tu
 def hours(time: float, units: Units) -> float:
     """Normalised time [t_i] in hours."""
     return time * units.t_i_minutes / 60.0
+
+
+def time_from_hours(h: float, units: Units) -> float:
+    """A time in hours as normalised time [t_i] (the inverse of :func:`hours`)."""
+    return h * 60.0 / units.t_i_minutes
+
+
+def end_time(p: Parameters) -> float:
+    """When the run ends at the latest by its time criteria [t_i]: the earlier of run.t_end and run.t_end_hours
+    (inf: neither is set)."""
+    return min(p.run.t_end, time_from_hours(p.run.t_end_hours, p.units))
 
 
 def kilopascals(stress: float, units: Units) -> float:

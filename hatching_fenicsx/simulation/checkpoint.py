@@ -35,7 +35,7 @@ import numpy as np
 from .. import parameters as P
 from ..files import read_json_object, write_atomic
 
-SAFE_ON_RESUME = ("run.t_end", "run.p_end", "run.volume_end", "run.max_steps", "run.output_interval",
+SAFE_ON_RESUME = ("run.t_end", "run.t_end_hours", "run.p_end", "run.volume_end", "run.max_steps", "run.output_interval",
                   "run.checkpoint_steps", "run.checkpoint_minutes")
 #: the layout of state.json and the rank files this module writes (checkpoints without it are older)
 FORMAT = 2

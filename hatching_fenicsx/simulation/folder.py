@@ -1,14 +1,38 @@
-"""A run folder: what a run writes into it, and claiming it for one run (no DOLFINx needed)."""
+"""A run folder: its default name, what a run writes into it, and claiming it for one run (no DOLFINx
+needed)."""
 
 from __future__ import annotations
 
 import fcntl
+import hashlib
+import json
 import shutil
 from pathlib import Path
 from typing import IO
 
 from .. import parameters as P
 from ..files import read_json_object
+from .checkpoint import SAFE_ON_RESUME
+
+#: where ``hatching run``, ``mesh`` and ``compare`` write without --out
+RESULTS = Path("results")
+#: hex digits of the SHA-1 in a default folder name
+HASH_DIGITS = 8
+
+
+def default_folder(params: P.Parameters, source: str) -> Path:
+    """``results/NAME-<hash>`` for a run of ``params`` read from ``source`` (a preset's name or a TOML file):
+    NAME the case's name (and the TOML file's stem after it when the two differ), the hash the first
+    ``HASH_DIGITS`` hex digits of the SHA-1 of every parameter but those a resume may change
+    (checkpoint.SAFE_ON_RESUME: the end criteria, the output and checkpoint cadence) and of the TOML file's
+    name.  Two parameter sets never share a folder; a run continued to a later end keeps its own."""
+    kept = {key: value for key, value in P.flat(params).items() if key not in SAFE_ON_RESUME}
+    is_file = source not in P.preset_names()
+    text = json.dumps({"parameters": kept, "file": Path(source).name if is_file else None}, sort_keys=True)
+    digest = hashlib.sha1(text.encode()).hexdigest()[:HASH_DIGITS]
+    stem = Path(source).stem if is_file else params.name
+    name = params.name if stem == params.name else f"{params.name}-{stem}"
+    return RESULTS / f"{name}-{digest}"
 
 #: the single files a run writes into its folder, and everything it writes there (cleared by an overwrite)
 SINGLE_FILES = ("history.csv", "summary.json", "config.toml", "pv.png", "movie.gif")

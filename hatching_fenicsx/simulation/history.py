@@ -99,10 +99,15 @@ def history_rows(folder: Path) -> list[dict]:
     return [dict(zip(h, values)) for values in zip(*h.values())]
 
 
+#: the columns of a p-V curve: normalised (p/E_i^a, V/V0) and, where the history has them, physical (kPa, pL)
+CURVE_COLUMNS = ("pressure", "volume_ratio", "pressure_kPa", "cavity_volume_pL")
+
+
 def history_curve(rows: list[dict], label: str, events: list[dict]) -> dict:
-    """A run's p-V curve and events in the form ``pictures.pv_picture`` takes."""
-    return {"label": label, "pressure": [r["pressure"] for r in rows],
-            "volume_ratio": [r["volume_ratio"] for r in rows], "events": events}
+    """A run's p-V curve (``CURVE_COLUMNS`` as far as the history has them) and events in the form
+    ``pictures.pv_picture`` takes."""
+    columns = [key for key in CURVE_COLUMNS if key in rows[0]]
+    return {"label": label, "events": events, **{key: [r[key] for r in rows] for key in columns}}
 
 
 def first_crossing(x: np.ndarray, y: np.ndarray, level: float) -> float:

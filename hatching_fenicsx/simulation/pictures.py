@@ -57,35 +57,41 @@ def plain_log_ticks(low: float, high: float) -> list[float]:
             if low <= v <= high]
 
 
-def pv_picture(runs: list[dict], path: Path, title: str, linear: bool = False,
-               hours_per_pressure: float | None = None) -> dict:
-    """V/V0 against p/E_i^a of one or more runs, with their events marked (``linear``: a linear V/V0 axis,
-    as in the publication's figures, instead of a logarithmic one, whose ticks are plain numbers).
+#: the axes of a p-V picture by its units: (x column, x label, y column, y label) of history.csv's columns
+PV_AXES = {"normalised": ("pressure", "internal pressure p / E_i^a", "volume_ratio", "cavity volume V / V0"),
+           "physical": ("pressure_kPa", "internal pressure p [kPa]", "cavity_volume_pL", "cavity volume V [pL]")}
 
-    ``runs``: dicts with ``label``, ``pressure``, ``volume_ratio`` (sequences) and ``events``; the legend names
-    the runs and every event drawn (and no other).  ``hours_per_pressure``: hours per unit of p (t_i minutes
-    / 60 / pdot), for a second x axis in hours on top (meaningful when the runs share their pressure rate).
-    Returns what it drew: ``legend`` (labels) and ``yticks`` (the V/V0 tick labels).
+
+def pv_picture(runs: list[dict], path: Path, title: str, linear: bool = False,
+               hours_per_pressure: float | None = None, units: str = "normalised") -> dict:
+    """V against p of one or more runs, with their events marked (``linear``: a linear V axis, as in the
+    publication's figures, instead of a logarithmic one, whose ticks are plain numbers).
+
+    ``units``: a key of ``PV_AXES``, "normalised" (p/E_i^a, V/V0) or "physical" (kPa, pL).  ``runs``: dicts with
+    ``label``, that units' two columns (sequences) and ``events`` (dicts with the same keys); the legend names
+    the runs and every event drawn (and no other).  ``hours_per_pressure``: hours per unit of the drawn p (t_i
+    minutes / 60 / pdot, in kPa also / E_i^a in kPa), for a second x axis in hours on top (meaningful when the
+    runs share their pressure rate).  Returns what it drew: ``legend`` (labels) and ``yticks`` (the V tick labels).
     """
     from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter
 
+    x_key, x_label, y_key, y_label = PV_AXES[units]
     fig, ax = plt.subplots(figsize=(7, 5))
     markers = dict(EVENT_MARKERS)
     drawn: list[str] = []
     for run in runs:
-        line, = ax.plot(run["pressure"], run["volume_ratio"], lw=1.8, label=run["label"])
+        line, = ax.plot(run[x_key], run[y_key], lw=1.8, label=run["label"])
         for e in run.get("events", []):
             name = e["name"]
             if name not in markers:
                 markers[name] = SPARE_MARKERS[(len(markers) - len(EVENT_MARKERS)) % len(SPARE_MARKERS)]
             if name not in drawn:
                 drawn.append(name)
-            ax.plot(e["pressure"], e["volume_ratio"], markers[name], color=line.get_color(), ms=8,
-                    mfc="none", mew=1.5)
+            ax.plot(e[x_key], e[y_key], markers[name], color=line.get_color(), ms=8, mfc="none", mew=1.5)
     for name in sorted(drawn, key=lambda n: list(markers).index(n)):
         ax.plot([], [], markers[name], color="k", mfc="none", label=name.replace("_", " "))
-    ax.set_xlabel("internal pressure p / E_i^a")
-    ax.set_ylabel("cavity volume V / V0")
+    ax.set_xlabel(x_label)
+    ax.set_ylabel(y_label)
     if not linear:
         ax.set_yscale("log")
         low, high = ax.get_ylim()
@@ -103,7 +109,9 @@ def pv_picture(runs: list[dict], path: Path, title: str, linear: bool = False,
     fig.tight_layout()
     fig.canvas.draw()
     drew = {"legend": [t.get_text() for t in legend.get_texts()],
-            "yticks": [t.get_text() for t in ax.get_yticklabels() if t.get_text()]}
+            "yticks": [t.get_text() for t in ax.get_yticklabels() if t.get_text()],
+            "axes": (ax.get_xlabel(), ax.get_ylabel()), "hours_axis": hours_per_pressure is not None
+            and hours_per_pressure > 0}
     fig.savefig(path, dpi=130)
     plt.close(fig)
     return drew

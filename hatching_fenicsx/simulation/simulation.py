@@ -94,11 +94,12 @@ class Simulation:
         self.volume_landing: float | None = None  #: end time [t_i] of a step redone to land on run.volume_end
         r = params.run
         p_end_time = self.drive.time_at_pressure(r.p_end) if math.isfinite(r.p_end) else None
+        t_end = P.end_time(params)  # run.t_end or run.t_end_hours
         #: times [t_i] the steps land on: the end time and pressure (when prescribed), the drive's own
         self.landing_times = ([p_end_time] if p_end_time is not None else []) + \
-            ([r.t_end] if math.isfinite(r.t_end) else []) + self.drive.must_hit_times()
+            ([t_end] if math.isfinite(t_end) else []) + self.drive.must_hit_times()
         #: when the run ends at the latest [t_i] (inf: only an observed criterion ends it)
-        self.end_time = min([t for t in (p_end_time, r.t_end) if t is not None] + [self.drive.end_time()])
+        self.end_time = min([t for t in (p_end_time, t_end) if t is not None] + [self.drive.end_time()])
 
     def close(self) -> None:
         """Free the solver's PETSc objects, so that the Simulation, its mesh and their MPI communicators go
@@ -219,7 +220,7 @@ class Simulation:
         observed values), or None."""
         r, drive, t = self.params.run, self.drive, self.t
         eps = 1e-9
-        if t >= r.t_end * (1 - eps):
+        if t >= P.end_time(self.params) * (1 - eps):
             return "end time reached"
         if t >= drive.end_time() * (1 - eps):
             return "end of volume table reached"

@@ -1,4 +1,5 @@
-"""Tables of finished runs: V/V0 at the tabulated pressures and the event times (demos, closing notes)."""
+"""Finished runs read back: their p-V pictures (``hatching plot``) and tables of V/V0 at the tabulated pressures
+and the event times (demos, closing notes)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,9 @@ import json
 import math
 from pathlib import Path
 
+from .. import parameters as P
 from ..files import read_json_object
+from ..simulation.pictures import PV_AXES
 from ..simulation.events import detect
 from ..simulation.history import PRESSURE_LEVELS, history_curve, history_rows, volume_at_pressures
 
@@ -17,29 +20,105 @@ TABLE_EVENTS = ("bulging_onset", "separation_onset", "limit_point", "half_escape
 PLOTTABLE = 1e100
 
 
-def run_curve(folder: Path) -> dict:
-    """A run folder's p-V curve with its events, labelled 'case [scheme]' (for ``pictures.pv_picture``);
-    ValueError naming the file (history.csv or summary.json) that does not hold what a run writes."""
+def run_curve(folder: Path, units: str = "normalised") -> dict:
+    """A run folder's p-V curve with its events, labelled 'case [scheme]' (for ``pictures.pv_picture`` in
+    ``units``, "normalised" or "physical"); ValueError naming the file (history.csv or summary.json) that does
+    not hold what a run writes."""
     folder = Path(folder)
+    x_key, _, y_key, _ = PV_AXES[units]
     summary_file = folder / "summary.json"
     summary = read_json_object(summary_file) if summary_file.exists() else {}
     events = summary.get("events", [])
     if not isinstance(events, list) or not all(isinstance(e, dict) and isinstance(e.get("name"), str)
-                                               and _plottable(e.get("pressure")) and _plottable(e.get("volume_ratio"))
+                                               and _plottable(e.get(x_key)) and _plottable(e.get(y_key))
                                                for e in events):
-        raise ValueError(f"{summary_file}: events must be a list of {{name, pressure, volume_ratio}}, each a "
+        raise ValueError(f"{summary_file}: events must be a list of {{name, {x_key}, {y_key}}}, each a "
                          f"number of magnitude below {PLOTTABLE:g}")
     rows = history_rows(folder)
-    for key in ("pressure", "volume_ratio"):
+    for key in (x_key, y_key):
         if key not in rows[0]:
-            raise ValueError(f"{folder / 'history.csv'}: no column {key!r}")
+            older = " (a run of an earlier version: plot it with --units normalised)" if units == "physical" else ""
+            raise ValueError(f"{folder / 'history.csv'}: no column {key!r}{older}")
     curve = history_curve(rows, "", events)
-    for key in ("pressure", "volume_ratio"):
+    for key in (x_key, y_key):
         if not all(_plottable(v) or math.isnan(v) for v in curve[key]):
             raise ValueError(f"{folder / 'history.csv'}: a {key} is not a number of magnitude below {PLOTTABLE:g} "
                              "(or an empty cell)")
     label = f"{summary.get('case', folder.name)} [{summary.get('scheme', '?')}]"
     return {**curve, "label": label.replace("$", r"\$")}  # drawn as written, never read as mathtext
+
+
+def distinct_labels(labels: list[str], folders: list[Path]) -> list[str]:
+    """``labels`` with each that several runs share followed by its folder's name ('case4 [implicit]
+    (case4-30deg)'), or by its folder as given where the names are shared too."""
+    names = [Path(f).name for f in folders]
+    shown = []
+    for label, name, folder in zip(labels, names, folders):
+        if labels.count(label) == 1:
+            shown.append(label)
+        else:
+            where = (name if names.count(name) == 1 else str(folder)).replace("$", r"\$")
+            shown.append(f"{label} ({where})")
+    return shown
+
+
+def hours_per_pressure(folders: list[Path], units: str) -> float | None:
+    """Hours per unit of the drawn pressure (E_i^a, or kPa in physical ``units``) when every run has a
+    config.toml and a prescribed pressure rate, the same in hours (a time axis serves them all); else None."""
+    rates = []
+    for folder in folders:
+        try:
+            params = P.load_stored(str(Path(folder) / "config.toml"))
+        except P.ParameterError:
+            return None
+        if params.loading.mode != "pressure" or params.loading.pdot <= 0:
+            return None
+        per_hour = params.loading.pdot / P.hours(1.0, params.units)  # [E_i^a / h]
+        rates.append(P.kilopascals(per_hour, params.units) if units == "physical" else per_hour)
+    return 1.0 / rates[0] if rates and all(math.isclose(r, rates[0], rel_tol=1e-9) for r in rates) else None
+
+
+def plot(folders: list[Path], out: Path, labels: list[str] | None = None, units: str = "normalised") -> dict:
+    """``hatching plot``: the p-V curves of run folders into the picture ``out`` (png, pdf or svg), in
+    ``units`` ("normalised": p/E_i^a and V/V0; "physical": kPa and pL), with a time axis in hours where the runs
+    share their pressure rate; ``labels`` (one per folder) or distinct default ones.  ParameterError, one line,
+    for input that cannot be drawn; returns what ``pictures.pv_picture`` drew."""
+    from ..simulation.pictures import pv_picture
+
+    formats = ("png", "pdf", "svg")
+    if out.suffix.lstrip(".").lower() not in formats:
+        raise P.ParameterError(f"plot --out {out}: give a picture file ending in " + ", ".join(f".{f}" for f in formats))
+    for folder in folders:
+        if not (folder / "history.csv").is_file():
+            raise P.ParameterError(f"{folder} has no history.csv: not a run folder")
+    if labels and len(labels) != len(folders):
+        raise P.ParameterError(f"plot --label: give one label per run folder ({len(folders)}), got {len(labels)}")
+    for label in labels or ():
+        _check_mathtext(label)
+    curves = []
+    for folder in folders:
+        try:
+            curves.append(run_curve(folder, units))
+        except ValueError as exc:
+            raise P.ParameterError(f"plot: {exc}") from None
+    shown = labels or distinct_labels([c["label"] for c in curves], folders)
+    for curve, label in zip(curves, shown):
+        curve["label"] = label
+    return pv_picture(curves, out, "p-V of " + ", ".join(c["label"] for c in curves), units=units,
+                      hours_per_pressure=hours_per_pressure(folders, units))
+
+
+def _check_mathtext(label: str) -> None:
+    """ParameterError for a --label that matplotlib would read as mathtext ($...$) and cannot typeset."""
+    from matplotlib import cbook
+    from matplotlib.mathtext import MathTextParser
+
+    if cbook.is_math_text(label):
+        try:
+            MathTextParser("path").parse(label)
+        except ValueError:
+            raise P.ParameterError(f"plot --label {label!r}: matplotlib cannot typeset it as mathtext; valid is "
+                                   r"plain text, $...$ of valid mathtext, or \$ for a dollar sign") from None
 
 
 def _plottable(value) -> bool:
