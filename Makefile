@@ -21,7 +21,7 @@ $(STAMP): pyproject.toml
 	@touch $@
 
 run: $(STAMP)
-	$(VENV)/bin/hatching run $(CASE)
+	$(VENV)/bin/hatching run $(CASE) --out results/$(CASE)
 
 test: test-serial test-mpi
 

@@ -29,8 +29,6 @@ COARSE = ["--set", "mesh.n_meridian=23", "--set", "mesh.n_thickness=2"]
 UNTIL = ["--until-volume", "1.1"]
 #: subcommands cheap enough to run in the test (on the coarse mesh); others in the quick start fail the test
 CHEAP = {"presets", "show", "mesh", "run", "plot", "render"}
-#: options that make a run's folder a variant's (results/NAME-<hash>): cli._variant, --refine
-VARIANT_OPTIONS = ("--set", "--refine", "--until-time", "--until-pressure", "--until-volume", "--scheme")
 #: the docs pages the README must link to (issue 32 item 4)
 DOCS_PAGES = ("usage.md", "benchmarks.md", "validation.md", "verification.md", "demos.md", "model.md")
 
@@ -135,10 +133,8 @@ def test_the_quick_start_runs_as_written(tmp_path):
             continue  # the extra 'view' is not installed: the command's parse and --help are checked above
         run_argv = argv[:redirect]
         if command in ("run", "mesh"):
-            if "--out" not in run_argv:
-                assert not any(a in VARIANT_OPTIONS for a in run_argv), \
-                    f"quick start: give --out where the run has overrides (later steps need its folder): {tokens}"
-                run_argv += ["--out", f"results/{subcommand(run_argv[1:])}"]
+            assert "--out" in run_argv, \
+                f"quick start: give --out (the default results/NAME-<hash> cannot be named by later steps): {tokens}"
             run_argv += COARSE + (UNTIL if command == "run" else [])
         done = subprocess.run([sys.executable, "-m", "hatching_fenicsx", *run_argv], cwd=tmp_path,
                               capture_output=True, text=True, env=environment(), timeout=300)

@@ -39,7 +39,7 @@ VALUES = ["-1", "0", "1", "2", "0.5", "nan", "inf", "-inf", "1e400", "1e308", "5
           '"segment"', '"log"', '"Q"', "1e-300"]
 PETSC_KEYS = ["snes_linesearch_type", "ksp_type", "snes_max_it", "pc_type", "snes_rtol"]
 MALFORMED_SETS = ["nosuch.x=1", "geometry", "=3", "geometry.theta0", "name=x/y", "mesh.refne=2", "name=" + "n" * 200]
-UNTIL = ["--until-volume", "--until-time", "--until-pressure"]
+UNTIL = ["--until-volume", "--until-time", "--until-hours", "--until-pressure"]
 UNTIL_VALUES = ["0.5", "1", "nan", "inf", "-1", "1e400", "5e-324", "2", "0"]
 
 
@@ -127,7 +127,7 @@ def test_fuzzed_command_lines_end_in_exit_0_or_one_named_line(tmp_path, monkeypa
         raise _Solved
 
     monkeypatch.setattr(runner, "run", stub)
-    monkeypatch.chdir(tmp_path)  # a run without --out claims (and with --overwrite clears) results/NAME: here
+    monkeypatch.chdir(tmp_path)  # a run without --out claims (and with --overwrite clears) results/NAME-<hash>: here
     (tmp_path / "a_file").write_text("not a folder")
     rng = random.Random(20261213)
     outcomes = {"accepted": 0, "refused": 0}
