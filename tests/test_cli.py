@@ -274,3 +274,32 @@ def test_resuming_a_finished_run_changes_nothing_and_says_so(tmp_path, capsys):
     assert cli.main(["run", "--resume", str(out), "--until-volume", "1.3"]) == 0
     assert "end volume reached" in capsys.readouterr().out
     assert (out / "summary.json").read_bytes() != before[out / "summary.json"]
+
+
+def test_progress_estimates_the_time_left_and_fits_the_terminal():
+    """The time left at the rate so far (a resumed run's from where it resumed): half-way 60 s after a
+    quarter, 120 s left; to an end volume in ln V; a line fitted to 80 columns keeps t, p, V/V0, the elapsed
+    time and the time left, and leaves out the label, the step and the solver's counts."""
+    from hatching_fenicsx.simulation import progress
+
+    assert progress.time_left(60.0, 0.25, 0.5) == pytest.approx(120.0)
+    assert progress.time_left(60.0, 0.5, 0.5) is None
+    row = {"step": 1234, "time": 10.0, "hours": 10.0 / 3, "pressure": 0.0125, "volume_ratio": 3.0, "dt": 1e-3,
+           "newton_its": 3, "rejected": 12}
+    assert progress.done_fraction(row, 40.0, float("inf")) == pytest.approx(0.25)
+    assert progress.done_fraction(row, float("inf"), 9.0) == pytest.approx(0.5)  # ln 3 / ln 9
+    assert progress.done_fraction(row, 40.0, 9.0) == pytest.approx(0.5)
+    assert progress.done_fraction(row, 5.0, 9.0) == 1.0
+    assert progress.done_fraction(row, float("inf"), float("inf")) is None
+
+    class Rank0:
+        rank = 0
+
+    resumed = {"time": 10.0, "volume_ratio": 1.5}  # a quarter of t_end = 40
+    shown = progress.Progress(Rank0(), "case4 [implicit]", enabled=False, t_end=40.0, first_row=resumed)
+    row.update(time=20.0, hours=20.0 / 3)  # half-way, an hour after a quarter: two hours left
+    wide = shown._text(row, 3600.0)
+    assert "dt 1.00e-03" in wide and "rejected 12" in wide and wide.endswith("elapsed 1:00:00  left ~2:00:00")
+    narrow = shown._text(row, 3600.0, 80)
+    assert len(narrow) <= 80 and "elapsed 1:00:00" in narrow and "left ~2:00:00" in narrow
+    assert narrow.startswith("t        20 (  6.67 h)  p 0.01250  V/V0  3.0000  ") and "rejected" not in narrow

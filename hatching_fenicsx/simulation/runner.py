@@ -197,9 +197,9 @@ class _Run:
         self.recorder = Recorder(out_dir, params, sim.state, resume_rows=previous_rows, first_step=sim.steps,
                                  interface=sim.interface,
                                  mode=sim.stability.mode if sim.stability is not None else None)
-        self.display = Progress(comm, self.title, options.progress, sim.end_time)
         self.history_interval = r.history_interval or sim.scheme.history_interval
         self.row = self._first_row()
+        self.display = Progress(comm, self.title, options.progress, sim.end_time, params.run.volume_end, self.row)
         self.plausibility = Plausibility(params)
         self.renderer = None
         if self.loop.pending_snapshots or self.loop.pending_snapshot_times or options.snapshot_last:
