@@ -362,3 +362,27 @@ def test_written_contact_pressure_is_the_spring_pressure_on_the_interface(tmp_pa
     if len(last["on"]):
         assert np.abs(last["on"] / exact - 1).max() < 0.02, (last["on"].min(), last["on"].max(), exact)
     assert np.all(last["off"] == 0.0)
+
+
+def test_every_run_writes_its_log_once(tmp_path):
+    """run.log in the run folder: the package's records of the run (its end named); a resume appends its own
+    session; a run whose whole output already goes to run.log (a sweep's child) has each record there once."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    args = ["run", "case1", "--set", "mesh.n_meridian=23", "--set", "mesh.n_thickness=1"]
+    assert cli.main([*args, "--until-time", "1", "--out", str(tmp_path / "a")]) == 0
+    ends = lambda folder: [line for line in (folder / "run.log").read_text().splitlines()  # noqa: E731
+                           if "INFO hatching_fenicsx.simulation.runner" in line and "end time reached after" in line]
+    assert [", t = 1," in line for line in ends(tmp_path / "a")] == [True]
+    assert cli.main(["run", "--resume", str(tmp_path / "a"), "--until-time", "2"]) == 0
+    assert [", t = 1," in line or ", t = 2," in line for line in ends(tmp_path / "a")] == [True, True]
+    (tmp_path / "b").mkdir()
+    with open(tmp_path / "b" / "run.log", "w") as logfile:
+        done = subprocess.run([sys.executable, "-m", "hatching_fenicsx", *args, "--until-time", "1", "--out",
+                               str(tmp_path / "b")], stdout=logfile, stderr=subprocess.STDOUT, timeout=300,
+                              env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parent.parent)})
+    assert done.returncode == 0
+    assert len(ends(tmp_path / "b")) == 1

@@ -42,6 +42,7 @@ from .output import OutputError, Recorder
 from .pictures import pv_picture
 from .plausibility import Plausibility
 from .progress import Progress
+from .run_log import run_log
 from .simulation import Simulation, StepFailure
 
 log = logging.getLogger(__name__)
@@ -144,12 +145,13 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     ``snapshot_pressures``: p values [E_i^a] at which to do the same (the stepper lands on them);
     ``snapshot_last``: draw the last accepted state as well (where the run ended);
     ``resume``: continue from the checkpoint in ``out_dir`` (see checkpoint.py).
+    The package's log of the run goes to ``out_dir/run.log`` too (run_log.py).
     A run checkpoints every ``run.checkpoint_steps`` steps and ``run.checkpoint_minutes``
     minutes, and when it ends; SIGINT/SIGTERM end it after the current step ("interrupted").
     """
     check_snapshots(params, snapshots, snapshot_pressures)
     options = _Options(progress, on_step, snapshots, snapshot_pressures, snapshot_last, resume)
-    with _Interruption(comm) as interruption:
+    with _Interruption(comm) as interruption, run_log(out_dir, comm.rank, resume):
         job = _Run(params, Path(out_dir), comm, sim, options, interruption)
         result = job.to_the_end()
     if sim is None:  # the run's own Simulation is freed with it (Simulation.close, every rank together)
