@@ -82,7 +82,7 @@ def test_run_writes_pictures_and_events(tmp_path, monkeypatch):
         assert (t in written) == (due or forced), (t, V, last_t, last_V)
         if t in written:
             last_t, last_V = t, V
-    fixed = {"blastocyst": (0.0, 1.0), "zona": (0.0, 4.286)}  # tau1_limit = 1, E_b of each shell [E_i^a]
+    fixed = {"blastocyst": (0.0, 7.0), "zona": (0.0, 4.286 * 7.0)}  # tau1_limit = 1, E_b of each shell, in kPa
     assert [r for r, _ in ranges] == [fixed, fixed] and [used for _, used in ranges] == [fixed, fixed]
 
 

@@ -136,3 +136,28 @@ def test_plot_labels_runs_of_one_case_by_their_folders(coarse_run, tmp_path):
     (old / "history.csv").write_text("step,time,pressure,volume_ratio\n0,0,0,1\n1,1,0.001,1.1\n")
     with pytest.raises(P.ParameterError, match="no column 'pressure_kPa' .*--units normalised"):
         plot([old], tmp_path / "pv.png", units="physical")
+
+
+def test_snapshots_are_drawn_in_um_and_kPa(tmp_path, monkeypatch):
+    """A snapshot's lengths in um (the undeformed blastocyst's inner radius R_i = 50 um, the zona's outer
+    1.4 R_i = 70 um), its colours tau_1 in kPa on the fixed ranges 0 .. E_b x 7 kPa (tau1_limit 1), its title
+    with p in kPa (7 kPa x p / E_i^a) and the time in hours."""
+    import numpy as np
+
+    from hatching_fenicsx.simulation import snapshots
+
+    drawn = []
+    draw = snapshots.snapshot_picture
+    monkeypatch.setattr(snapshots, "snapshot_picture", lambda *a, **k: (drawn.append((a, k)), draw(*a, **k))[1])
+    assert cli.main(["run", "case1", *COARSE, "--until-hours", "1", "--snapshot-last", "-q",
+                     "--out", str(tmp_path)]) == 0
+    ((reference, current, values, title, path), options), = drawn
+    radii = {body: np.hypot(*np.moveaxis(polys, -1, 0)) for body, polys in reference.items()}
+    assert radii["blastocyst"].min() == pytest.approx(50.0, rel=1e-9)
+    assert radii["zona"].max() == pytest.approx(70.0, rel=1e-3)  # the outer surface between the nodes
+    assert options["ranges"] == {"blastocyst": (0.0, 7.0), "zona": (0.0, pytest.approx(4.286 * 7.0))}
+    assert options["label"] == "tau_1 [kPa]" and options["lengths"] == "um"
+    last = {k: v[-1] for k, v in read_history(tmp_path / "history.csv").items()}
+    assert 0 < values["blastocyst"].max() <= 7.0 * last["tau1_blastocyst"] * (1 + 1e-12)  # cell means <= max
+    assert f"t = 1.00 h (3.00 t_i), p = {7.0 * 0.375e-3 * 3:.4g} kPa" in title
+    assert path.is_file()

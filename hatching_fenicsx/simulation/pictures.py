@@ -24,8 +24,8 @@ def mesh_picture(outlines: dict, title: str, path: Path) -> None:
                                          linewidths=0.3, label=f"{body} ({len(polys)} cells)"))
     ax.autoscale()
     ax.set_aspect("equal")
-    ax.set_xlabel("r / R_i")
-    ax.set_ylabel("z / R_i")
+    ax.set_xlabel(AXIS_LABELS["R_i"][0])
+    ax.set_ylabel(AXIS_LABELS["R_i"][1])
     ax.set_title(title)
     ax.legend(loc="center left", bbox_to_anchor=(0.02, 0.5))
     ax.axvline(0.0, color="0.5", lw=0.8, ls="--")
@@ -117,6 +117,8 @@ def pv_picture(runs: list[dict], path: Path, title: str, linear: bool = False,
     return drew
 
 
+#: the (r, z) axes' labels of a snapshot by the unit of its lengths
+AXIS_LABELS = {"R_i": ("r / R_i", "z / R_i"), "um": ("r [µm]", "z [µm]")}
 #: colour maps of the shells in snapshots (the body colours' hues; their pale first fifth left out)
 SHELL_COLOURMAPS = {"blastocyst": "Oranges", "zona": "Blues"}
 #: snapshots colour by (tau_1 / top of the range) ** SNAPSHOT_GAMMA: small stresses stay visible on a fixed range
@@ -125,10 +127,11 @@ SNAPSHOT_GAMMA = 0.5
 
 def snapshot_picture(reference: dict, current: dict, values: dict, title: str, path: Path,
                      vmax: float | None = None, ranges: dict | None = None,
-                     label: str = "tau_1 / E_i^a") -> dict:
+                     label: str = "tau_1 / E_i^a", lengths: str = "R_i") -> dict:
     """Both deformed shells coloured by a cell value, the undeformed outline faint, mirrored about the axis.
 
-    ``reference``/``current``: body -> (cells, 8, 2) outlines; ``values``: body -> (cells,) colours.
+    ``reference``/``current``: body -> (cells, 8, 2) outlines in the unit ``lengths`` (a key of
+    ``AXIS_LABELS``: "R_i" or "um"); ``values``: body -> (cells,) colours, in the unit ``label`` names.
     Each shell has its own colour map and colour bar: ``ranges`` body -> (low, high) (fixed across a run's
     frames by ``SnapshotRenderer``); a shell not in it gets 0 .. ``vmax``, or 0 .. its max in this frame.
     The scale is a power law (``SNAPSHOT_GAMMA``); values beyond the range take its end colours (the colour
@@ -136,6 +139,7 @@ def snapshot_picture(reference: dict, current: dict, values: dict, title: str, p
     """
     import numpy as np
     from matplotlib import colormaps, colors
+    from matplotlib.ticker import MaxNLocator
 
     fig, ax = plt.subplots(figsize=(8.5, 7))
     for body, polys in reference.items():
@@ -164,14 +168,15 @@ def snapshot_picture(reference: dict, current: dict, values: dict, title: str, p
             ax.add_collection(collection)
         over, under = bool(v.size and v.max() > high), bool(v.size and v.min() < low)
         extend = {(True, True): "both", (True, False): "max", (False, True): "min"}.get((over, under), "neither")
-        bars.append((collection, f"{body}: {label}", extend))
-    for collection, text, extend in reversed(bars):  # each bar goes next to the axes: the first drawn nearest
-        fig.colorbar(collection, ax=ax, label=text, shrink=0.7, pad=0.02, extend=extend)
+        bars.append((collection, f"{body}: {label}", extend, (low, high)))
+    for collection, text, extend, (low, high) in reversed(bars):  # each bar next to the axes: the first nearest
+        bar = fig.colorbar(collection, ax=ax, label=text, shrink=0.7, pad=0.02, extend=extend)
+        bar.set_ticks([t for t in MaxNLocator(nbins=7).tick_values(low, high) if low <= t <= high])  # none beyond
     ax.autoscale()
     ax.set_aspect("equal")
     ax.set_anchor("E")  # a tall picture (an escaped blastocyst) next to its colour bars, not centred
-    ax.set_xlabel("r / R_i")
-    ax.set_ylabel("z / R_i")
+    ax.set_xlabel(AXIS_LABELS[lengths][0])
+    ax.set_ylabel(AXIS_LABELS[lengths][1])
     ax.set_title(title)
     fig.tight_layout()
     fig.savefig(path, dpi=130)
