@@ -6,7 +6,9 @@ cut-away (``CUT_ANGLE``) whose two cut faces show the walls and the zona's openi
 drawn faint around them.  Colour: one field of fields.bp (default τ1 over each shell's current Young's
 modulus), on a range fixed for the run (its smallest and largest value over every written state), and the
 camera is fixed for the run (it frames every written state): pictures of one run at different times
-compare.  Lengths in µm (``units.R_i_um``), time in hours (``units.t_i_minutes``), pressure in Pa.
+compare.  Lengths in µm (``units.R_i_um``), time in hours (``units.t_i_minutes``), pressure and stresses in kPa
+(``units.E_kPa``).  A movie of a run with fewer written states than ``MOVIE_MIN_FRAMES`` gets frames between
+them, the fields interpolated linearly in time (:func:`interpolated`).
 
 Rendered off-screen by VTK (EGL or OSMesa; no display needed); needs pyvista (``pip install
 'hatching-fenicsx[view]'``).
@@ -27,8 +29,8 @@ from .simulation.field_names import BODY_IDS
 
 log = logging.getLogger(__name__)
 
-#: picture size [pixels], of a movie's frames, and a movie's most frames
-WINDOW_SIZE, MOVIE_SIZE, MOVIE_FRAMES = (1600, 1200), (960, 720), 40
+#: picture size [pixels], of a movie's frames, a movie's most frames and its fewest (unless fewer are asked for)
+WINDOW_SIZE, MOVIE_SIZE, MOVIE_FRAMES, MOVIE_MIN_FRAMES = (1600, 1200), (960, 720), 40, 20
 #: segments of the revolved body per full turn
 SEGMENTS_PER_TURN = 96
 #: the angle [degrees] a cut-away is revolved through: the quarter left out shows the section
@@ -49,11 +51,13 @@ COLOUR_INTERVALS, UNDERSHOOT = 5, 0.05
 AMBIENT = 0.3
 COLOUR_MAP = "viridis"
 REFERENCE_COLOUR, REFERENCE_OPACITY = "#7f8a94", 0.25
-#: the scalar bar's title of each field (lengths converted to µm)
-FIELD_LABELS = {TAU1_RATIO: "τ1 / E", "tau1": "τ1 / E_i^a", "tau_rr": "τ_rr / E_i^a", "tau_zz": "τ_zz / E_i^a",
-                "tau_thetatheta": "τ_θθ / E_i^a", "tau_rz": "τ_rz / E_i^a", "eps1": "ε1 (log strain)",
+#: the scalar bar's title of each field (lengths converted to µm, the stresses of ``STRESS_FIELDS`` to kPa)
+FIELD_LABELS = {TAU1_RATIO: "τ1 / E", "tau1": "τ1 [kPa]", "tau_rr": "τ_rr [kPa]", "tau_zz": "τ_zz [kPa]",
+                "tau_thetatheta": "τ_θθ [kPa]", "tau_rz": "τ_rz [kPa]", "eps1": "ε1 (log strain)",
                 "stiffened": "stiffened", "body": "body (0 blastocyst, 1 zona)",
-                "contact_pressure": "contact pressure / E_i^a", "displacement": "displacement / µm"}
+                "contact_pressure": "contact pressure [kPa]", "displacement": "displacement [µm]"}
+#: the arrays of fields.bp in units of E_i^a, drawn in kPa
+STRESS_FIELDS = ("tau1", "tau_rr", "tau_zz", "tau_thetatheta", "tau_rz", "contact_pressure")
 #: what the default colour means, under the picture
 TAU1_RATIO_NOTE = "τ1 / E: the largest principal Kirchhoff stress over the shell's current Young's modulus"
 #: VTK's cell type of the written 9-node Lagrange quadrilaterals
@@ -67,10 +71,12 @@ def _font() -> str:
     return str(Path(matplotlib.get_data_path()) / "fonts" / "ttf" / "DejaVuSans.ttf")
 
 
-def _colours(values: np.ndarray, field: str, um: float) -> np.ndarray:
-    """The colour values of the array ``values`` of ``field`` (of one state or a series): the array, or the
-    displacement's magnitude in µm (``um`` µm per R_i)."""
-    return np.linalg.norm(values, axis=-1) * um if field == "displacement" else values
+def _colours(values: np.ndarray, field: str, units: P.Units) -> np.ndarray:
+    """The colour values of the array ``values`` of ``field`` (of one state or a series): the array, a stress
+    in kPa, or the displacement's magnitude in µm."""
+    if field == "displacement":
+        return np.linalg.norm(values, axis=-1) * units.R_i_um
+    return P.kilopascals(values, units) if field in STRESS_FIELDS else values
 
 
 def _revolved(points_rz: np.ndarray, cells: np.ndarray, angle: float, scalars: np.ndarray | None = None):
@@ -127,9 +133,9 @@ def colour_range(run: results.Run, field: str) -> tuple[float, float, float]:
     """The colour range of ``field`` for every picture of ``run`` and its label step: from its smallest value
     (0 if that is above -``UNDERSHOOT`` of the range: the projection's undershoot of a value >= 0) to its
     largest over the written states, both widened to a whole number of round steps (1, 2, 2.5, 5 x 10^k,
-    about ``COLOUR_INTERVALS`` of them).  Units of the field; the displacement's magnitude in µm."""
-    um = run.params.units.R_i_um
-    values = _colours(run.field_series(field)[1], field, um)
+    about ``COLOUR_INTERVALS`` of them).  Units of the field, stresses in kPa; the displacement's magnitude in
+    µm."""
+    values = _colours(run.field_series(field)[1], field, run.params.units)
     low, high = min(0.0, float(values.min())), float(values.max())
     if high <= low:
         return low, low + 1.0, 0.2
@@ -156,12 +162,12 @@ def _vtk_quiet():
 
 
 def _title(run: results.Run, time: float) -> str:
-    """Case, scheme, time in hours, pressure in Pa and E_i^a, V/V0 at ``time`` [t_i]."""
+    """Case, scheme, time in hours, pressure in kPa and E_i^a, V/V0 at ``time`` [t_i]."""
     row, units = run.at(time), run.params.units
     case = run.summary.get("case", run.params.name)
     scheme = run.summary.get("scheme", run.params.run.scheme)
     return (f"{case} [{scheme}]   t = {run.hours(time):.2f} h   "
-            f"p = {row['pressure'] * units.E_kPa * 1e3:.0f} Pa ({row['pressure']:.4f} E_i^a)   "
+            f"p = {P.kilopascals(row['pressure'], units):.3g} kPa ({row['pressure']:.4f} E_i^a)   "
             f"V/V0 = {row['volume_ratio']:.2f}")
 
 
@@ -199,7 +205,9 @@ def movie(run_dir, out=None, field: str = TAU1_RATIO, cut: bool = False, frames:
           window_size: tuple[int, int] = MOVIE_SIZE, seconds_per_frame: float = 0.4) -> Path:
     """An animated GIF ``out`` (default RUN/render.gif or render_cut.gif) of the run's written states, at most
     ``frames`` of them evenly spread (the first and the last among them), each drawn as :func:`render` does,
-    with the run's one camera and colour range."""
+    with the run's one camera and colour range.  A run with fewer written states than ``frames`` and than
+    ``MOVIE_MIN_FRAMES`` gets that many frames evenly spread in time between the first and the last state, the
+    fields in between interpolated linearly (:func:`interpolated`)."""
     import tempfile
 
     from .simulation.pictures import write_gif
@@ -209,13 +217,32 @@ def movie(run_dir, out=None, field: str = TAU1_RATIO, cut: bool = False, frames:
     run = _checked_run(run_dir, field)
     out = _picture_file(out, run.folder / ("render_cut.gif" if cut else "render.gif"), ".gif")
     times = run.field_times
-    picked = times[np.unique(np.round(np.linspace(0, len(times) - 1, min(frames, len(times)))).astype(int))]
+    wanted = min(frames, MOVIE_MIN_FRAMES)
+    if len(times) >= wanted:
+        picked = times[np.unique(np.round(np.linspace(0, len(times) - 1, min(frames, len(times)))).astype(int))]
+    else:
+        log.info("%s holds %d written states: %d frames, the fields between them interpolated in time",
+                 run.folder, len(times), wanted)
+        picked = np.linspace(times[0], times[-1], wanted)
     scene = _Scene(run, field, cut, window_size)
     with tempfile.TemporaryDirectory(prefix="hatching-render-") as scratch:
-        paths = [scene.draw(run.fields(time=float(t)), Path(scratch) / f"frame_{k:04d}.png")
+        paths = [scene.draw(interpolated(run, float(t)), Path(scratch) / f"frame_{k:04d}.png")
                  for k, t in enumerate(picked)]
         write_gif(paths, out, seconds_per_frame)
     return out
+
+
+def interpolated(run: results.Run, time: float) -> results.Fields:
+    """The fields at ``time`` [t_i] within the written states: a written state's own, or between the two written
+    states around it each array interpolated linearly in time (a movie's frame, not a computed state)."""
+    times = run.field_times
+    later = min(int(np.searchsorted(times, time)), len(times) - 1)  # the first written state at or after it
+    if later == 0 or times[later] <= time:
+        return run.fields(time=float(times[later]))
+    before, after = run.fields(time=float(times[later - 1])), run.fields(time=float(times[later]))
+    w = (time - before.time) / (after.time - before.time)
+    arrays = {name: (1 - w) * values + w * after.arrays[name] for name, values in before.arrays.items()}
+    return results.Fields(time, before.points, before.cells, arrays)
 
 
 class _Scene:
@@ -239,7 +266,7 @@ class _Scene:
             plotter = pv.Plotter(off_screen=True, window_size=list(self.window_size))
             plotter.set_background("white")
             plotter.enable_depth_peeling()
-            _add_shells(plotter, fields, self.field, self.scale, self.um, self.angle, self.font, zoom)
+            _add_shells(plotter, fields, self.field, self.scale, self.run.params.units, self.angle, self.font, zoom)
             plotter.add_text(_title(self.run, fields.time), position="upper_edge", font_size=round(14 * zoom),
                              color="black", font_file=self.font)
             note = "\n".join([*([TAU1_RATIO_NOTE] if self.field == TAU1_RATIO else []),
@@ -262,7 +289,7 @@ class _Scene:
         return out
 
 
-def _add_shells(plotter, fields: results.Fields, field: str, scale: tuple[float, float, float], um: float,
+def _add_shells(plotter, fields: results.Fields, field: str, scale: tuple[float, float, float], units: P.Units,
                 angle: float, font: str, zoom: float) -> None:
     """The deformed shells revolved through ``angle`` degrees, coloured by ``field`` on ``scale`` (low, high,
     label step) with its scalar bar; the undeformed zona faint; on a cut-away's faces the sections' outlines
@@ -270,10 +297,11 @@ def _add_shells(plotter, fields: results.Fields, field: str, scale: tuple[float,
     from vtkmodules.vtkCommonCore import VTK_FONT_FILE
 
     low, high, step = scale
+    um = units.R_i_um
     label = FIELD_LABELS.get(field, field)
     decimals = len(f"{step:.10f}".rstrip("0").partition(".")[2])  # the step's own decimals: labels print exactly
     body, section = _revolved(fields.current_points * um, fields.cells, angle,
-                              _colours(fields.arrays[field], field, um))
+                              _colours(fields.arrays[field], field, units))
     plotter.add_mesh(body, scalars="values", cmap=COLOUR_MAP, clim=(low, high), smooth_shading=True,
                      split_sharp_edges=True, ambient=AMBIENT, specular=0.2, specular_power=20,
                      scalar_bar_args=dict(title=label, n_labels=round((high - low) / step) + 1,

@@ -250,3 +250,29 @@ def test_render_without_pyvista_says_what_to_install(case4, tmp_path):
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
     assert done.returncode == errors.EXIT_BAD_INPUT, done.stderr
     assert done.stderr.count("\n") == 1 and "pip install 'hatching-fenicsx[view]'" in done.stderr
+
+
+@needs_adios2
+def test_a_movie_of_few_written_states_gets_frames_between_them(tmp_path):
+    """Fewer written states than MOVIE_MIN_FRAMES: that many frames, evenly in time; a frame between two written
+    states holds their fields interpolated linearly in time (the displacement half-way at the middle time), a
+    frame at a written state its own."""
+    pytest.importorskip("pyvista")
+    from PIL import Image
+
+    from hatching_fenicsx import render
+
+    assert cli.main(["run", "case1", "--set", "mesh.n_meridian=23", "--set", "mesh.n_thickness=1", "--until-time",
+                     "3", "--out", str(tmp_path / "run"), "-q"]) == 0
+    run = results.open(tmp_path / "run")
+    times = run.field_times
+    assert 3 <= len(times) < render.MOVIE_MIN_FRAMES  # a state at least every 1 t_i
+    path = render.movie(tmp_path / "run", out=tmp_path / "movie.gif", window_size=(160, 120))
+    assert Image.open(path).n_frames == render.MOVIE_MIN_FRAMES
+    a, b = run.fields(time=float(times[1])), run.fields(time=float(times[2]))
+    middle = render.interpolated(run, float(times[1] + times[2]) / 2)
+    assert middle.time == pytest.approx((a.time + b.time) / 2, rel=1e-12)
+    assert np.allclose(middle.arrays["displacement"], (a.arrays["displacement"] + b.arrays["displacement"]) / 2,
+                       rtol=1e-12, atol=1e-15)
+    assert np.array_equal(render.interpolated(run, float(times[2])).arrays["tau1"], b.arrays["tau1"])
+    assert render.interpolated(run, float(times[-1])).time == times[-1]
