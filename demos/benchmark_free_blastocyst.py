@@ -34,6 +34,7 @@ from pathlib import Path
 from mpi4py import MPI
 
 from hatching_fenicsx import parameters as P
+from hatching_fenicsx.notebook import show
 from hatching_fenicsx.simulation.runner import run
 
 # %% [markdown]
@@ -93,3 +94,4 @@ if MPI.COMM_WORLD.rank == 0:
           f"observables {seconds('observe'):.2f} s")
     print(f"per Newton iteration {1e3 * newton / max(s['newton_iterations'], 1):.1f} ms")
     print(json.dumps(s["final"]))
+    show(OUT / "pv.png")

@@ -47,6 +47,7 @@ from pathlib import Path
 from mpi4py import MPI
 
 from hatching_fenicsx import parameters as P
+from hatching_fenicsx.notebook import show
 from hatching_fenicsx.studies.compare import compare
 
 # %% [markdown]
@@ -129,4 +130,5 @@ for params in models:
                   f"{whole['volume_ratio_range'][1]:.3g}): {whole['max_relative_pressure_difference']:.2e} "
                   f"at V/V0 = {whole['at_volume_ratio']:.3g}")
         print(f"wrote {out}/compare.json, compare.png", flush=True)
+        show(out / "compare.png")
     comm.Barrier()  # the other ranks go on once rank 0 has written the pictures

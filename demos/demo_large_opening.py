@@ -47,6 +47,7 @@ from pathlib import Path
 
 from mpi4py import MPI
 
+from hatching_fenicsx.notebook import show
 from hatching_fenicsx.studies.report import overlay_and_table
 from hatching_fenicsx.studies.sweep import Case, checked_overrides, published_cases_options, run_cases
 
@@ -101,3 +102,4 @@ ROWS, table = overlay_and_table([OUT / case for case in CASES], OUT / "pv_cases_
 if MPI.COMM_WORLD.rank == 0:
     print(table)
     print(f"wrote {OUT}/pv_cases_1-4.png; snapshots of case 4 in {OUT}/case4/snapshot_*.png")
+    show(OUT / "pv_cases_1-4.png", *sorted((OUT / "case4").glob("snapshot_*.png")))

@@ -48,6 +48,7 @@ from mpi4py import MPI
 
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.mechanics.closed_forms import hencky_sphere_pressure, membrane_pressure
+from hatching_fenicsx.notebook import show
 from hatching_fenicsx.simulation.runner import run
 
 # %% [markdown]
@@ -194,4 +195,5 @@ if comm.rank == 0:
     fig.savefig(OUT / "membrane.png", dpi=130)
     plt.close(fig)
     print(f"wrote {OUT}/membrane.png")
+    show(OUT / "membrane.png")
 comm.Barrier()  # the other ranks go on once rank 0 has written the picture

@@ -42,6 +42,7 @@ from pathlib import Path
 
 from mpi4py import MPI
 
+from hatching_fenicsx.notebook import show
 from hatching_fenicsx.studies.refine import refinement_study
 from hatching_fenicsx.studies.sweep import is_writer
 
@@ -106,4 +107,5 @@ if is_writer():
         bar = f"GCI {100 * q['gci']:.2g} %, order {q['order']:.2f}" if q["order"] is not None else q["note"]
         print(f"{q['name']} [{q['unit']}]: {values}  ({bar})")
     print(f"wrote {OUT}/refine.json, refine.png")
+    show(OUT / "refine.png")
 MPI.COMM_WORLD.Barrier()  # the other ranks go on once rank 0 has written the pictures

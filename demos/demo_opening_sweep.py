@@ -42,6 +42,7 @@ from pathlib import Path
 
 from mpi4py import MPI
 
+from hatching_fenicsx.notebook import show
 from hatching_fenicsx.studies.parameter_sweep import run_sweep, summary_table
 from hatching_fenicsx.studies.sweep import is_writer
 
@@ -100,4 +101,5 @@ ROWS = run_sweep(CASE, overrides, {"geometry.theta0": openings}, OUT, jobs=JOBS,
 if is_writer():
     print(summary_table(ROWS, ["geometry.theta0", "theta0_meshed_deg", "nearly_escaped_hours"]))
     print(f"wrote {OUT}/sweep.csv, sweep.json, sweep.png")
+    show(OUT / "sweep.png")
 MPI.COMM_WORLD.Barrier()  # the other ranks go on once rank 0 has written the pictures

@@ -40,6 +40,7 @@ from pathlib import Path
 
 from mpi4py import MPI
 
+from hatching_fenicsx.notebook import show
 from hatching_fenicsx.studies.report import overlay_and_table
 from hatching_fenicsx.studies.sweep import Case, checked_overrides, published_cases_options, run_cases
 
@@ -98,3 +99,5 @@ if MPI.COMM_WORLD.rank == 0:
               f"tau_1 max = {final.get('tau1_max', float('nan')):.3f} E_i^a")
     print(table)
     print(f"wrote {OUT}/pv_cases_5-6.png and each case's snapshot_*.png (the last one: the last state)")
+    last_states = [shot for case in CASES for shot in sorted((OUT / case).glob("snapshot_*.png"))[-1:]]
+    show(OUT / "pv_cases_5-6.png", *last_states)

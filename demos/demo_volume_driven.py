@@ -49,6 +49,7 @@ import numpy as np
 from mpi4py import MPI
 
 from hatching_fenicsx import parameters as P
+from hatching_fenicsx.notebook import show
 from hatching_fenicsx.simulation.history import history_curve
 from hatching_fenicsx.simulation.pictures import pv_picture
 from hatching_fenicsx.simulation.runner import run
@@ -182,6 +183,7 @@ if comm.rank == 0:
                   for d in ("pressure", "volume") + (("influx",) if (case, "influx") in RESULTS else ())]
         pv_picture(curves, OUT / f"pv_{case}.png", f"{case}: the cavity driven by pressure, volume, influx")
         print(f"wrote {OUT}/pv_{case}.png")
+        show(OUT / f"pv_{case}.png")
 
 # %% [markdown]
 # ## The expand-collapse cycle
@@ -230,4 +232,5 @@ if comm.rank == 0:
           f"work of p dV {c['work']:.4g} E_i^a R_i^3; at V/V0 = {middle:g} p = {c['pressure_expanding']:.5f} "
           f"expanding, {c['pressure_collapsing']:.5f} collapsing")
     print(f"wrote {OUT}/cycle.png")
+    show(OUT / "cycle.png")
 comm.Barrier()  # the other ranks go on once rank 0 has written the pictures

@@ -63,9 +63,29 @@ def notebook_cells(path: Path) -> list[tuple[str, str]]:
     return cells
 
 
+def fake_kernel(monkeypatch) -> list:
+    """IPython as a Jupyter kernel's process has it (a shell whose config names IPKernelApp, with the event
+    hooks matplotlib's pyplot registers with), its display recording what it is given; returns the list of the
+    files displayed."""
+    import types
+
+    displayed = []
+    ipython, display = types.ModuleType("IPython"), types.ModuleType("IPython.display")
+    shell = types.SimpleNamespace(config={"IPKernelApp": {}}, events=types.SimpleNamespace(register=lambda *a: None),
+                                  enable_gui=lambda gui: None)
+    ipython.get_ipython, ipython.version_info = lambda: shell, (9, 0)
+    display.Image = display.SVG = lambda filename: filename
+    display.display = displayed.append
+    monkeypatch.setitem(sys.modules, "IPython", ipython)
+    monkeypatch.setitem(sys.modules, "IPython.display", display)
+    return displayed
+
+
 def run_as_notebook(name: str, tmp_path, monkeypatch) -> dict:
     """Execute the demo's code cells in order in one namespace, as a Jupyter kernel would: the kernel's own
-    command line in sys.argv, QUICK on through HATCHING_DEMO_QUICK=1, the results under tmp_path/results."""
+    command line in sys.argv, QUICK on through HATCHING_DEMO_QUICK=1, the results under tmp_path/results; the
+    pictures it displays inline in ``DISPLAYED`` (its namespace)."""
+    displayed = fake_kernel(monkeypatch)
     monkeypatch.setenv("HATCHING_DEMO_QUICK", "1")
     monkeypatch.setattr(sys, "argv", ["kernel", "-f", "/tmp/kernel.json"])
     monkeypatch.chdir(tmp_path)
@@ -76,6 +96,7 @@ def run_as_notebook(name: str, tmp_path, monkeypatch) -> dict:
             exec(compile(source, f"{path.name}, cell {k}", "exec"), namespace)
     assert namespace["QUICK"] is True
     assert not Path(namespace["OUT"]).is_absolute()  # the default folder, not one from the command line
+    namespace["DISPLAYED"] = displayed
     return namespace
 
 
@@ -238,6 +259,10 @@ CHEAP_NOTEBOOKS = ("benchmark_free_blastocyst", "demo_membrane")
                                   for name in ALL_DEMOS])
 def test_demo_runs_cell_by_cell_as_a_notebook(name, tmp_path, monkeypatch):
     """The cells in order in one namespace, with a Jupyter kernel's command line (-f kernel.json, ignored)
-    and QUICK from HATCHING_DEMO_QUICK=1; the demo shows what it shows as a script."""
+    and QUICK from HATCHING_DEMO_QUICK=1; the demo shows what it shows as a script, and its figures inline
+    (each a picture it wrote; the cost benchmark draws none)."""
     namespace = run_as_notebook(name, tmp_path, monkeypatch)
     CHECKS[name](namespace, tmp_path / namespace["OUT"])
+    shown = [tmp_path / path for path in namespace["DISPLAYED"]]
+    assert bool(shown) == (name != "benchmark_published_cases"), shown
+    assert all(path.read_bytes()[:4] in (b"\x89PNG", b"GIF8") for path in shown), shown

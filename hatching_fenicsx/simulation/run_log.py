@@ -37,15 +37,17 @@ def _is_stderr(path: Path) -> bool:
 def run_log(out_dir: Path, rank: int, resume: bool):
     """While the block runs, the records of the package's loggers (at their level: INFO, with -v DEBUG, with -q
     WARNING) go to ``out_dir/run.log`` too, on rank 0: a new run's from its start, a resumed run's after those
-    of its earlier sessions.  Not where stderr already is that file; a log that cannot be opened is warned
-    about once and the run goes on."""
+    of its earlier sessions; the folder is made if need be.  Not where stderr already is that file; a log that
+    cannot be opened in its folder is warned about once and the run goes on."""
     path = Path(out_dir) / RUN_LOG
     handler = None
     if rank == 0 and not _is_stderr(path):
         try:
+            path.parent.mkdir(parents=True, exist_ok=True)  # (the Recorder makes it too; the log starts first)
             handler = _FileHandler(path, mode="a" if resume else "w", encoding="utf-8")
-        except OSError as exc:
-            log.warning("%s cannot be written (%s): the run goes on without it", path, exc.strerror or exc)
+        except OSError as exc:  # a folder that cannot be made: the run's own first write names it
+            if path.parent.is_dir():
+                log.warning("%s cannot be written (%s): the run goes on without it", path, exc.strerror or exc)
         else:
             handler.setFormatter(logging.Formatter(FORMAT))
             logging.getLogger(PACKAGE).addHandler(handler)
