@@ -905,6 +905,11 @@ def kilopascals(stress: float, units: Units) -> float:
     return stress * units.E_kPa
 
 
+def micrometres(length: float, units: Units) -> float:
+    """A normalised length [R_i] in um."""
+    return length * units.R_i_um
+
+
 def picolitres(volume: float, units: Units) -> float:
     """A normalised volume [R_i^3] in pL (1 pL = 1000 um^3)."""
     return volume * units.R_i_um ** 3 * 1e-3

@@ -127,8 +127,8 @@ def test_plot_labels_runs_of_one_case_by_their_folders(coarse_run, tmp_path):
         shutil.copytree(coarse_run, tmp_path / where)
     folders = [tmp_path / "a/run", tmp_path / "b/run", tmp_path / "c"]
     drew = plot(folders, tmp_path / "pv.png")
-    assert drew["legend"][:3] == [f"case1 [implicit] ({tmp_path / 'a/run'})", f"case1 [implicit] ({tmp_path / 'b/run'})",
-                                  "case1 [implicit] (c)"]
+    assert drew["legend"][:3] == [f"case1 [implicit] ({tmp_path / 'a/run'})",
+                                  f"case1 [implicit] ({tmp_path / 'b/run'})", "case1 [implicit] (c)"]
     assert plot(folders[1:], tmp_path / "pv.png")["legend"][:2] == ["case1 [implicit] (run)", "case1 [implicit] (c)"]
     assert plot(folders[:2], tmp_path / "pv.png", labels=["x", "y"])["legend"][:2] == ["x", "y"]
     old = tmp_path / "old"
@@ -161,3 +161,16 @@ def test_snapshots_are_drawn_in_um_and_kPa(tmp_path, monkeypatch):
     assert 0 < values["blastocyst"].max() <= 7.0 * last["tau1_blastocyst"] * (1 + 1e-12)  # cell means <= max
     assert f"t = 1.00 h (3.00 t_i), p = {7.0 * 0.375e-3 * 3:.4g} kPa" in title
     assert path.is_file()
+
+
+def test_the_blastocysts_diameter_is_its_volumes_sphere(coarse_run):
+    """blastocyst_diameter_um: 2 R_s = 2 x 1.2 x 50 um = 120 um at rest (to the coarse mesh's geometry), and at
+    every row the sphere of the cavity's volume (cavity_volume_pL) and the wall's 4/3 pi (60^3 - 50^3) um^3."""
+    import numpy as np
+
+    history = read_history(coarse_run / "history.csv")
+    diameter = history["blastocyst_diameter_um"]
+    assert diameter[0] == pytest.approx(120.0, rel=1e-4)
+    wall_um3 = 4.0 / 3.0 * math.pi * (60.0 ** 3 - 50.0 ** 3)
+    assert np.allclose(math.pi / 6 * diameter ** 3, 1000.0 * history["cavity_volume_pL"] + wall_um3, rtol=1e-12)
+    assert np.all(np.diff(diameter) > 0)  # the rising pressure inflates it

@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 
 #: the columns of history.csv, one row per recorded step, the same for both schemes (units: docs/model.md §5;
-#: missing values are empty cells; ``hours``, ``pressure_kPa``, ``cavity_volume_pL``, ``escaped_volume_pL``: the
+#: missing values are empty cells; ``hours``, ``pressure_kPa``, ``cavity_volume_pL``, ``escaped_volume_pL``,
+#: ``blastocyst_diameter_um`` (the diameter of a sphere of the blastocyst's volume, its cavity and its wall): the
 #: run's ``units``, by default the publication's scale, R_i = 50 um assumed).  The energy account (schemes/energy.py, docs/numerical_method.md), in
 #: E_i^a R_i^3, cumulative from t = 0 but for the two energies of the state:
 #:   kinetic_energy         1/2 rho v . M v of the state (the explicit scheme: lumped M, half-step v)
@@ -40,7 +41,7 @@ HISTORY_COLUMNS = [
     "tau1_blastocyst", "tau1_zona",
     "eps_max_blastocyst", "eps_max_zona", *ENERGY_COLUMNS,
     "membrane_stress", "element_quality", "smallest_angle", "lowest_eigenvalue",
-    "pressure_kPa", "cavity_volume_pL", "escaped_volume_pL",
+    "pressure_kPa", "cavity_volume_pL", "escaped_volume_pL", "blastocyst_diameter_um",
 ]
 #: the columns that hold whole numbers
 WHOLE_NUMBER_COLUMNS = ("step", "newton_its", "rejected")

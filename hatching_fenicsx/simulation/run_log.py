@@ -40,7 +40,8 @@ def run_log(out_dir: Path, rank: int, resume: bool):
     of its earlier sessions; the folder is made if need be.  Not where stderr already is that file; a log that
     cannot be opened in its folder is warned about once and the run goes on."""
     path = Path(out_dir) / RUN_LOG
-    handler = None
+    package = logging.getLogger(PACKAGE)
+    handler, handlers = None, []
     if rank == 0 and not _is_stderr(path):
         try:
             path.parent.mkdir(parents=True, exist_ok=True)  # (the Recorder makes it too; the log starts first)
@@ -50,10 +51,18 @@ def run_log(out_dir: Path, rank: int, resume: bool):
                 log.warning("%s cannot be written (%s): the run goes on without it", path, exc.strerror or exc)
         else:
             handler.setFormatter(logging.Formatter(FORMAT))
-            logging.getLogger(PACKAGE).addHandler(handler)
+            # logging not configured (a library call): its warnings still reach stderr as they would without
+            # this handler (logging.lastResort serves only loggers without any)
+            handlers = [handler, *([logging.lastResort] if not package.hasHandlers() and logging.lastResort else [])]
+            for h in handlers:
+                package.addHandler(h)
     try:
         yield
     finally:
+        for h in handlers:
+            package.removeHandler(h)
         if handler is not None:
-            logging.getLogger(PACKAGE).removeHandler(handler)
-            handler.close()
+            try:
+                handler.close()
+            except OSError:  # its last records lost on a full disk: the run's own error says so
+                pass

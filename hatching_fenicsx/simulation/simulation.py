@@ -190,10 +190,12 @@ class Simulation:
         row["tau1_max"] = max(e.tau1 for e in extremes.values())
         row["tau1_at"] = {b: e.tau1_at for b, e in extremes.items()}
         row["tau1_ratio"] = {b: e.tau1_ratio for b, e in extremes.items()}
+        blastocyst = 4 * math.pi * (g.R_s**3 - g.R_i**3) / 3  # its material volume (nearly incompressible)
+        outer = volume_ratio * ob.V0 + blastocyst  # the blastocyst's volume with its cavity [R_i^3], as a sphere's:
+        row["blastocyst_diameter_um"] = P.micrometres(2 * (3 * outer / (4 * math.pi)) ** (1 / 3), p.units)
         if self.interface is not None:
             row.update(self.interface.observables())
             row["escaped_fraction"] = ob.escaped_fraction()
-            blastocyst = 4 * math.pi * (g.R_s**3 - g.R_i**3) / 3  # its material volume (nearly incompressible)
             row["escaped_volume_pL"] = P.picolitres(row["escaped_fraction"] * blastocyst, p.units)
         row["stiffened_fraction"] = extremes["blastocyst"].stiffened_fraction
         row["membrane_stress"] = mean_membrane_stress(pressure, volume_ratio, g.R_i, g.R_s)

@@ -87,7 +87,8 @@ def plot(folders: list[Path], out: Path, labels: list[str] | None = None, units:
 
     formats = ("png", "pdf", "svg")
     if out.suffix.lstrip(".").lower() not in formats:
-        raise P.ParameterError(f"plot --out {out}: give a picture file ending in " + ", ".join(f".{f}" for f in formats))
+        raise P.ParameterError(f"plot --out {out}: give a picture file ending in "
+                               + ", ".join(f".{f}" for f in formats))
     for folder in folders:
         if not (folder / "history.csv").is_file():
             raise P.ParameterError(f"{folder} has no history.csv: not a run folder")
