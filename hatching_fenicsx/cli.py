@@ -229,12 +229,15 @@ def cmd_run(args) -> int:
             print(f"wrote {movie}")
     if comm.rank == 0:
         final = result.summary["final"]
-        print(f"{params.name} [{params.run.scheme}]: {result.termination} ({result.status}) after "
+        ended = result.termination if result.termination == result.status else f"{result.termination} ({result.status})"
+        print(f"{params.name} [{params.run.scheme}]: {ended} after "
               f"{result.summary['steps']} steps, {result.summary['rejected_steps']} rejected, "
               f"{result.summary['newton_iterations']} Newton iterations, {result.summary['wall_seconds']:.1f} s")
         kPa = f" ({final['pressure_kPa']:.4g} kPa)" if "pressure_kPa" in final else ""
         print(f"final: t = {final['time']:.4g} t_i ({final['hours']:.2f} h), p = {final['pressure']:.5g} E_i^a{kPa}, "
               f"V/V0 = {final['volume_ratio']:.4f}; results in {out}")
+        if result.status == "interrupted":
+            print(f"continue it with: hatching run --resume {out}")
     return result.exit_status
 
 

@@ -6,8 +6,8 @@ cut-away (``CUT_ANGLE``) whose two cut faces show the walls and the zona's openi
 drawn faint around them.  Colour: one field of fields.bp (default τ1 over each shell's current Young's
 modulus), on a range fixed for the run (its smallest and largest value over every written state), and the
 camera is fixed for the run (it frames every written state): pictures of one run at different times
-compare.  Lengths in µm (``units.R_i_um``), time in hours (``units.t_i_minutes``), pressure and stresses in kPa
-(``units.E_kPa``).  A movie of a run with fewer written states than ``MOVIE_MIN_FRAMES`` gets frames between
+compare.  Lengths in µm (``units.R_i_um``), time in hours (``units.t_i_minutes``), pressure and stresses in
+kPa (``units.E_kPa``).  A movie of a run with fewer written states than ``MOVIE_MIN_FRAMES`` gets frames between
 them, the fields interpolated linearly in time (:func:`interpolated`).
 
 Rendered off-screen by VTK (EGL or OSMesa; no display needed); needs pyvista (``pip install

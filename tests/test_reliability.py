@@ -732,7 +732,8 @@ def test_mpi_errors_on_one_rank_end_every_rank(tmp_path):
 
 
 def test_a_second_ctrl_c_during_the_final_writes_loses_nothing(tmp_path):
-    """Two SIGINTs in quick succession: exit 4, and the summary, checkpoint and p-V picture are all written."""
+    """Two SIGINTs in quick succession: exit 4, the summary, checkpoint and p-V picture all written, and the last
+    lines say "interrupted" once and how to continue."""
     proc = _start(tmp_path)
     end = time.time() + 120
     while not (tmp_path / "history.csv").exists() or len(_history(tmp_path)) < 6:
@@ -741,9 +742,10 @@ def test_a_second_ctrl_c_during_the_final_writes_loses_nothing(tmp_path):
     proc.send_signal(signal.SIGINT)
     time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
+    out, err = proc.communicate(timeout=120)
     assert proc.returncode == errors.EXIT_INTERRUPTED and "Traceback" not in err, err
     assert json.loads((tmp_path / "summary.json").read_text())["termination"] == "interrupted"
+    assert "case1 [implicit]: interrupted after " in out and f"hatching run --resume {tmp_path}" in out, out
     assert (tmp_path / "pv.png").read_bytes()[:4] == b"\x89PNG"
     assert (tmp_path / "checkpoint" / "state.json").exists()
 
