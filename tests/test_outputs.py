@@ -386,3 +386,19 @@ def test_every_run_writes_its_log_once(tmp_path):
                               env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parent.parent)})
     assert done.returncode == 0
     assert len(ends(tmp_path / "b")) == 1
+
+
+@pytest.mark.slow
+def test_a_movie_without_snapshots_has_at_least_20_frames(tmp_path):
+    """hatching run --movie without --snapshots: the default frames (DEFAULT_MOVIE_VOLUMES), 25 of them on a
+    run that escapes at V/V0 = 12.3 (case 1, 23 x 2 elements), each at the V/V0 it names."""
+    from PIL import Image
+
+    assert cli.main(["run", "case1", "--set", "mesh.n_meridian=23", "--set", "mesh.n_thickness=2", "--movie", "-q",
+                     "--out", str(tmp_path)]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    drawn = [s["volume_ratio"] for s in summary["snapshots"]]
+    reached = [v for v in snapshots.DEFAULT_MOVIE_VOLUMES if v <= summary["final"]["volume_ratio"]]
+    assert len(drawn) == len(reached) >= 20
+    assert all(v >= level for v, level in zip(drawn, reached))
+    assert Image.open(tmp_path / "movie.gif").n_frames == len(drawn)

@@ -165,7 +165,8 @@ def test_snapshots_are_drawn_in_um_and_kPa(tmp_path, monkeypatch):
 
 def test_the_blastocysts_diameter_is_its_volumes_sphere(coarse_run):
     """blastocyst_diameter_um: 2 R_s = 2 x 1.2 x 50 um = 120 um at rest (to the coarse mesh's geometry), and at
-    every row the sphere of the cavity's volume (cavity_volume_pL) and the wall's 4/3 pi (60^3 - 50^3) um^3."""
+    every row the sphere of the cavity's volume (cavity_volume_pL) and the wall's 4/3 pi (60^3 - 50^3) um^3; the
+    final state and the events carry it."""
     import numpy as np
 
     history = read_history(coarse_run / "history.csv")
@@ -174,3 +175,5 @@ def test_the_blastocysts_diameter_is_its_volumes_sphere(coarse_run):
     wall_um3 = 4.0 / 3.0 * math.pi * (60.0 ** 3 - 50.0 ** 3)
     assert np.allclose(math.pi / 6 * diameter ** 3, 1000.0 * history["cavity_volume_pL"] + wall_um3, rtol=1e-12)
     assert np.all(np.diff(diameter) > 0)  # the rising pressure inflates it
+    summary = json.loads((coarse_run / "summary.json").read_text())
+    assert summary["final"]["blastocyst_diameter_um"] == diameter[-1] == summary["events"][-1]["blastocyst_diameter_um"]

@@ -37,7 +37,8 @@ WHOLLY_ESCAPED_FRACTION = 0.999
 
 
 def _event(name: str, row: dict) -> dict:
-    keys = ("step", "time", "hours", "pressure", "pressure_kPa", "volume_ratio", "cavity_volume_pL")
+    keys = ("step", "time", "hours", "pressure", "pressure_kPa", "volume_ratio", "cavity_volume_pL",
+            "blastocyst_diameter_um")
     return {"name": name, **{k: row[k] for k in keys if k in row}}
 
 

@@ -421,7 +421,7 @@ def _summary(sim: Simulation, params: P.Parameters, status: str, termination: st
         "worst_element": _worst_element(rows),
         "final": {"time": last["time"], "hours": last["hours"], "pressure": last["pressure"],
                   "volume_ratio": last["volume_ratio"], "tau1_max": last["tau1_max"],
-                  **{k: last[k] for k in ("pressure_kPa", "cavity_volume_pL") if k in last},
+                  **{k: last[k] for k in ("pressure_kPa", "cavity_volume_pL", "blastocyst_diameter_um") if k in last},
                   # reference polar angle from +z [deg] of each body's tau_1 maximum (0: the north pole)
                   "tau1_at_deg": {b: math.degrees(math.atan2(R, Z)) for b, (R, Z) in last.get("tau1_at", {}).items()}},
     }

@@ -22,9 +22,9 @@ from .pictures import snapshot_picture, write_gif
 
 log = logging.getLogger(__name__)
 
-#: V/V0 of the frames of ``hatching run --movie`` when no snapshots are requested
-DEFAULT_MOVIE_VOLUMES = (1.05, 1.1, 1.2, 1.3, 1.5, 1.75, 2.0, 2.5, 3.0, 4.0, 5.0, 6.5, 8.0, 10.0, 13.0, 16.0, 20.0,
-                         25.0, 30.0, 40.0, 50.0)
+#: V/V0 of the frames of ``hatching run --movie`` when no snapshots are requested: 40 in geometric progression
+#: (10.5 % apart) from 1.02 to 50, 3 significant digits: a run to V/V0 = 12 (the blastocyst's escape) gets 25
+DEFAULT_MOVIE_VOLUMES = tuple(float(f"{v:.3g}") for v in np.geomspace(1.02, 50.0, 40))
 
 
 class SnapshotRenderer:
