@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 
+from ..errors import EXIT_NUMERICAL_FAILURE
 from ..parameters import ParameterError
 
 log = logging.getLogger(__name__)
@@ -56,6 +57,7 @@ class Case:
     snapshots: tuple[float, ...] = ()  #: V/V0 values to draw
     snapshot_pressures: tuple[float, ...] = ()  #: pressures [E_i^a] to draw (the stepper lands on each)
     snapshot_last: bool = False  #: draw the last state too
+    resume: bool = False  #: continue the checkpoint of this case's run in ``out`` (kept if finished) instead of a new run
 
 
 @dataclass
@@ -172,7 +174,36 @@ def _engine(engine: str, jobs: int, scheduler: str | None):
         yield partial(client.submit, pure=False), dask_completed
 
 
+def override_text(key: str, value) -> str:
+    """``key=value`` with the value exactly as TOML reads it back (a string quoted, a float's repr)."""
+    if isinstance(value, bool):
+        return f"{key}={str(value).lower()}"
+    return f"{key}={json.dumps(value) if isinstance(value, str) else repr(value)}"
+
+
+def _resumed_end_criteria(case: Case) -> list[str] | None:
+    """With ``case.resume``, if its folder holds a checkpoint of a run of the case's parameters but for its end
+    criteria (``checkpoint.SAFE_ON_RESUME``): the overrides that set those to the case's; else None."""
+    if not case.resume:
+        return None
+    from .. import parameters as P
+    from ..simulation import checkpoint
+
+    try:
+        stored = checkpoint.stored_parameters(case.out, checkpoint.read_meta(case.out))
+    except ParameterError:  # none, damaged or of an older version: the case runs anew
+        return None
+    requested = P.load(case.model, [*case.overrides, f"run.scheme={case.scheme}"])
+    changed = [d.partition(":")[0] for d in P.differences(stored, requested)]
+    if any(key not in checkpoint.SAFE_ON_RESUME for key in changed):
+        return None
+    values = P.flat(requested)
+    return [override_text(key, values[key]) for key in changed]
+
+
 def _run_arguments(case: Case) -> list[str]:
+    if (ends := _resumed_end_criteria(case)) is not None:  # from its last checkpoint; a finished run is kept
+        return ["run", "--resume", str(case.out), *(arg for end in ends for arg in ("--set", end))]
     args = ["run", case.model, "--out", str(case.out), "--scheme", case.scheme, "--overwrite"]  # the sweep's own folder
     for override in case.overrides:
         args += ["--set", override]
@@ -195,13 +226,30 @@ def _command(case: Case, ranks: int) -> list[str]:
     return cmd
 
 
+def _kept(case: Case) -> int | None:
+    """With ``case.resume``: the exit status of the run its folder holds if that run went to its end (finished,
+    or failed where its path ends: ``folder.holds_complete_run``) with the case's parameters; else None."""
+    if not case.resume:
+        return None
+    from .. import parameters as P
+    from ..simulation.folder import holds_finished_run, holds_finished_run_of
+
+    params = P.load(case.model, [*case.overrides, f"run.scheme={case.scheme}"])
+    if not holds_finished_run_of(case.out, params, complete=True):
+        return None
+    return 0 if holds_finished_run(case.out) else EXIT_NUMERICAL_FAILURE
+
+
 def _run_one(case: Case, ranks: int) -> CaseResult:
     start = time.perf_counter()
+    if (status := _kept(case)) is not None:
+        log.info("%s: kept the complete run in %s", case.label, case.out)
+        return _result(case, status, time.perf_counter() - start)
     if under_mpi_launcher():
         status = _run_here(case)
     else:
         case.out.mkdir(parents=True, exist_ok=True)
-        with open(case.out / "run.log", "w") as logfile:
+        with open(case.out / "run.log", "a" if case.resume else "w") as logfile:
             status = subprocess.run(_command(case, ranks), stdout=logfile, stderr=subprocess.STDOUT).returncode
     return _result(case, status, time.perf_counter() - start)
 
@@ -216,15 +264,16 @@ def _run_here(case: Case) -> int:
     from ..simulation.runner import run
 
     comm = MPI.COMM_WORLD
-    lock, refused = None, None
+    lock, refused, resume = None, None, False
     try:
         params = P.load(case.model, [*case.overrides, f"run.scheme={case.scheme}"])
+        resume = comm.bcast(_resumed_end_criteria(case) is not None if comm.rank == 0 else None)
     except ParameterError as exc:  # the same on every rank
         refused = exit_status(exc)
-    if refused is None and comm.rank == 0:  # the sweep's own folder: cleared
+    if refused is None and comm.rank == 0:  # the sweep's own folder: cleared unless resumed
         try:
             case.out.mkdir(parents=True, exist_ok=True)
-            lock = claim(case.out, overwrite=True, resume=False)
+            lock = claim(case.out, overwrite=not resume, resume=resume)
         except (ParameterError, OSError) as exc:
             refused = exit_status(exc)
     refused = comm.bcast(refused)
@@ -234,7 +283,7 @@ def _run_here(case: Case) -> int:
     try:
         with every_rank_ends_on_error(comm):
             return run(params, case.out, comm, snapshots=case.snapshots, snapshot_pressures=case.snapshot_pressures,
-                       snapshot_last=case.snapshot_last).exit_status
+                       snapshot_last=case.snapshot_last, resume=resume).exit_status
     except ParameterError as exc:  # serial, or raised alike on every rank before any collective work
         log.error("%s: %s", case.label, exc)
         return exit_status(exc)[0]
