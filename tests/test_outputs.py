@@ -82,7 +82,7 @@ def test_run_writes_pictures_and_events(tmp_path, monkeypatch):
         assert (t in written) == (due or forced), (t, V, last_t, last_V)
         if t in written:
             last_t, last_V = t, V
-    fixed = {"blastocyst": (0.0, 1.0), "zona": (0.0, 4.286)}  # tau1_limit = 1, E_b of each shell [E_i^a]
+    fixed = {"blastocyst": (0.0, 7.0), "zona": (0.0, 4.286 * 7.0)}  # tau1_limit = 1, E_b of each shell, in kPa
     assert [r for r, _ in ranges] == [fixed, fixed] and [used for _, used in ranges] == [fixed, fixed]
 
 
@@ -362,3 +362,43 @@ def test_written_contact_pressure_is_the_spring_pressure_on_the_interface(tmp_pa
     if len(last["on"]):
         assert np.abs(last["on"] / exact - 1).max() < 0.02, (last["on"].min(), last["on"].max(), exact)
     assert np.all(last["off"] == 0.0)
+
+
+def test_every_run_writes_its_log_once(tmp_path):
+    """run.log in the run folder: the package's records of the run (its end named); a resume appends its own
+    session; a run whose whole output already goes to run.log (a sweep's child) has each record there once."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    args = ["run", "case1", "--set", "mesh.n_meridian=23", "--set", "mesh.n_thickness=1"]
+    assert cli.main([*args, "--until-time", "1", "--out", str(tmp_path / "a")]) == 0
+    ends = lambda folder: [line for line in (folder / "run.log").read_text().splitlines()  # noqa: E731
+                           if "INFO hatching_fenicsx.simulation.runner" in line and "end time reached after" in line]
+    assert [", t = 1," in line for line in ends(tmp_path / "a")] == [True]
+    assert cli.main(["run", "--resume", str(tmp_path / "a"), "--until-time", "2"]) == 0
+    assert [", t = 1," in line or ", t = 2," in line for line in ends(tmp_path / "a")] == [True, True]
+    (tmp_path / "b").mkdir()
+    with open(tmp_path / "b" / "run.log", "w") as logfile:
+        done = subprocess.run([sys.executable, "-m", "hatching_fenicsx", *args, "--until-time", "1", "--out",
+                               str(tmp_path / "b")], stdout=logfile, stderr=subprocess.STDOUT, timeout=300,
+                              env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parent.parent)})
+    assert done.returncode == 0
+    assert len(ends(tmp_path / "b")) == 1
+
+
+@pytest.mark.slow
+def test_a_movie_without_snapshots_has_at_least_20_frames(tmp_path):
+    """hatching run --movie without --snapshots: the default frames (DEFAULT_MOVIE_VOLUMES), 25 of them on a
+    run that escapes at V/V0 = 12.3 (case 1, 23 x 2 elements), each at the V/V0 it names."""
+    from PIL import Image
+
+    assert cli.main(["run", "case1", "--set", "mesh.n_meridian=23", "--set", "mesh.n_thickness=2", "--movie", "-q",
+                     "--out", str(tmp_path)]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    drawn = [s["volume_ratio"] for s in summary["snapshots"]]
+    reached = [v for v in snapshots.DEFAULT_MOVIE_VOLUMES if v <= summary["final"]["volume_ratio"]]
+    assert len(drawn) == len(reached) >= 20
+    assert all(v >= level for v, level in zip(drawn, reached))
+    assert Image.open(tmp_path / "movie.gif").n_frames == len(drawn)

@@ -24,8 +24,8 @@ def mesh_picture(outlines: dict, title: str, path: Path) -> None:
                                          linewidths=0.3, label=f"{body} ({len(polys)} cells)"))
     ax.autoscale()
     ax.set_aspect("equal")
-    ax.set_xlabel("r / R_i")
-    ax.set_ylabel("z / R_i")
+    ax.set_xlabel(AXIS_LABELS["R_i"][0])
+    ax.set_ylabel(AXIS_LABELS["R_i"][1])
     ax.set_title(title)
     ax.legend(loc="center left", bbox_to_anchor=(0.02, 0.5))
     ax.axvline(0.0, color="0.5", lw=0.8, ls="--")
@@ -57,35 +57,41 @@ def plain_log_ticks(low: float, high: float) -> list[float]:
             if low <= v <= high]
 
 
-def pv_picture(runs: list[dict], path: Path, title: str, linear: bool = False,
-               hours_per_pressure: float | None = None) -> dict:
-    """V/V0 against p/E_i^a of one or more runs, with their events marked (``linear``: a linear V/V0 axis,
-    as in the publication's figures, instead of a logarithmic one, whose ticks are plain numbers).
+#: the axes of a p-V picture by its units: (x column, x label, y column, y label) of history.csv's columns
+PV_AXES = {"normalised": ("pressure", "internal pressure p / E_i^a", "volume_ratio", "cavity volume V / V0"),
+           "physical": ("pressure_kPa", "internal pressure p [kPa]", "cavity_volume_pL", "cavity volume V [pL]")}
 
-    ``runs``: dicts with ``label``, ``pressure``, ``volume_ratio`` (sequences) and ``events``; the legend names
-    the runs and every event drawn (and no other).  ``hours_per_pressure``: hours per unit of p (t_i minutes
-    / 60 / pdot), for a second x axis in hours on top (meaningful when the runs share their pressure rate).
-    Returns what it drew: ``legend`` (labels) and ``yticks`` (the V/V0 tick labels).
+
+def pv_picture(runs: list[dict], path: Path, title: str, linear: bool = False,
+               hours_per_pressure: float | None = None, units: str = "normalised") -> dict:
+    """V against p of one or more runs, with their events marked (``linear``: a linear V axis, as in the
+    publication's figures, instead of a logarithmic one, whose ticks are plain numbers).
+
+    ``units``: a key of ``PV_AXES``, "normalised" (p/E_i^a, V/V0) or "physical" (kPa, pL).  ``runs``: dicts with
+    ``label``, that units' two columns (sequences) and ``events`` (dicts with the same keys); the legend names
+    the runs and every event drawn (and no other).  ``hours_per_pressure``: hours per unit of the drawn p (t_i
+    minutes / 60 / pdot, in kPa also / E_i^a in kPa), for a second x axis in hours on top (meaningful when the
+    runs share their pressure rate).  Returns what it drew: ``legend`` (labels) and ``yticks`` (the V tick labels).
     """
     from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter
 
+    x_key, x_label, y_key, y_label = PV_AXES[units]
     fig, ax = plt.subplots(figsize=(7, 5))
     markers = dict(EVENT_MARKERS)
     drawn: list[str] = []
     for run in runs:
-        line, = ax.plot(run["pressure"], run["volume_ratio"], lw=1.8, label=run["label"])
+        line, = ax.plot(run[x_key], run[y_key], lw=1.8, label=run["label"])
         for e in run.get("events", []):
             name = e["name"]
             if name not in markers:
                 markers[name] = SPARE_MARKERS[(len(markers) - len(EVENT_MARKERS)) % len(SPARE_MARKERS)]
             if name not in drawn:
                 drawn.append(name)
-            ax.plot(e["pressure"], e["volume_ratio"], markers[name], color=line.get_color(), ms=8,
-                    mfc="none", mew=1.5)
+            ax.plot(e[x_key], e[y_key], markers[name], color=line.get_color(), ms=8, mfc="none", mew=1.5)
     for name in sorted(drawn, key=lambda n: list(markers).index(n)):
         ax.plot([], [], markers[name], color="k", mfc="none", label=name.replace("_", " "))
-    ax.set_xlabel("internal pressure p / E_i^a")
-    ax.set_ylabel("cavity volume V / V0")
+    ax.set_xlabel(x_label)
+    ax.set_ylabel(y_label)
     if not linear:
         ax.set_yscale("log")
         low, high = ax.get_ylim()
@@ -103,12 +109,16 @@ def pv_picture(runs: list[dict], path: Path, title: str, linear: bool = False,
     fig.tight_layout()
     fig.canvas.draw()
     drew = {"legend": [t.get_text() for t in legend.get_texts()],
-            "yticks": [t.get_text() for t in ax.get_yticklabels() if t.get_text()]}
+            "yticks": [t.get_text() for t in ax.get_yticklabels() if t.get_text()],
+            "axes": (ax.get_xlabel(), ax.get_ylabel()), "hours_axis": hours_per_pressure is not None
+            and hours_per_pressure > 0}
     fig.savefig(path, dpi=130)
     plt.close(fig)
     return drew
 
 
+#: the (r, z) axes' labels of a snapshot by the unit of its lengths
+AXIS_LABELS = {"R_i": ("r / R_i", "z / R_i"), "um": ("r [µm]", "z [µm]")}
 #: colour maps of the shells in snapshots (the body colours' hues; their pale first fifth left out)
 SHELL_COLOURMAPS = {"blastocyst": "Oranges", "zona": "Blues"}
 #: snapshots colour by (tau_1 / top of the range) ** SNAPSHOT_GAMMA: small stresses stay visible on a fixed range
@@ -117,10 +127,11 @@ SNAPSHOT_GAMMA = 0.5
 
 def snapshot_picture(reference: dict, current: dict, values: dict, title: str, path: Path,
                      vmax: float | None = None, ranges: dict | None = None,
-                     label: str = "tau_1 / E_i^a") -> dict:
+                     label: str = "tau_1 / E_i^a", lengths: str = "R_i") -> dict:
     """Both deformed shells coloured by a cell value, the undeformed outline faint, mirrored about the axis.
 
-    ``reference``/``current``: body -> (cells, 8, 2) outlines; ``values``: body -> (cells,) colours.
+    ``reference``/``current``: body -> (cells, 8, 2) outlines in the unit ``lengths`` (a key of
+    ``AXIS_LABELS``: "R_i" or "um"); ``values``: body -> (cells,) colours, in the unit ``label`` names.
     Each shell has its own colour map and colour bar: ``ranges`` body -> (low, high) (fixed across a run's
     frames by ``SnapshotRenderer``); a shell not in it gets 0 .. ``vmax``, or 0 .. its max in this frame.
     The scale is a power law (``SNAPSHOT_GAMMA``); values beyond the range take its end colours (the colour
@@ -128,6 +139,7 @@ def snapshot_picture(reference: dict, current: dict, values: dict, title: str, p
     """
     import numpy as np
     from matplotlib import colormaps, colors
+    from matplotlib.ticker import MaxNLocator
 
     fig, ax = plt.subplots(figsize=(8.5, 7))
     for body, polys in reference.items():
@@ -156,14 +168,15 @@ def snapshot_picture(reference: dict, current: dict, values: dict, title: str, p
             ax.add_collection(collection)
         over, under = bool(v.size and v.max() > high), bool(v.size and v.min() < low)
         extend = {(True, True): "both", (True, False): "max", (False, True): "min"}.get((over, under), "neither")
-        bars.append((collection, f"{body}: {label}", extend))
-    for collection, text, extend in reversed(bars):  # each bar goes next to the axes: the first drawn nearest
-        fig.colorbar(collection, ax=ax, label=text, shrink=0.7, pad=0.02, extend=extend)
+        bars.append((collection, f"{body}: {label}", extend, (low, high)))
+    for collection, text, extend, (low, high) in reversed(bars):  # each bar next to the axes: the first nearest
+        bar = fig.colorbar(collection, ax=ax, label=text, shrink=0.7, pad=0.02, extend=extend)
+        bar.set_ticks([t for t in MaxNLocator(nbins=7).tick_values(low, high) if low <= t <= high])  # none beyond
     ax.autoscale()
     ax.set_aspect("equal")
     ax.set_anchor("E")  # a tall picture (an escaped blastocyst) next to its colour bars, not centred
-    ax.set_xlabel("r / R_i")
-    ax.set_ylabel("z / R_i")
+    ax.set_xlabel(AXIS_LABELS[lengths][0])
+    ax.set_ylabel(AXIS_LABELS[lengths][1])
     ax.set_title(title)
     fig.tight_layout()
     fig.savefig(path, dpi=130)
