@@ -22,21 +22,23 @@ from hatching_fenicsx.simulation.runner import run
 from hatching_fenicsx.mechanics.state import MechanicsState
 
 
-def row(step, p, V, contact, escaped, stiff=0.0, zona_contact=1.0):
+def row(step, p, V, contact, escaped, stiff=0.0, zona_contact=1.0, depth=1.0):
     return {"step": step, "time": float(step), "hours": step / 3, "pressure": p, "volume_ratio": V,
-            "contact_fraction": contact, "zona_contact_fraction": zona_contact, "escaped_fraction": escaped,
-            "stiffened_fraction": stiff}
+            "contact_fraction": contact, "zona_contact_fraction": zona_contact, "zona_contact_depth": depth,
+            "escaped_fraction": escaped, "stiffened_fraction": stiff}
 
 
 def test_events_follow_their_definitions():
-    """Bulging does not count as separation (the blastocyst's contact falls, the zona's stays full); the zona's
-    contact falling below 95 % of its maximum does."""
-    history = [row(0, 0.0, 1.0, 0.5, 0.0), row(1, 0.1, 1.1, 0.9, 0.0), row(2, 0.2, 1.2, 0.9, 0.02),
+    """Bulging counts from the share beyond the opening at rest; bulging does not count as separation (the
+    blastocyst's contact falls, the zona's stays full); the zona's contact falling below 95 % of its maximum
+    does, below 5 % completes it; the blastocyst has escaped once the zona touches it only at the rim."""
+    history = [row(0, 0.0, 1.0, 0.5, 0.07), row(1, 0.1, 1.1, 0.9, 0.075), row(2, 0.2, 1.2, 0.9, 0.09),
                row(3, 0.3, 1.3, 0.8, 0.1), row(4, 0.3005, 2.0, 0.4, 0.5, 0.1, zona_contact=0.9),
-               row(5, 0.301, 4.0, 0.0, 0.95, 0.2, zona_contact=0.0)]
+               row(5, 0.301, 4.0, 0.05, 0.8, 0.2, zona_contact=0.04, depth=0.3),
+               row(6, 0.302, 5.0, 0.01, 0.85, 0.2, zona_contact=0.01, depth=0.05)]
     events = {e["name"]: e["step"] for e in detect(history)}
     assert events == {"bulging_onset": 2, "separation_onset": 4, "limit_point": 4, "stiffening_onset": 4,
-                      "half_escaped": 4, "nearly_escaped": 5, "escape_complete": 5, "termination": 5}
+                      "half_escaped": 4, "nearly_escaped": 5, "escape_complete": 6, "termination": 6}
 
 
 def test_run_writes_pictures_and_events(tmp_path, monkeypatch):

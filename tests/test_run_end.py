@@ -1,5 +1,5 @@
-"""How a run ends (docs/instability.md): wholly escaped, or an element folded over -- each where its condition
-first holds, with the status the command line reports."""
+"""How a run ends (docs/instability.md): escaped, or an element folded over -- each where its condition first
+holds, with the status the command line reports -- and the hatching events on the way, in their order."""
 
 import math
 
@@ -8,22 +8,26 @@ import pytest
 from mpi4py import MPI
 
 from hatching_fenicsx import parameters as P
-from hatching_fenicsx.simulation.events import WHOLLY_ESCAPED_FRACTION
+from hatching_fenicsx.simulation.events import released
 from hatching_fenicsx.simulation.runner import run
 
 COARSE = ["mesh.n_meridian=23", "mesh.n_thickness=2"]
 
 
-def test_case1_ends_when_the_blastocyst_is_wholly_out(tmp_path):
-    """Case 1 (coarse): the run stops at the first row with no contact left and all of the blastocyst outside
-    the zona's sphere, as a physical stop; not before."""
+def test_case1_ends_when_the_blastocyst_has_escaped(tmp_path):
+    """Case 1 (coarse): bulging, then separation begun, half of the blastocyst beyond the opening, separation
+    complete and escaped, in this order; the run stops, as a physical stop, at the first row where the zona
+    touches the blastocyst at most at its rim with half of it or more beyond the opening; not before."""
     result = run(P.load("case1", COARSE), tmp_path / "run", MPI.COMM_SELF, progress=False)
     assert (result.status, result.termination, result.exit_status) == ("finished", "escaped", 0)
     last, before = result.history[-1], result.history[:-1]
-    assert last["contact_fraction"] == 0 and last["escaped_fraction"] >= WHOLLY_ESCAPED_FRACTION
-    assert not any(r["contact_fraction"] == 0 and r["escaped_fraction"] >= WHOLLY_ESCAPED_FRACTION for r in before)
+    assert released(last) and not any(released(r) for r in before)
+    at = {e["name"]: e["time"] for e in result.summary["events"]}
+    assert at["bulging_onset"] < at["separation_onset"] < at["nearly_escaped"] <= at["escape_complete"]
+    assert at["bulging_onset"] < at["half_escaped"] < at["nearly_escaped"]
+    assert at["escape_complete"] == at["termination"] == last["time"]
     assert last["tau1_blastocyst"] < 1.0  # before the publication's tau_1 = E
-    # in the publication's units: E_i^a = 7 kPa, R_i = 50 um (V0 = 523.6 pL); all of the blastocyst escaped
+    # in the publication's units: E_i^a = 7 kPa, R_i = 50 um (V0 = 523.6 pL); the escaped share in pL
     assert last["pressure_kPa"] == pytest.approx(7 * last["pressure"])
     assert last["cavity_volume_pL"] == pytest.approx(523.599 * last["volume_ratio"], rel=1e-5)
     assert last["escaped_volume_pL"] == pytest.approx(523.599 * (1.2**3 - 1) * last["escaped_fraction"], rel=1e-5)

@@ -7,14 +7,24 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import basix
 import dolfinx.fem as fem
 import numpy as np
 import ufl
 from mpi4py import MPI
 
 from . import kinematics as kin
+from . import opening
 from .forms import VirtualWork
 from .state import MechanicsState
+
+
+#: Gauss points per direction at which the blastocyst's volume is split by the zona's envelope (an indicator
+#: function: the rule's points sample it; 4 x 4 puts the cap of the published mesh at rest within 0.1 % of the
+#: blastocyst's volume of its closed form, 2 x 2 within 0.3 %: tests/test_opening.py)
+ESCAPE_GAUSS_POINTS = 4
+#: reference points of a cell whose current positions span the zona's envelope: its 9 nodes (Q2 geometry)
+CELL_NODES = np.array([[a, b] for a in (0.0, 0.5, 1.0) for b in (0.0, 0.5, 1.0)])
 
 
 @dataclass
@@ -43,10 +53,12 @@ class Observables:
         #: body -> (owned cells, points, 2) reference positions (R, Z) of the stress points [R_i]
         self.reference_points = {b: self._points_X.eval(msh, c).reshape(-1, sp.npts, 2)
                                  for b, c in sp.owned_cells.items()}
-        self._points_x = fem.Expression(ufl.SpatialCoordinate(msh) + state.u, sp.points)
-        self._volume_weights = fem.Expression(kin.weight(msh) * abs(ufl.JacobianDeterminant(msh)), sp.points)
-        self.point_volumes = {b: self._volume_weights.eval(msh, c).reshape(-1, sp.npts)
-                              for b, c in sp.owned_cells.items()}  # 2 pi R |J|: weights up to the rule's
+        current = ufl.SpatialCoordinate(msh) + state.u_n
+        self._zona_nodes = fem.Expression(current, CELL_NODES)
+        gauss, self._escape_rule_weights = basix.make_quadrature(basix.CellType.quadrilateral,
+                                                                 2 * ESCAPE_GAUSS_POINTS - 1)
+        self._blastocyst_x = fem.Expression(current, gauss)
+        self._blastocyst_weights = fem.Expression(kin.weight(msh) * abs(ufl.JacobianDeterminant(msh)), gauss)
 
     def _sum(self, form) -> float:
         return self.comm.allreduce(fem.assemble_scalar(form), MPI.SUM)
@@ -72,33 +84,22 @@ class Observables:
         consistent mass M [E_i^a R_i^3]."""
         return self._sum(self._kinetic)
 
-    def current_points(self, body: str) -> np.ndarray:
-        """(owned cells, points, 2) current positions of the stress points of ``u``."""
-        msh = self.state.shell_mesh.mesh
-        sp = self.stress_points
-        return self._points_x.eval(msh, sp.owned_cells[body]).reshape(-1, sp.npts, 2)
-
     def escaped_fraction(self) -> float:
-        """Fraction of the blastocyst's material volume outside the zona's current outer sphere.
-
-        The sphere is centred on the axis at the zona's mean current z (its rigid
-        drift) with radius R_o times the zona's mean radial stretch (current over
-        reference distance from that centre, volume-weighted).  Material can only
-        get there through the opening, so this is the part that has hatched.
-        """
+        """Fraction of the blastocyst's material volume outside the zona's current envelope (opening.py: its
+        convex hull, whose top is the plane through the free edge of the opening) in the committed state: the
+        part that has passed through the opening.  NaN without a zona."""
         if "zona" not in self.stress_points.owned_cells:
             return float("nan")
-        comm = self.comm
-        xz, wz = self.current_points("zona"), self.point_volumes["zona"]
-        Xz = self.reference_points["zona"]
-        total_w = comm.allreduce(float(wz.sum()), MPI.SUM)
-        z_c = comm.allreduce(float((wz * (xz[..., 1] - Xz[..., 1])).sum()), MPI.SUM) / total_w
-        stretch = comm.allreduce(float((wz * np.hypot(xz[..., 0], xz[..., 1] - z_c)
-                                        / np.hypot(Xz[..., 0], Xz[..., 1])).sum()), MPI.SUM) / total_w
-        radius = self.state.params.geometry.R_o * stretch
-        xb, wb = self.current_points("blastocyst"), self.point_volumes["blastocyst"]
-        outside = np.hypot(xb[..., 0], xb[..., 1] - z_c) > radius
-        return comm.allreduce(float(wb[outside].sum()), MPI.SUM) / comm.allreduce(float(wb.sum()), MPI.SUM)
+        comm, msh = self.comm, self.state.shell_mesh.mesh
+        cells = self.stress_points.owned_cells
+        zona = self._zona_nodes.eval(msh, cells["zona"]).reshape(-1, 2)
+        local_hull = opening.envelope(zona) if len(zona) else zona
+        hull = opening.convex_hull(np.concatenate(comm.allgather(local_hull)))
+        x = self._blastocyst_x.eval(msh, cells["blastocyst"]).reshape(-1, 2)
+        w = (self._blastocyst_weights.eval(msh, cells["blastocyst"]).reshape(-1, len(self._escape_rule_weights))
+             * self._escape_rule_weights).reshape(-1)
+        beyond = float(w[opening.outside(x, hull)].sum()) if len(x) else 0.0
+        return comm.allreduce(beyond, MPI.SUM) / comm.allreduce(float(w.sum()), MPI.SUM)
 
     def extremes(self, body: str) -> BodyExtremes:
         """Stress and strain extremes of a body in the committed state (tau_n, the flags, u_n)."""

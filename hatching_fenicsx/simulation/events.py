@@ -1,19 +1,36 @@
 """Hatching events detected from a run's history (written to summary.json ``events``).
 
-* ``bulging_onset``: the escaped fraction (see ``Observables.escaped_fraction``) first exceeds 1 %
-* ``separation_onset``: the zona's contact fraction (of its interface area in contact with the
-  blastocyst) first falls below 95 % of its maximum so far: the blastocyst leaves the zona's inner
-  surface.  (While it bulges through the opening it stays in contact with the whole zona; only the
-  blastocyst's own contact fraction falls then.)
+Two measures of the current geometry (docs/model.md §5.2), neither of which degenerates when the zona turns
+into a cup as the blastocyst leaves it:
+
+* ``escaped_fraction``: the share of the blastocyst's volume outside the zona's envelope, i.e. beyond the plane
+  through the free edge of the opening (``Observables.escaped_fraction``, mechanics/opening.py);
+* the zona's contact: ``zona_contact_fraction``, the share of its interface area touching the blastocyst,
+  and ``zona_contact_depth``, how far from its free edge the touching zona reaches [R_i]
+  (mechanics/contact/interface.py).
+
+The events (the publication's words in quotes; every threshold is ours, a constant below):
+
+* ``bulging_onset``: the escaped fraction first exceeds its value at the first row by ``BULGING_FRACTION``
+  (at rest the blastocyst's cap in the chord of a 47 deg opening is beyond its plane already: 6.7 %)
+* ``separation_onset`` ("separation is beginning"): the zona's contact fraction first falls below
+  ``SEPARATION_ONSET`` of its maximum so far: the blastocyst leaves the zona's inner surface.  (While it bulges
+  through the opening it stays in contact with the whole zona; only the blastocyst's own contact fraction
+  falls then.)
+* ``half_escaped``: the escaped fraction first reaches ``HALF_ESCAPED_FRACTION`` (the hatching time of the
+  sweeps: reached even when the calculation ends before the escape is complete)
+* ``nearly_escaped`` ("hatching essentially complete", "escape nearly complete", "complete separation"):
+  the zona's contact fraction first falls below ``SEPARATION_COMPLETE`` of its maximum, with at least half of
+  the blastocyst escaped
+* ``escape_complete`` (the end "escaped" of ``run.stop_when_escaped``): with at least half of it escaped, the
+  blastocyst touches the zona nowhere farther than ``RELEASE_DEPTH`` from its free edge: it has left the zona,
+  or rests on its rim (with the medium a blastocyst stays seated in the rim, its trailing cap in the mouth of
+  the zona, and is never wholly beyond the opening); ``released`` is the test
 * ``limit_point``: the p-V curve's slope dp/d(V/V0) first falls below 1 % of its first positive value
   with the pressure within 10 % of its maximum so far (under the rising pressure this is where the
   volume runs away; under a driven volume it is the pressure maximum itself, not the inertial dip
   where a driven volume starts to move)
 * ``stiffening_onset``: the first stress point of the blastocyst beyond eps_s
-* ``half_escaped``: the escaped fraction first reaches 50 % (the hatching time of the sweeps:
-  reached even when the calculation ends before the escape is complete)
-* ``nearly_escaped``: the escaped fraction first reaches 90 % ("hatching essentially complete")
-* ``escape_complete``: no contact left and an escaped fraction of at least 90 %
 * ``bifurcation``: the lowest eigenvalue of the quasi-static tangent (``numerics.stability_every``,
   schemes/stability.py) first at or below 0 after a positive one: a limit point or a bifurcation of the
   path; with the mean membrane stress sigma/E_i^a of the row [Eq. 14] and where the mode lives (its largest
@@ -25,15 +42,23 @@ from __future__ import annotations
 
 import math
 
-BULGING_FRACTION = 0.01
-SEPARATION_DROP = 0.95
+BULGING_FRACTION = 0.01  #: bulging_onset: the escaped fraction's rise from the first row
+SEPARATION_ONSET = 0.95  #: separation_onset: the zona's contact fraction below this share of its maximum
+SEPARATION_COMPLETE = 0.05  #: nearly_escaped: the zona's contact fraction below this share of its maximum
 LIMIT_SLOPE = 0.01
 LIMIT_NEAR_TOP = 0.9  #: a limit point has the pressure at least this fraction of its maximum so far
-HALF_ESCAPED_FRACTION = 0.5
-ESCAPED_FRACTION = 0.9  #: nearly_escaped, and with no contact left escape_complete
-#: the blastocyst is wholly out (run.stop_when_escaped) with no contact left and this share of it outside the zona's
-#: sphere (not 1: the trailing pole's last stress points sit on the sphere; refine 2 of case 1: 0.99997)
-WHOLLY_ESCAPED_FRACTION = 0.999
+HALF_ESCAPED_FRACTION = 0.5  #: half_escaped; nearly_escaped and escape_complete need it too
+#: escape_complete: the touching zona reaches at most this far from its free edge [R_i] (half the zona's thickness
+#: at rest; on the published mesh 2.4 facets of the zona's interface)
+RELEASE_DEPTH = 0.1
+
+
+def released(row: dict) -> bool:
+    """Whether the history ``row`` shows the blastocyst escaped (``escape_complete``, module docstring): at
+    least half of it beyond the opening, and touching the zona at most within ``RELEASE_DEPTH`` of its free
+    edge."""
+    return (row.get("escaped_fraction", 0.0) >= HALF_ESCAPED_FRACTION
+            and row.get("zona_contact_depth", math.inf) <= RELEASE_DEPTH)
 
 
 def _event(name: str, row: dict) -> dict:
@@ -57,6 +82,7 @@ def detect(history: list[dict]) -> list[dict]:
             events.append(_event(name, row))
 
     best_contact, slope0, top = 0.0, None, 0.0
+    rest = history[0].get("escaped_fraction", math.nan) if history else math.nan
     stable = bool(history) and _finite(history[0], "lowest_eigenvalue") and history[0]["lowest_eigenvalue"] > 0
     for prev, row in zip(history, history[1:]):
         if _finite(row, "lowest_eigenvalue"):
@@ -70,19 +96,20 @@ def detect(history: list[dict]) -> list[dict]:
                 if shape is not None:  # rows of this session (not those read back on resume)
                     events[-1].update(mode_body=shape.body, mode_polar_angle_deg=shape.polar_angle,
                                       mode_radius=shape.radius, mode_spread=shape.spread)
-        if _finite(row, "escaped_fraction") and row["escaped_fraction"] > BULGING_FRACTION:
-            mark("bulging_onset", row)
+        if _finite(row, "escaped_fraction"):
+            if row["escaped_fraction"] > rest + BULGING_FRACTION:
+                mark("bulging_onset", row)
             if row["escaped_fraction"] >= HALF_ESCAPED_FRACTION:
                 mark("half_escaped", row)
-            if row["escaped_fraction"] >= ESCAPED_FRACTION:
-                mark("nearly_escaped", row)
         if _finite(row, "zona_contact_fraction"):
             best_contact = max(best_contact, prev["zona_contact_fraction"])
-            if best_contact > 0 and row["zona_contact_fraction"] < SEPARATION_DROP * best_contact:
+            if best_contact > 0 and row["zona_contact_fraction"] < SEPARATION_ONSET * best_contact:
                 mark("separation_onset", row)
-        if _finite(row, "contact_fraction"):
-            if row["contact_fraction"] == 0 and row.get("escaped_fraction", 0) >= ESCAPED_FRACTION:
-                mark("escape_complete", row)
+            if (best_contact > 0 and row["zona_contact_fraction"] < SEPARATION_COMPLETE * best_contact
+                    and row.get("escaped_fraction", 0.0) >= HALF_ESCAPED_FRACTION):
+                mark("nearly_escaped", row)
+        if released(row):
+            mark("escape_complete", row)
         top = max(top, prev["pressure"], row["pressure"])
         dV = row["volume_ratio"] - prev["volume_ratio"]
         if dV > 0:

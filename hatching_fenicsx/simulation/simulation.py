@@ -34,7 +34,7 @@ from ..schemes.stability import TangentSpectrum
 from ..schemes.stepping import StepController
 from ..timing import Timings
 from . import checkpoint
-from .events import WHOLLY_ESCAPED_FRACTION
+from .events import released
 from .output import OutputError
 
 log = logging.getLogger(__name__)
@@ -240,8 +240,7 @@ class Simulation:
             for body, ratio in row["tau1_ratio"].items():
                 if ratio >= self.params.numerics.tau1_limit:
                     return f"tau1 limit in {body}"
-            if (r.stop_when_escaped and row.get("contact_fraction") == 0
-                    and row.get("escaped_fraction", 0) >= WHOLLY_ESCAPED_FRACTION):
+            if r.stop_when_escaped and released(row):
                 return "escaped"
         return None
 

@@ -31,6 +31,7 @@ State and when it changes (the ONE place this is stated):
 
 from __future__ import annotations
 
+import math
 from typing import Protocol
 
 import numpy as np
@@ -328,6 +329,9 @@ class PenaltyInterface:
         """contact_fraction (of the blastocyst's reference interface area with active springs),
         zona_contact_fraction (of the zona's interface area touching the blastocyst, gap below
         ``TOUCHING_GAP``: it falls when the blastocyst separates from the zona),
+        zona_contact_depth (how far the touching zona reaches from its free edge: the largest reference arc
+        length R (theta - theta_0) of a touching zona point [R_i], 0 on the rim face and without contact:
+        near 0 once the blastocyst rests on the rim only),
         max_penetration (the largest spring compression phi |g| [R_i]: the overlap of the surfaces, which
         beyond the zona's free end fades with the springs, since no zona is there), contact_force (the
         springs' total normal force K/delta_n phi |g| [E_i^a R_i^2], on the area of ``contact.area``)."""
@@ -337,15 +341,22 @@ class PenaltyInterface:
             s = self.surfaces[slave]
             pts, x_s, cp = projections[(slave, master)]
             act = cp.active
-            fraction[slave] = float(s.weights[pts][act if slave == "blastocyst" else self._touching(cp)].sum()
-                                    / s.weights.sum())
+            counted = pts[act if slave == "blastocyst" else self._touching(cp)]
+            fraction[slave] = float(s.weights[counted].sum() / s.weights.sum())
+            if slave == "zona":
+                touching_zona = counted
             compression = -cp.phi[act] * cp.g[act]
             penetration = max(penetration, float(compression.max(initial=0.0)) / self.R_i)
             area, _ = slave_weights(s, x_s[act], u_nodes, pts[act], self.current_area)
             force += float(np.sum(weight * self.penalty * area * compression))
         if "zona" not in fraction:  # one pass: the zona's points are not springs, but their contact is seen
             _, _, cp = self.evaluate("zona", "blastocyst", u_nodes)
-            fraction["zona"] = float(self.surfaces["zona"].weights[self._touching(cp)].sum()
+            touching_zona = np.flatnonzero(self._touching(cp))
+            fraction["zona"] = float(self.surfaces["zona"].weights[touching_zona].sum()
                                      / self.surfaces["zona"].weights.sum())
+        X = self.surfaces["zona"].points_X[touching_zona]
+        theta0 = math.radians(self.state.shell_mesh.theta0_deg)
+        depth = np.hypot(X[:, 0], X[:, 1]) * (np.arctan2(X[:, 0], X[:, 1]) - theta0)
         return {"contact_fraction": fraction["blastocyst"], "zona_contact_fraction": fraction["zona"],
+                "zona_contact_depth": max(float(depth.max(initial=0.0)), 0.0),
                 "max_penetration": penetration, "contact_force": force}
