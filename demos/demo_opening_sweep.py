@@ -21,10 +21,10 @@
 # A case that fails or never escapes keeps its results and shows '-'.
 #
 # The hatching time is the `half_escaped` event (half of the blastocyst's
-# volume outside the zona, see events.py: reached even when the calculation
+# volume beyond the zona's opening, see events.py: reached even when the calculation
 # ends before the escape is complete, as with a viscous medium), in hours with
 # t_i = 20 min; the pressure is p/E_i^a at that event.  The time of
-# `nearly_escaped` (90 % outside) is shown where reached.
+# `nearly_escaped` (the separation complete) is shown where reached.
 #
 # Run it as a script (the flags override the parameters below), or open it as a
 # notebook (Jupyter with jupytext: each `# %%` is a cell) and edit the

@@ -133,7 +133,7 @@ models[(cases[0], "cycle")] = P.load(cases[0], [*mesh, 'loading.mode="volume"', 
 #
 # Each run writes its own folder (history.csv, summary.json, pv.png, fields).
 # The hatching time is the `half_escaped` event: half of the blastocyst's
-# material outside the zona's outer sphere.
+# material beyond the zona's opening (docs/model.md §5.2).
 
 # %%
 RESULTS = {}

@@ -7,8 +7,8 @@ on an engine of ``sweep.run_cases`` (processes on this machine or Dask).  Per ru
 
 * the varied values (and for ``geometry.theta0`` the opening the mesh has, whole elements)
 * ``hatching_hours``, ``hatching_pressure``: time [h] and pressure [E_i^a] of the ``half_escaped``
-  event (half of the blastocyst's volume outside the zona, events.py), empty if not reached;
-  ``nearly_escaped_hours`` of the ``nearly_escaped`` event (90 % outside)
+  event (half of the blastocyst's volume beyond the zona's opening, events.py), empty if not reached;
+  ``nearly_escaped_hours`` of the ``nearly_escaped`` event (the separation complete)
 * ``peak_pressure`` [E_i^a] and ``peak_tau1_<body>`` [E_i^a]: the largest values in the run's history
 * ``final_volume_ratio``, ``final_hours``, ``steps``, ``termination``, ``exit_status``, ``folder``
 

@@ -48,12 +48,16 @@ class ValidationRun:
     label: str
     figure_times: tuple[float, ...] = ()  #: times [t_i] of the publication's snapshot figures
     minutes: float = 5.0  #: rough wall time on the published mesh, one core (the longest are started first)
+    overrides: tuple[str, ...] = ()  #: the run's own parameter overrides
 
 
+#: cases 1 and 3 run on past their escape to their mechanical end, as the publication's runs did: statements 3,
+#: 4, 9 and 10 read them there (V/V0 = 12 and 16, p = 0.01382, the end)
+PAST_THE_ESCAPE = ("run.stop_when_escaped=false",)
 RUNS = (
-    ValidationRun("case1", (33.3, 36.1), 2),
+    ValidationRun("case1", (33.3, 36.1), 2, PAST_THE_ESCAPE),
     ValidationRun("case2", (35.5, 38.0), 1),
-    ValidationRun("case3", (27.7, 36.2), 3),
+    ValidationRun("case3", (27.7, 36.2), 3, PAST_THE_ESCAPE),
     ValidationRun("case4", (28.9, 35.5, 37.8, 44.4), 3),
     ValidationRun("case5", (43.7, 59.0), 5),
     ValidationRun("case6", (62.7, 99.0, 103.9, 107.6), 45),
@@ -62,8 +66,8 @@ RUNS = (
 
 
 def parameters_of(run: ValidationRun, extra: tuple[str, ...] = ()) -> P.Parameters:
-    """The run's preset with the common and the given overrides, validated."""
-    return P.load(run.label, [*COMMON_OVERRIDES, *extra])
+    """The run's preset with the common, its own and the given overrides, validated."""
+    return P.load(run.label, [*COMMON_OVERRIDES, *run.overrides, *extra])
 
 
 #: the runs of the sensitivity study (those whose statements the choices below move)
@@ -118,7 +122,7 @@ def pending(out: Path, extra: tuple[str, ...] = (), rerun: bool = False,
         if folder.exists():
             shutil.rmtree(folder)
         pressures = tuple(params.loading.pdot * t for t in r.figure_times)  # the run lands on each exactly
-        cases.append(Case(f"{out.name}/{r.label}", r.label, folder, (*COMMON_OVERRIDES, *extra),
+        cases.append(Case(f"{out.name}/{r.label}", r.label, folder, (*COMMON_OVERRIDES, *r.overrides, *extra),
                           snapshot_pressures=pressures))
     return {r.label: out / r.label for r in chosen}, cases
 
@@ -249,7 +253,8 @@ def _compare(kind: str, publication, solver: float) -> tuple[float | None, str]:
 
 
 def _share(run: _Run) -> float:
-    """Time from the start of separation to the essentially complete escape, over the total time."""
+    """Time from the start of separation to its completion (the zona's contact from 95 % to 5 %: the escape
+    essentially complete, events.py), over the total time."""
     return (run.event("nearly_escaped") - run.event("separation_onset")) / run.event("nearly_escaped")
 
 
@@ -323,7 +328,8 @@ STATEMENTS = (
     (6, "case 6: start of separation to complete, share of the total time", 0.04, "value", ("case6",), _share, ""),
     (6, "case 6: time of the end of the run (the publication's ran to 107.6 at least)", 107.6, "lower", ("case6",),
      lambda c: c.final["time"], "t_i"),
-    (6, "case 6: escaped fraction of the blastocyst at the end of the run (nearly complete: 0.9)", 0.9, "lower",
+    (6, "case 6: share of the blastocyst beyond the opening at the end of the run (nearly complete: 0.9)", 0.9,
+     "lower",
      ("case6",), lambda c: c.h["escaped_fraction"][-1], ""),
     (7, "hatching time, 47 deg (case 4)", 14.8, "value", ("case4",), lambda c: c.event("nearly_escaped", "hours"),
      "h"),
