@@ -55,10 +55,26 @@ class Observables:
                                  for b, c in sp.owned_cells.items()}
         current = ufl.SpatialCoordinate(msh) + state.u_n
         self._zona_nodes = fem.Expression(current, CELL_NODES)
-        gauss, self._escape_rule_weights = basix.make_quadrature(basix.CellType.quadrilateral,
-                                                                 2 * ESCAPE_GAUSS_POINTS - 1)
+        self._envelope_cells = self._zona_surface_cells(state)
+        gauss, rule_weights = basix.make_quadrature(basix.CellType.quadrilateral, 2 * ESCAPE_GAUSS_POINTS - 1)
         self._blastocyst_x = fem.Expression(current, gauss)
-        self._blastocyst_weights = fem.Expression(kin.weight(msh) * abs(ufl.JacobianDeterminant(msh)), gauss)
+        if "blastocyst" in sp.owned_cells:
+            volume = fem.Expression(kin.weight(msh) * abs(ufl.JacobianDeterminant(msh)), gauss)
+            #: (points,) reference volumes of the blastocyst's escape rule points, 2 pi R |J| w [R_i^3]
+            self._blastocyst_volumes = (volume.eval(msh, sp.owned_cells["blastocyst"]).reshape(-1, len(rule_weights))
+                                        * rule_weights).reshape(-1)
+
+    @staticmethod
+    def _zona_surface_cells(state: MechanicsState) -> np.ndarray:
+        """The zona's owned cells on its outer surface or its rim face: their nodes span its envelope (the
+        inner surface lies within)."""
+        sm = state.shell_mesh
+        topology = sm.mesh.topology
+        topology.create_connectivity(1, 2)
+        facet_cells = topology.connectivity(1, 2)
+        facets = np.concatenate([sm.facets("zona_outer"), sm.facets("opening_rim")])
+        cells = np.unique(np.concatenate([facet_cells.links(f) for f in facets])) if len(facets) else facets
+        return np.intersect1d(cells, state.stress_points.owned_cells.get("zona", np.zeros(0, np.int32)))
 
     def _sum(self, form) -> float:
         return self.comm.allreduce(fem.assemble_scalar(form), MPI.SUM)
@@ -91,13 +107,11 @@ class Observables:
         if "zona" not in self.stress_points.owned_cells:
             return float("nan")
         comm, msh = self.comm, self.state.shell_mesh.mesh
-        cells = self.stress_points.owned_cells
-        zona = self._zona_nodes.eval(msh, cells["zona"]).reshape(-1, 2)
+        zona = self._zona_nodes.eval(msh, self._envelope_cells).reshape(-1, 2)
         local_hull = opening.envelope(zona) if len(zona) else zona
         hull = opening.convex_hull(np.concatenate(comm.allgather(local_hull)))
-        x = self._blastocyst_x.eval(msh, cells["blastocyst"]).reshape(-1, 2)
-        w = (self._blastocyst_weights.eval(msh, cells["blastocyst"]).reshape(-1, len(self._escape_rule_weights))
-             * self._escape_rule_weights).reshape(-1)
+        x = self._blastocyst_x.eval(msh, self.stress_points.owned_cells["blastocyst"]).reshape(-1, 2)
+        w = self._blastocyst_volumes
         beyond = float(w[opening.outside(x, hull)].sum()) if len(x) else 0.0
         return comm.allreduce(beyond, MPI.SUM) / comm.allreduce(float(w.sum()), MPI.SUM)
 

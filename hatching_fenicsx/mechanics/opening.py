@@ -20,23 +20,20 @@ from __future__ import annotations
 import numpy as np
 
 
-def _cross(o: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """z-component of (a - o) x (b - o): > 0 when o -> a -> b turns counter-clockwise."""
-    return (a[..., 0] - o[..., 0]) * (b[..., 1] - o[..., 1]) - (a[..., 1] - o[..., 1]) * (b[..., 0] - o[..., 0])
-
-
 def convex_hull(points: np.ndarray) -> np.ndarray:
-    """(m, 2) vertices of the convex hull of (n >= 3, 2) points, counter-clockwise (Andrew's monotone chain)."""
-    pts = np.unique(np.asarray(points, float), axis=0)  # sorted by x, then y
+    """(m, 2) vertices of the convex hull of (n >= 3, 2) points, counter-clockwise (Andrew's monotone chain;
+    on Python floats: NumPy's per-element overhead would dominate the loop)."""
+    pts = [tuple(p) for p in np.unique(np.asarray(points, float), axis=0).tolist()]  # sorted by x, then y
     if len(pts) < 3:
         raise ValueError(f"a convex hull needs 3 distinct points, got {len(pts)}")
 
     def chain(ordered):
         out = []
-        for p in ordered:
-            while len(out) >= 2 and _cross(out[-2], out[-1], p) <= 0:
-                out.pop()
-            out.append(p)
+        for px, py in ordered:
+            while len(out) >= 2 and ((out[-1][0] - out[-2][0]) * (py - out[-2][1])
+                                     - (out[-1][1] - out[-2][1]) * (px - out[-2][0])) <= 0:
+                out.pop()  # no counter-clockwise turn at out[-1]
+            out.append((px, py))
         return out[:-1]
 
     return np.array(chain(pts) + chain(pts[::-1]))
@@ -50,6 +47,14 @@ def envelope(meridian_points: np.ndarray) -> np.ndarray:
 
 
 def outside(points: np.ndarray, hull: np.ndarray) -> np.ndarray:
-    """(n,) True where (n, 2) points lie strictly outside the counter-clockwise convex polygon ``hull``."""
-    pts = np.asarray(points, float)[:, None, :]
-    return (_cross(hull[None, :, :], np.roll(hull, -1, axis=0)[None, :, :], pts) < 0).any(axis=1)
+    """(n,) True where (n, 2) points lie strictly outside the counter-clockwise convex polygon ``hull``: seen
+    from the mean c of its vertices (inside it), each point lies in the angle of one edge, and is outside when
+    beyond that edge's line (a binary search per point, not a test against every edge)."""
+    pts = np.asarray(points, float)
+    c = hull.mean(axis=0)
+    vertex_angle = np.arctan2(hull[:, 1] - c[1], hull[:, 0] - c[0])
+    order = np.argsort(vertex_angle)
+    vertices, vertex_angle = hull[order], vertex_angle[order]  # still counter-clockwise, from the smallest angle
+    k = np.searchsorted(vertex_angle, np.arctan2(pts[:, 1] - c[1], pts[:, 0] - c[0])) - 1  # -1: the closing edge
+    a, b = vertices[k], vertices[(k + 1) % len(vertices)]
+    return (b[:, 0] - a[:, 0]) * (pts[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (pts[:, 0] - a[:, 0]) < 0
