@@ -20,8 +20,8 @@ from .state import MechanicsState
 
 
 #: Gauss points per direction at which the blastocyst's volume is split by the zona's envelope (an indicator
-#: function: the rule's points sample it; 4 x 4 puts the cap of the published mesh at rest within 0.1 % of the
-#: blastocyst's volume of its closed form, 2 x 2 within 0.3 %: tests/test_opening.py)
+#: function: the rule's points sample it; on the published mesh 4 x 4 meets the closed-form cap of the shell at
+#: rest and lifted by 0.3 R_i within 1e-4 of the blastocyst's volume, 2 x 2 within 1e-3: tests/test_opening.py)
 ESCAPE_GAUSS_POINTS = 4
 #: reference points of a cell whose current positions span the zona's envelope: its 9 nodes (Q2 geometry)
 CELL_NODES = np.array([[a, b] for a in (0.0, 0.5, 1.0) for b in (0.0, 0.5, 1.0)])
@@ -58,11 +58,10 @@ class Observables:
         self._envelope_cells = self._zona_surface_cells(state)
         gauss, rule_weights = basix.make_quadrature(basix.CellType.quadrilateral, 2 * ESCAPE_GAUSS_POINTS - 1)
         self._blastocyst_x = fem.Expression(current, gauss)
-        if "blastocyst" in sp.owned_cells:
-            volume = fem.Expression(kin.weight(msh) * abs(ufl.JacobianDeterminant(msh)), gauss)
-            #: (points,) reference volumes of the blastocyst's escape rule points, 2 pi R |J| w [R_i^3]
-            self._blastocyst_volumes = (volume.eval(msh, sp.owned_cells["blastocyst"]).reshape(-1, len(rule_weights))
-                                        * rule_weights).reshape(-1)
+        volume = fem.Expression(kin.weight(msh) * abs(ufl.JacobianDeterminant(msh)), gauss)
+        #: (points,) reference volumes 2 pi R |J| w at the blastocyst's points of that rule [R_i^3]
+        self._blastocyst_volumes = (volume.eval(msh, sp.owned_cells["blastocyst"]).reshape(-1, len(rule_weights))
+                                    * rule_weights).reshape(-1)
 
     @staticmethod
     def _zona_surface_cells(state: MechanicsState) -> np.ndarray:
