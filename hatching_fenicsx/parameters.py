@@ -315,8 +315,8 @@ class Run:
     checkpoint_minutes: float = 10.0  #: ... and at least this often [wall-clock minutes]
     #: "implicit" (Newton, adaptive steps) or "explicit" (central differences, the publication's scheme)
     scheme: str = "implicit"
-    #: stop when the blastocyst has escaped: half of it or more beyond the zona's opening, touching the zona at
-    #: most at the rim ("escaped"; the escape_complete event, simulation/events.py released)
+    #: stop when the blastocyst has escaped: separated from the zona, touching it at most at its rim
+    #: ("escaped"; the escape_complete event, simulation/events.py released)
     stop_when_escaped: bool = True
 
     def check(self) -> None:

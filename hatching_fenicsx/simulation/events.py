@@ -14,16 +14,16 @@ The events (the publication's words in quotes; every threshold is ours, a consta
 * ``bulging_onset``: the escaped fraction first exceeds its value at the first row by ``BULGING_FRACTION``
   (at rest the blastocyst's cap in the chord of a 47 deg opening is beyond its plane already: 6.7 %)
 * ``separation_onset`` ("separation is beginning"): the zona's contact fraction first falls below
-  ``SEPARATION_ONSET`` of its maximum so far: the blastocyst leaves the zona's inner surface.  (While it bulges
+  ``SEPARATION_ONSET`` (the whole interface touches at rest): the blastocyst leaves the zona's inner surface.  (While it bulges
   through the opening it stays in contact with the whole zona; only the blastocyst's own contact fraction
   falls then.)
 * ``half_escaped``: the escaped fraction first reaches ``HALF_ESCAPED_FRACTION`` (the hatching time of the
   sweeps: reached even when the calculation ends before the escape is complete)
 * ``nearly_escaped`` ("hatching essentially complete", "escape nearly complete", "complete separation"):
-  the zona's contact fraction first falls below ``SEPARATION_COMPLETE`` of its maximum, with at least half of
-  the blastocyst escaped
-* ``escape_complete`` (the end "escaped" of ``run.stop_when_escaped``): with at least half of it escaped, the
-  blastocyst touches the zona nowhere farther than ``RELEASE_DEPTH`` from its free edge: it has left the zona,
+  the zona's contact fraction first falls below ``SEPARATION_COMPLETE``, with at least half of the blastocyst
+  escaped
+* ``escape_complete`` (the end "escaped" of ``run.stop_when_escaped``): the separation complete, and the
+  blastocyst touching the zona nowhere farther than ``RELEASE_DEPTH`` from its free edge: it has left the zona,
   or rests on its rim (with the medium a blastocyst stays seated in the rim, its trailing cap in the mouth of
   the zona, and is never wholly beyond the opening); ``released`` is the test
 * ``limit_point``: the p-V curve's slope dp/d(V/V0) first falls below 1 % of its first positive value
@@ -43,22 +43,28 @@ from __future__ import annotations
 import math
 
 BULGING_FRACTION = 0.01  #: bulging_onset: the escaped fraction's rise from the first row
-SEPARATION_ONSET = 0.95  #: separation_onset: the zona's contact fraction below this share of its maximum
-SEPARATION_COMPLETE = 0.05  #: nearly_escaped: the zona's contact fraction below this share of its maximum
+SEPARATION_ONSET = 0.95  #: separation_onset: the zona's contact fraction (of its interface area) below this
+SEPARATION_COMPLETE = 0.05  #: nearly_escaped: the zona's contact fraction below this
 LIMIT_SLOPE = 0.01
 LIMIT_NEAR_TOP = 0.9  #: a limit point has the pressure at least this fraction of its maximum so far
 HALF_ESCAPED_FRACTION = 0.5  #: half_escaped; nearly_escaped and escape_complete need it too
-#: escape_complete: the touching zona reaches at most this far from its free edge [R_i] (half the zona's thickness
-#: at rest; on the published mesh 2.4 facets of the zona's interface)
-RELEASE_DEPTH = 0.1
+#: escape_complete: the touching zona reaches at most this far from its free edge [R_i]: one wall thickness
+#: R_o - R_s at rest, its rim (a blastocyst seated in the rim touches 0.09-0.10 R_i of it on the published mesh)
+RELEASE_DEPTH = 0.2
 
 
 def released(row: dict) -> bool:
-    """Whether the history ``row`` shows the blastocyst escaped (``escape_complete``, module docstring): at
-    least half of it beyond the opening, and touching the zona at most within ``RELEASE_DEPTH`` of its free
+    """Whether the history ``row`` shows the blastocyst escaped (``escape_complete``, module docstring): the
+    separation complete (``separated``) and the zona touching it at most within ``RELEASE_DEPTH`` of its free
     edge."""
-    return (row.get("escaped_fraction", 0.0) >= HALF_ESCAPED_FRACTION
-            and row.get("zona_contact_depth", math.inf) <= RELEASE_DEPTH)
+    return separated(row) and row.get("zona_contact_depth", math.inf) <= RELEASE_DEPTH
+
+
+def separated(row: dict) -> bool:
+    """Whether the history ``row`` shows the separation complete (``nearly_escaped``): the zona's contact
+    fraction below ``SEPARATION_COMPLETE``, at least half of the blastocyst beyond the opening."""
+    return (row.get("zona_contact_fraction", math.inf) < SEPARATION_COMPLETE
+            and row.get("escaped_fraction", 0.0) >= HALF_ESCAPED_FRACTION)
 
 
 def _event(name: str, row: dict) -> dict:
@@ -81,7 +87,7 @@ def detect(history: list[dict]) -> list[dict]:
             found.add(name)
             events.append(_event(name, row))
 
-    best_contact, slope0, top = 0.0, None, 0.0
+    slope0, top = None, 0.0
     rest = history[0].get("escaped_fraction", math.nan) if history else math.nan
     stable = bool(history) and _finite(history[0], "lowest_eigenvalue") and history[0]["lowest_eigenvalue"] > 0
     for prev, row in zip(history, history[1:]):
@@ -101,13 +107,10 @@ def detect(history: list[dict]) -> list[dict]:
                 mark("bulging_onset", row)
             if row["escaped_fraction"] >= HALF_ESCAPED_FRACTION:
                 mark("half_escaped", row)
-        if _finite(row, "zona_contact_fraction"):
-            best_contact = max(best_contact, prev["zona_contact_fraction"])
-            if best_contact > 0 and row["zona_contact_fraction"] < SEPARATION_ONSET * best_contact:
-                mark("separation_onset", row)
-            if (best_contact > 0 and row["zona_contact_fraction"] < SEPARATION_COMPLETE * best_contact
-                    and row.get("escaped_fraction", 0.0) >= HALF_ESCAPED_FRACTION):
-                mark("nearly_escaped", row)
+        if _finite(row, "zona_contact_fraction") and row["zona_contact_fraction"] < SEPARATION_ONSET:
+            mark("separation_onset", row)
+        if separated(row):
+            mark("nearly_escaped", row)
         if released(row):
             mark("escape_complete", row)
         top = max(top, prev["pressure"], row["pressure"])

@@ -7,7 +7,7 @@ physical stops (``status`` "finished") or numerical failures ("failed"):
 * finished: "end time reached", "end pressure reached", "end volume reached", "end of volume table reached",
   "step limit reached", "tau1 limit in <body>" (tau_1 above ``tau1_limit`` x the
   shell's current E, where the publication's calculations failed), "escaped" (``run.stop_when_escaped``:
-  the blastocyst beyond the zona's opening, touching the zona at most at its rim: events.released)
+  the blastocyst separated from the zona, touching it at most at its rim: events.released)
 * failed: "element folded (...)" (the worst element's quality at or below ``numerics.quality_limit``: the mesh no
   longer represents the body), "unphysical state at t = ...: <why>" (plausibility.py: the shells hold more
   energy than the pressure gave them, or the cavity shrank under a rising pressure), "time step below dt_min
