@@ -16,8 +16,8 @@ COARSE = ["mesh.n_meridian=23", "mesh.n_thickness=2"]
 
 def test_case1_ends_when_the_blastocyst_has_escaped(tmp_path):
     """Case 1 (coarse): bulging, then separation begun, half of the blastocyst beyond the opening, separation
-    complete and escaped, in this order; the run stops, as a physical stop, at the first row where the zona
-    touches the blastocyst at most at its rim with half of it or more beyond the opening; not before."""
+    complete and escaped, in this order; the run stops, as a physical stop, at the first row where the
+    separation is complete and the zona touches the blastocyst at most at its rim; not before."""
     result = run(P.load("case1", COARSE), tmp_path / "run", MPI.COMM_SELF, progress=False)
     assert (result.status, result.termination, result.exit_status) == ("finished", "escaped", 0)
     last, before = result.history[-1], result.history[:-1]
