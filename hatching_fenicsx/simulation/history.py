@@ -40,8 +40,8 @@ ENERGY_COLUMNS = [
 MODE_COLUMNS = ["mode_polar_angle", "mode_radius", "mode_spread"]
 HISTORY_COLUMNS = [
     "step", "time", "hours", "dt", "pressure", "volume_ratio", "tau1_max", "newton_its", "rejected",
-    "contact_fraction", "zona_contact_fraction", "zona_contact_depth", "max_penetration", "contact_force", "escaped_fraction",
-    "stiffened_fraction",
+    "contact_fraction", "zona_contact_fraction", "zona_contact_depth", "max_penetration", "contact_force",
+    "escaped_fraction", "stiffened_fraction",
     "tau1_blastocyst", "tau1_zona",
     "eps_max_blastocyst", "eps_max_zona", *ENERGY_COLUMNS,
     "membrane_stress", "element_quality", "smallest_angle", "lowest_eigenvalue", *MODE_COLUMNS,

@@ -448,8 +448,9 @@ def _largest_changes(tables: dict[str, list[dict]]) -> str:
 #: how the solver's values are read (printed under the table of docs/validation.md)
 NOTES = """\
 * Separation begins when the zona's interface area touching the blastocyst (gap below 0.01 R_i) falls below
-  95 % of its maximum; hatching is essentially complete ("nearly escaped") when 90 % of the blastocyst's
-  volume is outside the zona's current outer sphere (docs/model.md §5.2).
+  95 % of it; hatching is essentially complete ("nearly escaped", the separation complete) when below 5 %,
+  half of the blastocyst or more beyond the zona's opening (docs/model.md §5.2). Cases 1 and 3 run on past
+  their escape, as the publication's did.
 * The average membrane stress [Eq. 14] is read as sigma = p (V/V0) R_0 / (2 h_0) with R_0 = (R_i + R_s)/2
   and h_0 = R_s - R_i (the thin incompressible membrane of Eq. 13); the same R_0 enters Eq. 17.
 * A bound ("none before", "below", "up to") is reported as holding or violated, with the margin; a
