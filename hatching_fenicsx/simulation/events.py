@@ -49,8 +49,9 @@ SEPARATION_COMPLETE = 0.05  #: nearly_escaped: the zona's contact fraction below
 LIMIT_SLOPE = 0.01
 LIMIT_NEAR_TOP = 0.9  #: a limit point has the pressure at least this fraction of its maximum so far
 HALF_ESCAPED_FRACTION = 0.5  #: half_escaped; nearly_escaped and escape_complete need it too
-#: escape_complete: the touching zona reaches at most this far from its free edge [R_i]: one wall thickness
-#: R_o - R_s at rest, its rim (a blastocyst seated in the rim touches 0.09-0.10 R_i of it on the published mesh)
+#: escape_complete: the touching zona reaches at most this far from its free edge [R_i]: its rim, one wall
+#: thickness R_o - R_s of the published zona (a blastocyst seated in the rim touches 0.09-0.10 R_i of it on the
+#: published mesh)
 RELEASE_DEPTH = 0.2
 
 
