@@ -15,9 +15,8 @@ The events (the publication's words in quotes; every threshold is ours, a consta
   (at rest the blastocyst's cap in the chord of a 47 deg opening is beyond its plane already: 6.7 %)
 * ``separation_onset`` ("separation is beginning"): the zona's contact fraction first falls below
   ``SEPARATION_ONSET`` (all of its interface touches at rest): the blastocyst leaves the zona's inner
-  surface.  (While it bulges
-  through the opening it stays in contact with the whole zona; only the blastocyst's own contact fraction
-  falls then.)
+  surface.  (While it bulges through the opening it stays in contact with the whole zona; only the
+  blastocyst's own contact fraction falls then.)
 * ``half_escaped``: the escaped fraction first reaches ``HALF_ESCAPED_FRACTION`` (the hatching time of the
   sweeps: reached even when the calculation ends before the escape is complete)
 * ``nearly_escaped`` ("hatching essentially complete", "escape nearly complete", "complete separation"):
