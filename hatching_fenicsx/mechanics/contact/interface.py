@@ -331,7 +331,7 @@ class PenaltyInterface:
         ``TOUCHING_GAP``: it falls when the blastocyst separates from the zona),
         zona_contact_depth (how far the touching zona reaches from its free edge: the largest reference arc
         length R (theta - theta_0) of a touching zona point [R_i], 0 on the rim face and without contact:
-        near 0 once the blastocyst rests on the rim only),
+        0.09-0.10 on the published mesh once the blastocyst rests on the rim only),
         max_penetration (the largest spring compression phi |g| [R_i]: the overlap of the surfaces, which
         beyond the zona's free end fades with the springs, since no zona is there), contact_force (the
         springs' total normal force K/delta_n phi |g| [E_i^a R_i^2], on the area of ``contact.area``)."""
