@@ -494,7 +494,7 @@ def _add_run_command(sub, common: argparse.ArgumentParser) -> None:
     run.add_argument("--snapshot-last", action="store_true",
                      help="draw the last state as well (where the run ended, coloured by tau_1)")
     run.add_argument("--movie", action="store_true",
-                     help="write movie.gif from the snapshots (default 40 frames at V/V0 = 1.02 ... 50, 10.5 %% apart, if none given)")
+                     help="write movie.gif from the snapshots (default 60 frames at V/V0 = 1.02 ... 50, 6.8 %% apart, if none given)")
     run.set_defaults(func=cmd_run)
 
 

@@ -392,8 +392,8 @@ def test_every_run_writes_its_log_once(tmp_path):
 
 @pytest.mark.slow
 def test_a_movie_without_snapshots_has_at_least_20_frames(tmp_path):
-    """hatching run --movie without --snapshots: the default frames (DEFAULT_MOVIE_VOLUMES), 25 of them on a
-    run that escapes at V/V0 = 12.3 (case 1, 23 x 2 elements), each at the V/V0 it names."""
+    """hatching run --movie without --snapshots: the default frames (DEFAULT_MOVIE_VOLUMES), 26 of them on a
+    run that escapes at V/V0 = 5.4 (case 1, 23 x 2 elements), each at the V/V0 it names."""
     from PIL import Image
 
     assert cli.main(["run", "case1", "--set", "mesh.n_meridian=23", "--set", "mesh.n_thickness=2", "--movie", "-q",

@@ -22,9 +22,9 @@ from .pictures import snapshot_picture, write_gif
 
 log = logging.getLogger(__name__)
 
-#: V/V0 of the frames of ``hatching run --movie`` when no snapshots are requested: 40 in geometric progression
-#: (10.5 % apart) from 1.02 to 50, 3 significant digits: a run to V/V0 = 12 (the blastocyst's escape) gets 25
-DEFAULT_MOVIE_VOLUMES = tuple(float(f"{v:.3g}") for v in np.geomspace(1.02, 50.0, 40))
+#: V/V0 of the frames of ``hatching run --movie`` when no snapshots are requested: 60 in geometric progression
+#: (6.8 % apart) from 1.02 to 50, 3 significant digits: a run to V/V0 = 5.7 (case 1's escape) gets 27, to 12: 38
+DEFAULT_MOVIE_VOLUMES = tuple(float(f"{v:.3g}") for v in np.geomspace(1.02, 50.0, 60))
 
 
 class SnapshotRenderer:
