@@ -259,8 +259,11 @@ def _share(run: _Run) -> float:
 
 
 def _kinetic_share(run: _Run) -> float:
-    """Largest kinetic energy over the stress work late in the run (p > 0.013)."""
-    late = run.h["pressure"] > 0.013
+    """Largest kinetic energy over the stress work late in the run (p > 0.013) and up to the publication's end,
+    where tau_1 first reaches E_a in the blastocyst (its dynamic runs stopped there; past it the pole that
+    thins runs away, docs/instability.md)."""
+    before_end = np.cumsum(run.h["tau1_blastocyst"] >= run.params.blastocyst.E_a) == 0
+    late = (run.h["pressure"] > 0.013) & before_end
     if not late.any():
         return math.nan
     return float(np.max(run.h["kinetic_energy"][late] / np.abs(run.h["stress_work"][late])))
@@ -281,7 +284,8 @@ def _elastic_membrane_maximum(run: _Run) -> float:
 #: V/V0 at which statement 2's pressure shifts are compared (the medium's effect at equal volume)
 SHIFT_VOLUMES = (2.0, 5.0)
 #: statement 9's kinetic-energy share: the peak of a fluctuating quantity, left out of the largest changes
-KINETIC_SHARE = "case 1: largest kinetic energy over stress work late in the run (p > 0.013; up to 6 %)"
+KINETIC_SHARE = ("case 1: largest kinetic energy over stress work late in the run (p > 0.013, until tau_1 = E: "
+                 "the publication's end; up to 6 %)")
 #: (statement, quantity, publication's value, kind (see _compare), runs needed, solver's value from them, unit)
 STATEMENTS = (
     *((1, f"cases 1-4: p up to which V/V0 agree within {round(100 * tol)} % ('essentially the same'; "
