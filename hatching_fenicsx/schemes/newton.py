@@ -8,7 +8,11 @@ Jacobian at u are
 over the contributions c (e.g. contact springs, which are not forms), with M w the medium's
 force and the inertia as a constant matrix times the rates (mass_terms.py; optional), and the
 Dirichlet conditions applied by the form assembly (rows and columns of M and of the
-contributions at Dirichlet dofs are left out by them).  The matrix has the form's
+contributions at Dirichlet dofs are left out by them).  The conditions are homogeneous (u_r = 0 on the
+axis) and every iterate meets them exactly (the predictor and the Newton updates are 0 there), so the
+residual skips the lifting b -= A (g - x), which is then 0 (it would run the Jacobian's kernel on every cell
+at the axis); an iterate that does not meet them is lifted as dolfinx does.  The forms are compiled with
+``JIT_OPTIONS``.  The matrix has the form's
 sparsity pattern; a contribution that couples other node pairs says so through
 :meth:`NewtonSolver.couple`, and the solver rebuilds its matrix only when they do not fit its
 pattern (then with the contribution's reserve, so that the new one lasts): a kept matrix keeps
@@ -41,6 +45,10 @@ from . import solver_options
 from .mass_terms import MassTerms
 
 log = logging.getLogger(__name__)
+
+#: C compiler flags of the residual and Jacobian kernels: -march=native (vector instructions and FMA) makes
+#: the Jacobian's kernel, the stress update differentiated by UFL, about 20 % faster (docs/numerical_method.md)
+JIT_OPTIONS = {"cffi_extra_compile_args": ["-O2", "-march=native", "-g0"]}
 
 SNES_REASONS = {getattr(PETSc.SNES.ConvergedReason, k): k for k in dir(PETSc.SNES.ConvergedReason)
                 if not k.startswith("_") and isinstance(getattr(PETSc.SNES.ConvergedReason, k), int)}
@@ -107,7 +115,7 @@ class NewtonSolver:
         self._options = solver_options.solver_options(params)
         self._problem = dolfinx.fem.petsc.NonlinearProblem(
             residual, u, bcs=bcs, J=ufl.derivative(residual, u),
-            petsc_options_prefix=solver_options.PREFIX, petsc_options=self._options)
+            petsc_options_prefix=solver_options.PREFIX, petsc_options=self._options, jit_options=JIT_OPTIONS)
         self.snes = self._problem.solver  #: the PETSc SNES (its tolerances may be set directly)
         self.snes.setConvergenceHistory(reset=True)
         self.snes.setFunction(self._residual_callback, self._problem.b)
@@ -115,6 +123,10 @@ class NewtonSolver:
         #: the largest component a Newton update may have for the step to converge on rtol [R_i]
         self.update_tolerance = n.newton_update_fraction * n.error_tolerance
         self.rule = StoppingRule.of(self.snes, self.update_tolerance)  #: renewed from the SNES at every solve
+        #: this rank's owned (unrolled) dofs of the Dirichlet conditions, where an iterate must be 0 to skip the
+        #: lifting
+        self._bc_dofs = np.concatenate([bc.dof_indices()[0][: bc.dof_indices()[1]] for bc in bcs] +
+                                       [np.zeros(0, dtype=np.int32)])
         self._first_residual = math.nan
         self.snes.setConvergenceTest(self._convergence_test)
         self.contributions: list[tuple[str, Contribution]] = []  #: (name, contribution), added in this order
@@ -217,12 +229,29 @@ class NewtonSolver:
     def assemble_residual(self, x: PETSc.Vec, b: PETSc.Vec) -> None:
         """The residual at the unknowns x into b (u is set from x)."""
         with self.timings("assemble residual"):
-            dolfinx.fem.petsc.assemble_residual(self.snes, x, b, self.u, self._problem.F, self._problem.J, self.bcs)
+            if self._meets_conditions(x):
+                x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+                dolfinx.fem.petsc.assign(x, self.u)
+                with b.localForm() as local:
+                    local.set(0.0)
+                dolfinx.fem.petsc.assemble_vector(b, self._problem.F)
+                b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+                dolfinx.fem.petsc.set_bc(b, self.bcs, x0=x, alpha=-1.0)
+                b.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+            else:
+                dolfinx.fem.petsc.assemble_residual(self.snes, x, b, self.u, self._problem.F, self._problem.J,
+                                                    self.bcs)
             if self.mass_terms is not None:
                 self.mass_terms.add_residual(b)
         for name, contribution in self.contributions:
             with self.timings(f"{name} residual"):
                 contribution.add_residual(b, self.bcs)
+
+    def _meets_conditions(self, x: PETSc.Vec) -> bool:
+        """Whether the unknowns x are 0 at every Dirichlet dof, on every rank (then the lifting is 0)."""
+        meets = not np.any(x.array_r[self._bc_dofs])
+        comm = self.u.function_space.mesh.comm
+        return meets if comm.size == 1 else comm.allreduce(meets, MPI.LAND)
 
     def assemble_jacobian(self, x: PETSc.Vec, A: PETSc.Mat | None = None, mass_terms: bool = True) -> PETSc.Mat:
         """The Jacobian at the unknowns x into A (default: the solver's matrix), which is returned; without the
