@@ -41,6 +41,7 @@ import os
 from pathlib import Path
 
 from hatching_fenicsx.studies.sweep import Case, checked_overrides, published_cases_options, run_cases
+from hatching_fenicsx.timing import ITERATION_PARTS, iteration_split
 
 # %% [markdown]
 # ## Parameters
@@ -84,8 +85,7 @@ results = run_cases([Case(case, case, OUT / case, overrides) for case in CASES],
 # triangular solves, SNES and the line search).
 
 # %%
-SPLIT = {"jacobian": "assemble jacobian", "residual": "assemble residual",
-         "contact J": "contact jacobian", "contact R": "contact residual"}
+SPLIT = [*ITERATION_PARTS, "rest"]
 
 
 def benchmark_row(result) -> dict:
@@ -93,23 +93,19 @@ def benchmark_row(result) -> dict:
     s = result.summary
     if s is None:
         return {"case": result.case.label, "exit_status": result.exit_status}
-    its = max(s["newton_iterations"], 1)
-    timings = s["timings"]
-    seconds = {name: timings.get(key, {}).get("seconds", 0.0) for name, key in SPLIT.items()}
-    newton = timings.get("newton (all)", {}).get("seconds", 0.0)
-    ms = {name: 1e3 * value / its for name, value in seconds.items()}
-    ms["rest"] = 1e3 * (newton - sum(seconds.values())) / its
+    ms = iteration_split(s["timings"], s["newton_iterations"])
+    total = ms.pop("total")
     return {"case": result.case.label, "exit_status": result.exit_status, "termination": s["termination"],
             "steps": s["steps"], "rejected": s["rejected_steps"], "rejections": s["rejections"],
             "full_newton_retries": s["full_newton_retries"],
             "newton_iterations": s["newton_iterations"], "newton_per_step": s["newton_iterations"] / max(s["steps"], 1),
             "wall_seconds": s["wall_seconds"], "ms_per_iteration": ms,
-            "ms_per_iteration_total": 1e3 * newton / its}
+            "ms_per_iteration_total": total}
 
 
 ROWS = [benchmark_row(r) for r in results]
 header = (f"{'case':6s} {'steps':>6s} {'rej':>5s} {'Newton':>7s} {'/step':>6s} {'wall s':>8s}  ms/it: "
-          + " ".join(f"{name:>9s}" for name in [*SPLIT, "rest"]) + "  termination")
+          + " ".join(f"{name:>9s}" for name in SPLIT) + "  termination")
 print(header)
 for row in ROWS:
     if "steps" not in row:
@@ -118,7 +114,7 @@ for row in ROWS:
     ms = row["ms_per_iteration"]
     print(f"{row['case']:6s} {row['steps']:6d} {row['rejected']:5d} {row['newton_iterations']:7d} "
           f"{row['newton_per_step']:6.2f} {row['wall_seconds']:8.1f}         "
-          + " ".join(f"{ms[name]:9.2f}" for name in [*SPLIT, "rest"]) + f"  {row['termination']}")
+          + " ".join(f"{ms[name]:9.2f}" for name in SPLIT) + f"  {row['termination']}")
     reasons = ", ".join(f"{reason} {count}" for reason, count in sorted(row["rejections"].items()))
     print(f"{'':6s} rejected by reason: {reasons or 'none'}; failed modified-Newton solves retried with full "
           f"Newton: {row['full_newton_retries']}")

@@ -25,3 +25,21 @@ class Timings:
     def as_dict(self) -> dict:
         """{phase: {"seconds", "calls"}}, for summary.json."""
         return {k: {"seconds": round(v, 6), "calls": self.calls[k]} for k, v in sorted(self.seconds.items())}
+
+
+#: the parts of a Newton iteration's cost (``iteration_split``): a name each and its phase in the timings
+ITERATION_PARTS = {"jacobian": "assemble jacobian", "residual": "assemble residual",
+                   "contact J": "contact jacobian", "contact R": "contact residual"}
+
+
+def iteration_split(timings: dict, newton_iterations: int) -> dict[str, float]:
+    """Milliseconds per Newton iteration of each of ``ITERATION_PARTS``, then "rest" (everything else inside
+    the Newton solves: LU factorisation and triangular solves, SNES, the line search) and "total", from a
+    summary.json's ``timings`` ({phase: {"seconds", "calls"}}) and its Newton iterations."""
+    its = max(newton_iterations, 1)
+    seconds = {name: timings.get(phase, {}).get("seconds", 0.0) for name, phase in ITERATION_PARTS.items()}
+    newton = timings.get("newton (all)", {}).get("seconds", 0.0)
+    ms = {name: 1e3 * value / its for name, value in seconds.items()}
+    ms["rest"] = 1e3 * (newton - sum(seconds.values())) / its
+    ms["total"] = 1e3 * newton / its
+    return ms

@@ -119,6 +119,22 @@ def check_benchmark_published_cases(g, out):
     assert (out / "benchmark.json").is_file()
 
 
+def check_benchmark_refinement(g, out):
+    """Both levels ran to their end; the parts of an iteration's cost add up to the whole; the explicit scheme's
+    stable step is proportional to the element size (steps per t_i double with the refinement)."""
+    rows = g["ROWS"]
+    assert [r["refine"] for r in rows] == [1, 2]
+    for r in rows:
+        assert r["termination"] == "end time reached" and r["newton_iterations"] >= r["steps"]
+        ms = dict(r["ms_per_iteration"])
+        total = ms.pop("total")
+        assert ms["rest"] >= 0 and sum(ms.values()) == pytest.approx(total, rel=1e-9)
+    assert rows[1]["dofs"] > 3 * rows[0]["dofs"]
+    rate = [r["explicit_steps"] / r["explicit_span"] for r in rows]
+    assert rate[1] / rate[0] == pytest.approx(2.0, rel=0.1)
+    assert (out / "benchmark.json").is_file()
+
+
 def check_membrane(g, out):
     report = g["REPORT"]
     for row in report["elastic"]:
@@ -183,7 +199,8 @@ def check_volume_driven(g, out):
 
 
 CHECKS = {"benchmark_free_blastocyst": check_benchmark, "demo_membrane": check_membrane,
-          "benchmark_published_cases": check_benchmark_published_cases, "demo_volume_driven": check_volume_driven,
+          "benchmark_published_cases": check_benchmark_published_cases,
+          "benchmark_refinement": check_benchmark_refinement, "demo_volume_driven": check_volume_driven,
           "demo_large_opening": check_large_opening, "demo_small_opening": check_small_opening,
           "demo_implicit_vs_explicit": check_implicit_vs_explicit, "demo_mesh_refinement": check_mesh_refinement,
           "demo_opening_sweep": check_opening_sweep}
@@ -199,6 +216,10 @@ def test_demo_membrane_matches_the_closed_forms(tmp_path, monkeypatch):
 def test_benchmark_published_cases(tmp_path, monkeypatch):
     check_benchmark_published_cases(*run_demo("benchmark_published_cases", tmp_path, monkeypatch, "--jobs", "2",
                                               keep=("ROWS",)))
+
+
+def test_benchmark_refinement(tmp_path, monkeypatch):
+    check_benchmark_refinement(*run_demo("benchmark_refinement", tmp_path, monkeypatch, keep=("ROWS",)))
 
 
 @pytest.mark.mpi
