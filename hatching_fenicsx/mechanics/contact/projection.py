@@ -101,19 +101,20 @@ def _basis(xi, smooth: bool):
 
 
 def _polynomial(A: np.ndarray, xi: np.ndarray, derivatives: bool = True):
-    """x_m (and x_m', x_m'') (..., 2) at xi (...) of the facet curves x_m = sum_k A_k xi^k, A (..., K, 2) (Horner)."""
+    """x_m (and x_m', x_m'') (..., 2) at xi (...) of the facet curves x_m = sum_k A_k xi^k, A (K, ..., 2) (Horner;
+    the powers first, so that each A_k is one contiguous array)."""
     t = xi[..., None]
-    K = A.shape[-2]
-    x = A[..., K - 1, :]
+    K = A.shape[0]
+    x = A[K - 1]
     for k in range(K - 2, -1, -1):
-        x = x * t + A[..., k, :]
+        x = x * t + A[k]
     if not derivatives:
         return x
-    dx, d2x = (K - 1) * A[..., K - 1, :], (K - 1) * (K - 2) * A[..., K - 1, :]
+    dx, d2x = (K - 1) * A[K - 1], (K - 1) * (K - 2) * A[K - 1]
     for k in range(K - 2, 0, -1):
-        dx = dx * t + k * A[..., k, :]
+        dx = dx * t + k * A[k]
         if k >= 2:
-            d2x = d2x * t + (k * (k - 1)) * A[..., k, :]
+            d2x = d2x * t + (k * (k - 1)) * A[k]
     return x, dx, d2x
 
 
@@ -129,7 +130,7 @@ def _continued(evaluate, xi, linear):
 
 
 def facet_curve(A: np.ndarray, xi: np.ndarray, linear):
-    """x_m, x_m', x_m'' (..., 2) at xi on the facet curves A (..., K, 2) (:attr:`MasterCurve.coefficients`);
+    """x_m, x_m', x_m'' (..., 2) at xi on the facet curves A (K, ..., 2) (:attr:`MasterCurve.coefficients`);
     where ``linear``, on the tangent line at the facet's nearer end (the continuation beyond a free end)."""
     return _continued(lambda t: _polynomial(A, t), xi, linear)
 
@@ -173,8 +174,10 @@ class MasterCurve:
 
     @cached_property
     def coefficients(self) -> np.ndarray:
-        """(S, K, 2) [R_i] each facet's curve in powers of its parameter: x_m(xi) = sum_k A_k xi^k."""
-        return np.matmul(_BASES[self.smooth][:, :self.facets.shape[1]], self.facets)
+        """(K, S, 2) [R_i] each facet's curve in powers of its parameter, x_m(xi) = sum_k A_k xi^k: A_k of every
+        facet (index [:, facets] for a set of facets)."""
+        return np.ascontiguousarray(np.matmul(_BASES[self.smooth][:, :self.facets.shape[1]], self.facets)
+                                    .transpose(1, 0, 2))
 
     def continued(self, seg: np.ndarray, xi: np.ndarray) -> np.ndarray:
         """Where xi lies beyond a free end of the surface (there the facet continues as a straight line)."""
@@ -222,7 +225,7 @@ def at_search_limit(curve: MasterCurve, seg: np.ndarray, xi: np.ndarray) -> np.n
 
 
 def project(curve: MasterCurve, x_s, A, seg, xi, iterations: int):
-    """Newton's method for the closest point xi of x_s (..., 2) on the facet curves A (..., K, 2) of facets seg
+    """Newton's method for the closest point xi of x_s (..., 2) on the facet curves A (K, ..., 2) of facets seg
     (:attr:`MasterCurve.coefficients`).
 
     The search is bounded by :func:`search_range`."""
@@ -268,14 +271,20 @@ def end_factor(curve: MasterCurve, seg: np.ndarray, xi: np.ndarray):
 
 
 def _select(curve: MasterCurve, x_s, cand, held):
-    """Choose each point's facet among its candidates ``cand`` (P, C): (facet, xi, distance, window column).
+    """Choose each point's facet among its candidates ``cand`` (P, C; None: every facet): (facet, xi, distance,
+    window column).
 
     The closest chord and its two neighbours (and the held facet) are projected on with
     ``SELECTION_ITERATIONS`` Newton steps, from the chord's projection (on a smooth facet: from the closest
     of ``SEED_POINTS``); the closest one wins, subject to the hysteresis.
     """
     y, rows = curve.facets, np.arange(len(x_s))
-    x1, x2 = y[cand, 0], y[cand, 2]  # chords (P, C, 2)
+    every = cand is None
+    if every:  # its chord once per facet, broadcast over the points
+        cand = np.arange(len(y))[None, :]
+        x1, x2 = y[None, :, 0], y[None, :, 2]  # chords (1, S, 2)
+    else:
+        x1, x2 = y[cand, 0], y[cand, 2]  # chords (P, C, 2)
     t = x2 - x1
     chord_xi = _dot(x_s[:, None, :] - x1, t) / _dot(t, t)
     to_chord = x_s[:, None, :] - (x1 + np.clip(chord_xi, 0, 1)[..., None] * t)
@@ -286,11 +295,11 @@ def _select(curve: MasterCurve, x_s, cand, held):
         is_held = cand == held[:, None]
         columns.append(np.where(is_held.any(axis=1), np.argmax(is_held, axis=1), nearest))
     cols = np.clip(np.stack(columns, axis=1), 0, cand.shape[1] - 1)  # (P, K) columns of cand
-    sub = cand[rows[:, None], cols]
-    A = curve.coefficients[sub]  # (P, 3 or 4, K, 2)
+    sub = cols if every else cand[rows[:, None], cols]
+    A = curve.coefficients[:, sub]  # (K, P, 3 or 4, 2)
     if curve.smooth:  # a smooth facet can be wavy: start from its closest seed point
-        offset = x_s[:, None, None, :] - np.matmul(_SEED_POWERS, A)
-        start = SEED_POINTS[np.argmin(_dot(offset, offset), axis=2)]
+        offset = x_s[None, :, None, :] - np.tensordot(_SEED_POWERS, A, axes=(1, 0))  # (seeds, P, 3 or 4, 2)
+        start = SEED_POINTS[np.argmin(_dot(offset, offset), axis=0)]
     else:
         start = np.clip(chord_xi[rows[:, None], cols], 0.0, 1.0)
     xi = project(curve, x_s[:, None, :], A, sub, start, SELECTION_ITERATIONS)
@@ -323,9 +332,8 @@ def closest_points(points: np.ndarray, curve: MasterCurve, candidates: np.ndarra
     """
     S = len(curve.facets)
     held = None if curve.smooth else held  # across a smooth surface's vertices the normal does not jump
-    cand = np.broadcast_to(np.arange(S), (len(points), S)) if candidates is None else candidates
-    seg, xi, dist, column = _select(curve, points, cand, held)
-    A = curve.coefficients[seg]
+    seg, xi, dist, column = _select(curve, points, candidates, held)
+    A = curve.coefficients[:, seg]
     xi = project(curve, points, A, seg, xi, PROJECTION_ITERATIONS)  # to roundoff on the chosen facet
     linear = curve.continued(seg, xi)
     x_m, tau, curv = facet_curve(A, xi, linear)  # x_m'': 0 on a continuation
@@ -336,7 +344,7 @@ def closest_points(points: np.ndarray, curve: MasterCurve, candidates: np.ndarra
     escaped = False
     if candidates is not None:  # the closest facet may lie beyond the window: the step must be redone
         beyond = (((column == 0) & (xi < 0) & (seg > 0))
-                  | ((column == cand.shape[1] - 1) & (xi > 1) & (seg < S - 1)))
+                  | ((column == candidates.shape[1] - 1) & (xi > 1) & (seg < S - 1)))
         escaped = bool(np.any(beyond & (((g < 0) & (phi > 0)) | at_search_limit(curve, seg, xi))))
     return ClosestPoints(seg=seg, xi=xi, g=g, n=n, tau=tau, l2=l2, curvature=curv,
                          kappa=_dot(n, curv), dist=dist, phi=phi, dphi=dphi, d2phi=d2phi,
