@@ -120,6 +120,37 @@ def test_newton_converges_quadratically():
     assert orders[-1] > 1.8, (r, orders)
 
 
+@pytest.mark.parametrize("on_axis", [0.0, 1e-3])
+def test_the_residual_without_the_lifting_equals_dolfinx_s_lifted_residual(on_axis):
+    """The form residual of newton.py (the lifting skipped while the iterate is 0 on the axis) against dolfinx's
+    assemble_residual with the lifting b -= A (g - x), at a trial state of a moving shell: the same bit for bit
+    whether or not the iterate meets the axis condition (one with u_r != 0 on the axis is lifted)."""
+    import dolfinx.fem.petsc
+
+    params = P.load("case1", [*COARSE, "run.t_end=30"])
+    sim = Simulation(params)
+    for _ in range(3):
+        sim.step()
+    scheme, s, dt = sim.scheme, sim.state, 0.7
+    sim.forms.set_time_step(dt)
+    scheme.predict(dt)
+    s.u.x.array[:] += 1e-3 * np.sin(np.arange(len(s.u.x.array)))  # off the predictor's line
+    for bc in scheme.bcs:
+        bc.set(s.u.x.array)
+    newton = scheme.newton
+    x = newton.x
+    x.array[:] = s.u.x.array[: len(x.array)]
+    x.array[newton._bc_dofs] = on_axis
+    newton.contributions, newton.mass_terms = [], None  # the form's residual alone
+    expected, got = newton.b.duplicate(), newton.b.duplicate()
+    dolfinx.fem.petsc.assemble_residual(newton.snes, x, expected, s.u, newton._problem.F, newton._problem.J,
+                                        scheme.bcs)
+    newton.assemble_residual(x, got)
+    assert newton._meets_conditions(x) == (on_axis == 0.0)
+    assert np.array_equal(got.array, expected.array)
+    assert np.all(got.array[newton._bc_dofs] == on_axis)  # the rows of the condition: x - g
+
+
 @pytest.mark.parametrize("rho", ["0.00914", "0"])
 def test_the_medium_and_inertia_terms_as_mass_matrix_times_rates_equal_their_form(rho):
     """M (c v + rho a) and (dw/du) M (schemes/mass_terms.py) against the UFL form int (c v + rho a) . du 2piR dA
