@@ -28,8 +28,9 @@
 # form residual, the contact Jacobian and residual and the rest (LU, SNES),
 # its wall time and cost per t_i, the explicit cost per t_i, their ratio, and
 # the peak resident memory (the largest process so far: the levels run in
-# ascending order).  So the growth of the implicit/explicit cost ratio with
-# refinement is a measured figure.
+# ascending order), and draws both against the dofs (refinement_cost.png).
+# So the growth of the implicit/explicit cost ratio with refinement is a
+# measured figure.
 #
 # Not a test.  Timings mean something only on an otherwise idle machine (one
 # core a run): say what else was running with the figures.  Run it as a script
@@ -49,9 +50,14 @@ import os
 import resource
 from pathlib import Path
 
+import matplotlib.pyplot as plt
+
 from hatching_fenicsx import parameters as P
+from hatching_fenicsx.notebook import show
 from hatching_fenicsx.studies.sweep import Case, run_cases
 from hatching_fenicsx.timing import ITERATION_PARTS, iteration_split
+
+plt.switch_backend("Agg")  # the figure is written to a file (and shown inline in a notebook from it)
 
 # %% [markdown]
 # ## Parameters
@@ -181,7 +187,30 @@ for row in done[1:]:
     g = GROWTH[-1]
     print(f"refine {row['refine']} / {base['refine']}: dofs x{g['dofs']:.2f}, implicit wall x{g['wall']:.2f}, "
           f"ms per iteration x{g['ms_per_iteration']:.2f}, implicit/explicit cost ratio x{g['ratio']:.2f}")
+
+# %% [markdown]
+# ## The figure
+#
+# Left: milliseconds per Newton iteration by part against the dofs; right:
+# the cost per t_i of both schemes (log-log).
+
+# %%
 OUT.mkdir(parents=True, exist_ok=True)
+if done:
+    dofs = [row["dofs"] for row in done]
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4))
+    for name in [*SPLIT, "total"]:
+        left.loglog(dofs, [row["ms_per_iteration"][name] for row in done], "o-", label=name)
+    left.set(xlabel="dofs", ylabel="ms per Newton iteration", title=f"{CASE}: an implicit iteration")
+    left.legend(fontsize=8)
+    right.loglog(dofs, [row["implicit_s_per_t"] for row in done], "o-", label="implicit")
+    right.loglog(dofs, [row["explicit_s_per_t"] for row in done], "s-", label="explicit")
+    right.set(xlabel="dofs", ylabel="wall seconds per t_i", title="cost per unit of time")
+    right.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(OUT / "refinement_cost.png", dpi=100)
+    plt.close(fig)
+    show(OUT / "refinement_cost.png")
 (OUT / "benchmark.json").write_text(json.dumps({"case": CASE, "quick": QUICK,
                                                 "t_end": T_END if math.isfinite(T_END) else None,
                                                 "explicit_span": EXPLICIT_SPAN, "rows": ROWS, "growth": GROWTH},

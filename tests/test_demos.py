@@ -132,7 +132,7 @@ def check_benchmark_refinement(g, out):
     assert rows[1]["dofs"] > 3 * rows[0]["dofs"]
     rate = [r["explicit_steps"] / r["explicit_span"] for r in rows]
     assert rate[1] / rate[0] == pytest.approx(2.0, rel=0.1)
-    assert (out / "benchmark.json").is_file()
+    assert (out / "benchmark.json").is_file() and (out / "refinement_cost.png").is_file()
 
 
 def check_membrane(g, out):
