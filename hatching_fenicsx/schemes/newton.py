@@ -11,7 +11,8 @@ Dirichlet conditions applied by the form assembly (rows and columns of M and of 
 contributions at Dirichlet dofs are left out by them).  The conditions are homogeneous (u_r = 0 on the
 axis) and every iterate meets them exactly (the predictor and the Newton updates are 0 there), so the
 residual skips the lifting b -= A (g - x), which is then 0 (it would run the Jacobian's kernel on every cell
-at the axis); an iterate that does not meet them is lifted as dolfinx does.  The forms are compiled with
+at the axis); an iterate that does not meet them, or a condition of another value, is lifted as dolfinx
+does.  The forms are compiled with
 ``JIT_OPTIONS``.  The matrix has the form's
 sparsity pattern; a contribution that couples other node pairs says so through
 :meth:`NewtonSolver.couple`, and the solver rebuilds its matrix only when they do not fit its
@@ -94,6 +95,11 @@ class StoppingRule:
         return None
 
 
+def _values(value) -> np.ndarray:
+    """The values of a Dirichlet condition's g (a Function's dof values or a Constant's value)."""
+    return value.x.array if hasattr(value, "x") else np.asarray(value.value)
+
+
 class Contribution(Protocol):
     """Terms of the residual and Jacobian that are not forms (added on this rank's rows)."""
 
@@ -124,9 +130,10 @@ class NewtonSolver:
         self.update_tolerance = n.newton_update_fraction * n.error_tolerance
         self.rule = StoppingRule.of(self.snes, self.update_tolerance)  #: renewed from the SNES at every solve
         #: this rank's owned (unrolled) dofs of the Dirichlet conditions, where an iterate must be 0 to skip the
-        #: lifting
+        #: lifting; it is skipped only while every condition's value is 0 (it is lifted as dolfinx does otherwise)
         self._bc_dofs = np.concatenate([bc.dof_indices()[0][: bc.dof_indices()[1]] for bc in bcs] +
                                        [np.zeros(0, dtype=np.int32)])
+        self._homogeneous = all(not np.any(_values(bc.g)) for bc in bcs)
         self._first_residual = math.nan
         self.snes.setConvergenceTest(self._convergence_test)
         self.contributions: list[tuple[str, Contribution]] = []  #: (name, contribution), added in this order
@@ -248,8 +255,9 @@ class NewtonSolver:
                 contribution.add_residual(b, self.bcs)
 
     def _meets_conditions(self, x: PETSc.Vec) -> bool:
-        """Whether the unknowns x are 0 at every Dirichlet dof, on every rank (then the lifting is 0)."""
-        meets = not np.any(x.array_r[self._bc_dofs])
+        """Whether the conditions are homogeneous and the unknowns x are 0 at every Dirichlet dof, on every rank
+        (then the lifting is 0)."""
+        meets = self._homogeneous and not np.any(x.array_r[self._bc_dofs])
         comm = self.u.function_space.mesh.comm
         return meets if comm.size == 1 else comm.allreduce(meets, MPI.LAND)
 
