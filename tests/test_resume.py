@@ -47,7 +47,7 @@ def test_resume_continues_exactly(tmp_path, preset):
 
 
 #: case 1 on the coarse mesh C to V/V0 = 10: through the escape, ~265 steps with ~20 rejections, ~15 s
-THROUGH_THE_ESCAPE = ["mesh.n_meridian=23", "mesh.n_thickness=2", "run.volume_end=10"]
+THROUGH_THE_ESCAPE = ["mesh.n_meridian=23", "mesh.n_thickness=2", "run.volume_end=10", "run.stop_when_escaped=false"]
 
 
 @pytest.fixture(scope="module")
