@@ -175,6 +175,13 @@ class Loading:
     volume_table: str = ""
     influx: float = 0.0  #: pumped fluid Q in units of V0 / t_i (mode "influx")
     leak: float = 0.0  #: leak conductance L in units of V0 / (E_i^a t_i): outflow L p (mode "influx")
+    #: the stress-triggered leak valve (mode "influx", mechanics/valve.py, docs/model.md §9): it opens when the
+    #: largest tau_1 of the blastocyst's stress points rises through collapse_stress [E_i^a] (inf: no valve) ...
+    collapse_stress: float = math.inf
+    #: ... the leak conductance is then leak_open [V0 / (E_i^a t_i)] (> leak) ...
+    leak_open: float = 0.0
+    #: ... until V has fallen to collapse_to x its volume at the opening [-], where it seals again
+    collapse_to: float = 0.5
 
     def check(self) -> None:
         """ParameterError for a negative or infinite rate (the mode's own needs: :func:`validate`)."""
@@ -755,6 +762,21 @@ def _validate_drive(p: Parameters) -> None:
         _check("loading.influx", ld.influx, ld.influx > 0, '> 0 (mode "influx")')
         _check("run.t_end", r.t_end, math.isfinite(r.t_end) or math.isfinite(r.volume_end),
                'finite, or a finite run.volume_end (mode "influx" tends to a steady state, p = influx/leak)')
+    _validate_valve(ld)
+
+
+def _validate_valve(ld: Loading) -> None:
+    """loading.collapse_stress, leak_open and collapse_to of the stress-triggered leak valve (mode "influx")."""
+    _check("loading.collapse_stress", ld.collapse_stress, ld.collapse_stress > 0,
+           "> 0 E_i^a (inf: no valve)")
+    if math.isinf(ld.collapse_stress):
+        return
+    _check("loading.collapse_stress", ld.collapse_stress, ld.mode == "influx",
+           'inf (no valve) unless loading.mode = "influx" (the valve changes the leak of the influx law)')
+    _check("loading.leak_open", ld.leak_open, _finite(ld.leak_open) and ld.leak_open > ld.leak,
+           f"finite and > loading.leak = {ld.leak:g} V0/(E_i^a t_i) (the open valve leaks more)")
+    _check("loading.collapse_to", ld.collapse_to, 0 < ld.collapse_to < 1,
+           "0 < collapse_to < 1 (a fraction of the volume at the opening)")
 
 
 #: contact.penalty's bound: the springs of an interface facet of length l, K/delta_n x l, at most this many times as

@@ -67,6 +67,17 @@ class Observables:
         """V/V0 of the cavity in the trial state ``u`` (before a step is committed)."""
         return self.trial_volume() / self.V0
 
+    def peak_tau1(self, body: str) -> float:
+        """The largest tau_1 over the stress points of ``body`` in the committed state [E_i^a]."""
+        return self._global_max(self.stress_points.tau1(self.stress_points.owned_cells[body]))
+
+    def trial_peak_tau1(self, body: str) -> float:
+        """The largest tau_1 over the stress points of ``body`` in the trial state tau_{n+1}(u) [E_i^a]."""
+        return self._global_max(self.stress_points.trial_tau1(body, self.stress_points.owned_cells[body]))
+
+    def _global_max(self, values: np.ndarray) -> float:
+        return float(self.comm.allreduce(values.max(initial=-np.inf), MPI.MAX))
+
     def kinetic_energy(self) -> float:
         """Kinetic energy of the committed state (1/2) int rho v_n.v_n 2piR dA = 1/2 rho v_n . M v_n with the
         consistent mass M [E_i^a R_i^3]."""

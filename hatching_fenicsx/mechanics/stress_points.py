@@ -174,6 +174,13 @@ class StressPoints:
         """(cells, points) tau_1, the max principal Kirchhoff stress of tau_n [E_i^a]."""
         return self.principal_stresses(cells).max(axis=-1)
 
+    def trial_tau1(self, body: str, cells: np.ndarray) -> np.ndarray:
+        """(cells, points) tau_1 of the trial stress tau_{n+1}(u) of ``body`` [E_i^a] (before ``commit``)."""
+        if not len(cells):
+            return np.zeros((0, self.npts))
+        tau = self._trial_values[body].eval(self.shell_mesh.mesh, cells).reshape(-1, self.npts, 4)
+        return in_plane_principal(tau).max(axis=-1)
+
     def max_log_strain(self, cells: np.ndarray | None = None) -> np.ndarray:
         """(cells, points) ln lambda_max, the max principal logarithmic strain of ``u_n`` [-]."""
         return self._max_log_strain(self._committed_stretch, self.local_cells if cells is None else cells)

@@ -5,7 +5,8 @@ resumed only when whole.
 committed displacement, velocity, acceleration, Kirchhoff stress, stiffening flags) and the scheme's own
 (``TimeScheme.checkpoint_arrays``, e.g. the Jacobian's pattern); ``DIR/checkpoint/state.json`` (written
 last, so its presence marks a complete checkpoint) holds the run's identity (``run_id``, its parameters as
-TOML), the time loop, the step controller, the scheme's counters and accumulators, the number of history
+TOML), the time loop, the step controller, the scheme's counters and accumulators, the leak valve's cycles
+(mechanics/valve.py; null without a valve), the number of history
 rows, the SHA-256 of every rank's file (``rank_files``) and, over all of that, its own (``sha256``, of the
 record's canonical JSON).  A resume checks both: an edited or damaged state.json, a damaged rank file or
 rank files of different checkpoints are refused in one line.
@@ -37,8 +38,9 @@ from ..files import read_json_object, write_atomic
 
 SAFE_ON_RESUME = ("run.t_end", "run.p_end", "run.volume_end", "run.max_steps", "run.output_interval",
                   "run.checkpoint_steps", "run.checkpoint_minutes")
-#: the layout of state.json and the rank files this module writes (checkpoints without it are older)
-FORMAT = 2
+#: the layout of state.json and the rank files this module writes (checkpoints without it are older; 3: the
+#: clock's "landing", the leak valve's "valve")
+FORMAT = 3
 
 
 class CheckpointError(OSError):
@@ -127,7 +129,10 @@ def read_meta(out_dir: Path) -> dict:
     if "format" not in meta and "sha256" not in meta:
         raise P.ParameterError(f"--resume {out_dir}: the checkpoint was written by an older version "
                                "(no checksum in state.json): run the case again")
-    if meta.get("sha256") != _record_sha256(meta) or meta.get("format") != FORMAT:
+    if meta.get("sha256") == _record_sha256(meta) and meta.get("format") != FORMAT:
+        raise P.ParameterError(f"--resume {out_dir}: the checkpoint has format {meta.get('format')}, this version "
+                               f"reads format {FORMAT}: run the case again")
+    if meta.get("sha256") != _record_sha256(meta):
         raise P.ParameterError(f"--resume {out_dir}: the checkpoint {meta_path} does not match its checksum "
                                "(it was edited or is damaged)")
     return meta

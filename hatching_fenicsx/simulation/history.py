@@ -29,6 +29,8 @@ import numpy as np
 #:                          smooth accelerating motion); central differences and quasi-static: 0
 #:   energy_error           external_work - (kinetic + stored + viscous + medium + spring + numerical)
 #:   relative_energy_error  energy_error / external_work
+#: Under loading.mode = "influx": leak_flow, the outflow L p [V0/t_i] with the leak L of the state; with the
+#: leak valve (mechanics/valve.py) valve_open, 1 while it is open, 0 sealed.
 ENERGY_COLUMNS = [
     "kinetic_energy", "external_work", "stress_work", "stored_energy", "viscous_dissipation", "medium_dissipation",
     "spring_energy", "numerical_dissipation", "energy_error", "relative_energy_error",
@@ -41,9 +43,10 @@ HISTORY_COLUMNS = [
     "eps_max_blastocyst", "eps_max_zona", *ENERGY_COLUMNS,
     "membrane_stress", "element_quality", "smallest_angle", "lowest_eigenvalue",
     "pressure_kPa", "cavity_volume_pL", "escaped_volume_pL",
+    "leak_flow", "valve_open",
 ]
 #: the columns that hold whole numbers
-WHOLE_NUMBER_COLUMNS = ("step", "newton_its", "rejected")
+WHOLE_NUMBER_COLUMNS = ("step", "newton_its", "rejected", "valve_open")
 
 
 def format_row(row: dict) -> list[str]:

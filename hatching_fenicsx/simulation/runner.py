@@ -265,7 +265,7 @@ class _Run:
                 return "failed", stall
             snapshot_time = bool(loop.pending_snapshot_times) and sim.t >= loop.pending_snapshot_times[0] * (1 - 1e-12)
             if (sim.t - loop.last_row_time >= self.history_interval * (1 - 1e-9) or snapshot_time
-                    or sim.stop_reason() is not None):
+                    or step.valve_switched or sim.stop_reason() is not None):
                 self._record(step.dt, step.newton_iterations)
                 if (diagnosis := self.plausibility.check(self.row)) is not None:
                     return "failed", diagnosis
@@ -325,6 +325,7 @@ class _Run:
         summary["run_id"] = self.loop.run_id
         summary["events"] = detect(rows)
         summary["snapshots"] = self.renderer.drawn if self.renderer is not None else []
+        summary["valve_cycles"] = _valve_cycles(sim, params)
         lost |= self.recorder.finish(summary, output_failed)
         pdot = params.loading.pdot
         if self.comm.rank == 0 and not output_failed and not lost:
@@ -362,6 +363,15 @@ def _snapshot_due(loop: LoopState, row: dict) -> bool:
         loop.pending_snapshot_times.pop(0)
         due = True
     return due
+
+
+def _valve_cycles(sim: Simulation, params: P.Parameters) -> list[dict] | None:
+    """The leak valve's cycles (mechanics/valve.py) with their times in hours too (None: no valve)."""
+    if sim.drive.valve is None:
+        return None
+    return [{**asdict(c), "open_hours": P.hours(c.open_time, params.units),
+             "close_hours": P.hours(c.close_time, params.units) if c.close_time is not None else None}
+            for c in sim.drive.valve.cycles]
 
 
 def _worst_element(rows: list[dict]) -> dict | None:

@@ -2,8 +2,8 @@
 
 ``Simulation(params).step()`` advances the committed state from ``t`` by one accepted step: the step
 controller proposes dt (landing on the requested times), the scheme tries it, a failed or inaccurate
-trial is rejected and retried shorter, a trial that passes ``run.volume_end`` is redone shorter to land
-on it.  ``observe()`` gives the history row of the committed state, ``stop_reason()`` the physical end
+trial is rejected and retried shorter, a trial that passes a level the run must land on (``run.volume_end``,
+the leak valve's switch: mechanics/valve.py) is redone shorter to land on it; the valve switches there.  ``observe()`` gives the history row of the committed state, ``stop_reason()`` the physical end
 criteria, ``checkpoint()``/``restore()`` write and read everything a resume needs.  The time loop with
 its outputs is runner.py.
 """
@@ -40,21 +40,24 @@ from .output import OutputError
 log = logging.getLogger(__name__)
 
 SCHEMES: dict[str, type[TimeScheme]] = {"implicit": ImplicitScheme, "explicit": ExplicitScheme}
-#: a step may pass run.volume_end by this fraction of it; beyond, it is redone shorter, aiming at half of it
-#: past the end volume (secant in time), so that a run ends at or just above run.volume_end
-VOLUME_TOLERANCE = 1e-4
+#: a step may pass a level g = 0 it lands on (run.volume_end: g = V/V_end - 1; the valve's switch: valve.py) by
+#: this much; beyond, it is redone shorter, aiming at half of it past the level (secant in time), so that the
+#: run reaches the level at or just past it
+LANDING_TOLERANCE = 1e-4
 #: the simulation's own entries of a checkpoint's "loop" record (the clock)
-CLOCK_KEYS = ("t", "step", "volume_landing")
+CLOCK_KEYS = ("t", "step", "landing")
 #: room [bytes] a checkpoint needs on its disk besides its arrays (state.json, the files' headers)
 CHECKPOINT_MARGIN = 1e6
 
 
 @dataclass
 class AcceptedStep:
-    """One accepted step: its size [t_i], Newton iterations and the trials rejected before it."""
+    """One accepted step: its size [t_i], Newton iterations, the trials rejected before it, and whether the
+    leak valve switched at its end."""
     dt: float
     newton_iterations: int
     rejected: int
+    valve_switched: bool = False
 
 
 class StepFailure(Exception):
@@ -91,7 +94,7 @@ class Simulation:
         self.controller = StepController(params.numerics)
         self.t = 0.0  #: time of the committed state [t_i]
         self.steps = 0  #: accepted steps
-        self.volume_landing: float | None = None  #: end time [t_i] of a step redone to land on run.volume_end
+        self.landing: float | None = None  #: end time [t_i] of a step redone to land on a level (LANDING_TOLERANCE)
         r = params.run
         p_end_time = self.drive.time_at_pressure(r.p_end) if math.isfinite(r.p_end) else None
         #: times [t_i] the steps land on: the end time and pressure (when prescribed), the drive's own
@@ -122,7 +125,7 @@ class Simulation:
         ``numerics.dt_min``."""
         rejected = 0
         while True:
-            landing = [self.volume_landing] if self.volume_landing is not None else []
+            landing = [self.landing] if self.landing is not None else []
             dt = self.scheme.limit_dt(self.controller.step_to(self.t, self.landing_times + list(must_hit) + landing))
             with self.timings("solve"):
                 outcome = self.scheme.solve_step(self.t + dt, dt)
@@ -130,15 +133,20 @@ class Simulation:
                 rejected += 1
                 self._reject(outcome, dt, rejected)
                 continue
-            if self._shortened_to_volume_end(dt):
+            levels = self._levels()
+            if self._shortened_to_a_level(dt, levels):
                 continue
+            valve_switches = "valve" in levels and levels["valve"][0] < 0 <= levels["valve"][1]
             with self.timings("commit"):
                 self.scheme.commit(dt)
             self.t, self.steps = self.t + dt, self.steps + 1
             log.debug("step %d accepted: t = %g, dt = %g, %d Newton iterations, error %.3g", self.steps, self.t,
                       dt, outcome.newton_iterations, outcome.error)
             self.controller.accept(outcome.error, outcome.newton_iterations)
-            return AcceptedStep(dt, outcome.newton_iterations, rejected)
+            if valve_switches:
+                self.drive.valve.switch(self.t, self.observables.peak_tau1("blastocyst"),
+                                        self.observables.volume_ratio())
+            return AcceptedStep(dt, outcome.newton_iterations, rejected, valve_switches)
 
     def _reject(self, outcome: StepOutcome, dt: float, rejected: int) -> None:
         """Throw the trial away and cut the step (StepFailure below dt_min)."""
@@ -149,19 +157,30 @@ class Simulation:
         if not self.controller.reject(reason, outcome.error if outcome.converged else None):
             raise StepFailure(reason, rejected)
 
-    def _shortened_to_volume_end(self, dt: float) -> bool:
-        """Whether the converged trial passes ``run.volume_end`` by more than ``VOLUME_TOLERANCE``; it is then
-        thrown away and the next trial ends where the volume reaches it (secant in time from the committed
-        volume)."""
-        volume_end = self.params.run.volume_end
-        if not math.isfinite(volume_end):
+    def _levels(self) -> dict[str, tuple[float, float]]:
+        """(g at the committed state, g at the trial) of each level g = 0 the run lands on: "run.volume_end"
+        (g = V/V_end - 1) when finite, "valve" (the switch it waits for, valve.py) with a valve."""
+        ob, volume_end, valve = self.observables, self.params.run.volume_end, self.drive.valve
+        levels = {}
+        if math.isfinite(volume_end) or valve is not None:
+            before, after = ob.volume_ratio(), ob.trial_volume_ratio()
+        if math.isfinite(volume_end):
+            levels["run.volume_end"] = (before / volume_end - 1, after / volume_end - 1)
+        if valve is not None:
+            levels["valve"] = (valve.level(ob.peak_tau1("blastocyst"), before),
+                               valve.level(ob.trial_peak_tau1("blastocyst"), after))
+        return levels
+
+    def _shortened_to_a_level(self, dt: float, levels: dict[str, tuple[float, float]]) -> bool:
+        """Whether the converged trial passes one of ``levels`` (from below) by more than ``LANDING_TOLERANCE``; it
+        is then thrown away and the next trial ends where the first of them is reached (secant in time from the
+        committed state)."""
+        self.landing = None
+        crossings = [self.t + dt * (0.5 * LANDING_TOLERANCE - before) / (after - before)
+                     for before, after in levels.values() if before < 0 and after > LANDING_TOLERANCE]
+        if not crossings:
             return False
-        self.volume_landing = None
-        before, after = self.observables.volume_ratio(), self.observables.trial_volume_ratio()
-        if before >= volume_end or after <= volume_end * (1 + VOLUME_TOLERANCE):
-            return False
-        aim = volume_end * (1 + 0.5 * VOLUME_TOLERANCE)
-        self.volume_landing = self.t + dt * (aim - before) / (after - before)
+        self.landing = min(crossings)
         self.scheme.reject()
         return True
 
@@ -181,6 +200,10 @@ class Simulation:
                "pressure_kPa": P.kilopascals(pressure, p.units),
                "cavity_volume_pL": P.picolitres(volume_ratio * ob.V0, p.units),
                "newton_its": newton_iterations, "rejected": rejected}
+        if not self.drive.prescribed_pressure and p.loading.mode == "influx":
+            row["leak_flow"] = self.drive.leak * pressure
+        if self.drive.valve is not None:
+            row["valve_open"] = int(self.drive.valve.is_open)
         extremes = {b: ob.extremes(b) for b in self.forms.bodies}
         for body in ("blastocyst", "zona"):
             e = extremes.get(body)
@@ -244,9 +267,10 @@ class Simulation:
     def checkpoint(self, out_dir: Path, meta: dict) -> None:
         """Write the fields and the simulation's state, with the caller's ``meta`` (its "loop" record is
         completed with ``CLOCK_KEYS``), into out_dir/checkpoint; OutputError if that cannot be written."""
-        clock = {"t": self.t, "step": self.steps, "volume_landing": self.volume_landing}
+        clock = {"t": self.t, "step": self.steps, "landing": self.landing}
         meta = {**meta, "loop": {**meta.get("loop", {}), **clock}, "controller": self.controller.state(),
-                "scheme": self.scheme.checkpoint_state()}
+                "scheme": self.scheme.checkpoint_state(),
+                "valve": self.drive.valve.state() if self.drive.valve is not None else None}
         with self.timings("checkpoint"):
             self._check_room(Path(out_dir))
             try:
@@ -269,7 +293,9 @@ class Simulation:
         """Continue from the checkpoint in ``out_dir``; returns its metadata (the caller's part included)."""
         meta, arrays = checkpoint.load(out_dir, self.shell_mesh.comm, self.state)
         loop = meta["loop"]
-        self.t, self.steps, self.volume_landing = (loop[k] for k in CLOCK_KEYS)
+        self.t, self.steps, self.landing = (loop[k] for k in CLOCK_KEYS)
+        if self.drive.valve is not None:
+            self.drive.valve.restore(meta["valve"])
         self.controller.restore(meta["controller"])
         self.scheme.restore_state(meta["scheme"])
         self.scheme.restore_arrays(arrays)
