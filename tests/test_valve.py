@@ -160,3 +160,28 @@ def test_bad_valve_parameters_are_refused_in_one_line(overrides, message):
     with pytest.raises(P.ParameterError, match=message) as info:
         P.load("thick-sphere", [*overrides, "run.t_end=10"])
     assert "\n" not in str(info.value)
+
+
+@pytest.mark.slow
+def test_explicit_cycles_agree_with_the_implicit_scheme(tmp_path):
+    """The free blastocyst (viscous, rho > 0) pumped at Q = 0.05 against L = 0.5, its valve opening at tau_1 =
+    0.015 into L_open = 50 and sealing at 0.985 V_open, to t = 1.28 t_i: the explicit scheme (central
+    differences, the pressure of each step from the influx law with the valve's leak) and the implicit one
+    (error tolerance 1e-5 R_i: its close time moves 1.2633 -> 1.2495 -> 1.2443 with 1e-3, 1e-4, 1e-5) open,
+    seal and open again (the surge as the outflow stops) at the same times to 2 % (measured 0.67, 0.76,
+    0.70 %), each switch landing on its crossing."""
+    overrides = [*COARSE, 'loading.mode="influx"', "loading.influx=0.05", "loading.leak=0.5",
+                 "loading.collapse_stress=0.015", "loading.leak_open=50", "loading.collapse_to=0.985",
+                 "run.t_end=1.28"]
+    times = {}
+    for scheme, extra in (("implicit", ["numerics.error_tolerance=1e-5"]), ("explicit", [])):
+        result = run(P.load("free-blastocyst", [*overrides, *extra, f"run.scheme={scheme}"]), tmp_path / scheme,
+                     progress=False)
+        assert result.termination == "end time reached"
+        cycles = result.summary["valve_cycles"]
+        for c in cycles:
+            assert 0 <= c["open_stress"] / 0.015 - 1 <= LANDING_TOLERANCE
+        assert 0 <= 1 - cycles[0]["close_volume_ratio"] / (0.985 * cycles[0]["open_volume_ratio"]) <= LANDING_TOLERANCE
+        times[scheme] = np.array(switch_times(result))
+        assert len(times[scheme]) == 3
+    assert np.abs(times["explicit"] / times["implicit"] - 1).max() < 0.02
