@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 from conftest import shared_dir
 
+from hatching_fenicsx.simulation.history import history_rows
 from hatching_fenicsx.studies.sweep import under_mpi_launcher
 
 DEMOS = Path(__file__).resolve().parent.parent / "demos"
@@ -161,7 +162,18 @@ def check_volume_driven(g, out):
     assert (out / "pv_case1.png").is_file() and (out / "cycle.png").is_file()
 
 
-CHECKS = {"benchmark_free_blastocyst": check_benchmark, "demo_membrane": check_membrane,
+def check_collapse_cycles(g, out):
+    """Each case's valve opens (at least once in the quick run's 12 t_i, early in the bulging) where the run
+    without it has none; pumped at the same Q, the collapses leave the cavity smaller than the sealed one's."""
+    for case in ("case4", "case6"):
+        without, valve = (r for r in g["ROWS"] if r["case"] == case)
+        assert without["openings"] == 0 and valve["openings"] >= 1
+        volumes = {r["collapse_stress"]: history_rows(r["folder"])[-1]["volume_ratio"] for r in (without, valve)}
+        assert volumes[valve["collapse_stress"]] < volumes[without["collapse_stress"]]
+    assert (out / "cycles.png").is_file() and (out / "hatching.png").is_file()
+
+
+CHECKS = {"benchmark_free_blastocyst": check_benchmark, "demo_collapse_cycles": check_collapse_cycles, "demo_membrane": check_membrane,
           "benchmark_published_cases": check_benchmark_published_cases, "demo_volume_driven": check_volume_driven,
           "demo_large_opening": check_large_opening, "demo_small_opening": check_small_opening,
           "demo_implicit_vs_explicit": check_implicit_vs_explicit, "demo_mesh_refinement": check_mesh_refinement,
@@ -204,6 +216,10 @@ def test_demo_mesh_refinement(tmp_path, monkeypatch):
 @pytest.mark.mpi
 def test_demo_volume_driven_passes_the_maximum_pumps_and_cycles(tmp_path, monkeypatch):
     check_volume_driven(*run_demo("demo_volume_driven", tmp_path, monkeypatch, keep=("REPORT",)))
+
+
+def test_demo_collapse_cycles_open_the_valve_and_shrink_the_cavity(tmp_path, monkeypatch):
+    check_collapse_cycles(*run_demo("demo_collapse_cycles", tmp_path, monkeypatch, keep=("ROWS",)))
 
 
 @pytest.mark.mpi

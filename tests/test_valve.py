@@ -45,10 +45,12 @@ def sphere_curves(tmp_path_factory):
     return V, p, tau1
 
 
-def lumped_switch_times(curves, cycles: int, scale: float = 1.0) -> list[float]:
-    """The open and close times [t_i] of the lumped ODE dV/dt = Q - L p(V) (Q, L and L_open times ``scale``),
-    p(V) linear between the rows of ``curves``: each phase's duration is int dV / (Q - L p(V)) between its end
-    volumes (composite 20-point Gauss-Legendre), the first from the sphere's initial volume."""
+def lumped_switch_times(curves, cycles: int, collapse_to: float = COLLAPSE_TO,
+                        seal_pressure: float = 0.0) -> list[float]:
+    """The open and close times [t_i] of the lumped ODE dV/dt = Q - L p(V), p(V) linear between the rows of
+    ``curves``: each phase's duration is int dV / (Q - L p(V)) between its end volumes (composite 20-point
+    Gauss-Legendre), the first from the sphere's initial volume; sealed at ``collapse_to`` V_open or, if larger,
+    the volume where p(V) = ``seal_pressure``."""
     V_table, p_table, tau1_table = curves
     nodes, weights = np.polynomial.legendre.leggauss(20)
 
@@ -57,11 +59,11 @@ def lumped_switch_times(curves, cycles: int, scale: float = 1.0) -> list[float]:
         total = 0.0
         for a, b in zip(edges, edges[1:]):
             V = 0.5 * (b - a) * nodes + 0.5 * (a + b)
-            total += 0.5 * (b - a) * np.sum(weights / (scale * (Q - leak * np.interp(V, V_table, p_table))))
+            total += 0.5 * (b - a) * np.sum(weights / (Q - leak * np.interp(V, V_table, p_table)))
         return total
 
     V_open = float(np.interp(STRESS, tau1_table, V_table))
-    V_close = COLLAPSE_TO * V_open
+    V_close = max(collapse_to * V_open, float(np.interp(seal_pressure, p_table, V_table)))
     first, opened, sealed = (duration(V_table[0], V_open, L), duration(V_open, V_close, L_OPEN),
                              duration(V_close, V_open, L))
     times = []
@@ -129,6 +131,22 @@ def test_switch_times_converge_with_the_step_to_the_lumped_ode(tmp_path, sphere_
     assert np.abs((2 * times[0.1] - times[0.2]) / lumped - 1).max() < 5e-4
 
 
+def test_the_valve_seals_at_seal_pressure_when_the_volume_criterion_comes_later(tmp_path, sphere_curves):
+    """collapse_to = 0.5 (V = 0.87 V0, below the rest volume: never reached) with seal_pressure = 0.03
+    (V/V0 = 1.21 on the way down, Q/L_open = 0.01 below it): the valve seals at p = 0.03 to the landing
+    tolerance, and two cycles' times are the lumped ODE's with that sealing volume within 2 % (measured
+    0.69 to 1.0 %)."""
+    overrides = [*COARSE, *VALVE, "loading.collapse_to=0.5", "loading.seal_pressure=0.03", "run.t_end=45"]
+    result = run(P.load("thick-sphere", overrides), tmp_path, progress=False)
+    cycles = result.summary["valve_cycles"]
+    assert len(cycles) == 2
+    for c in cycles:
+        assert 0 <= 1 - c["close_pressure"] / 0.03 <= LANDING_TOLERANCE
+        assert c["close_volume_ratio"] > 0.5 * c["open_volume_ratio"]
+    lumped = np.array(lumped_switch_times(sphere_curves, 2, collapse_to=0.5, seal_pressure=0.03))
+    assert np.abs(np.array(switch_times(result))[:4] / lumped - 1).max() < 0.02
+
+
 def test_a_run_split_inside_a_cycle_equals_the_whole(tmp_path):
     """Stopped at a step while the valve is open (its opening volume and the cycle so far in the checkpoint),
     then resumed: the same history, valve column included, and the same cycles as the uninterrupted run."""
@@ -155,6 +173,9 @@ def test_a_run_split_inside_a_cycle_equals_the_whole(tmp_path):
     ([*VALVE[:4], "loading.leak_open=inf"], r"loading.leak_open = inf is out of range"),
     ([*VALVE, "loading.collapse_to=1"], r"loading.collapse_to = 1.0 is out of range: valid is 0 < collapse_to < 1"),
     ([*VALVE, "loading.collapse_to=0"], r"loading.collapse_to = 0.0 is out of range"),
+    ([*VALVE, "loading.seal_pressure=0.01"], r"loading.seal_pressure = 0.01 is out of range: valid is 0 \(seal "
+                                             r"on the volume alone\) or finite and > influx/leak_open = 0.01 E_i\^a"),
+    ([*VALVE, "loading.seal_pressure=-1"], r"loading.seal_pressure = -1.0 is out of range"),
 ])
 def test_bad_valve_parameters_are_refused_in_one_line(overrides, message):
     with pytest.raises(P.ParameterError, match=message) as info:

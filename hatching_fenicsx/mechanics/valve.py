@@ -7,10 +7,11 @@ Under ``loading.mode = "influx"`` the cavity obeys dV/dt = Q - L p with a leak c
   rises through ``loading.collapse_stress`` [E_i^a] (a crossing from below: a stress still above it when the
   valve seals does not open it again until it has fallen below and risen once more);
 * open: L = ``loading.leak_open``; the valve seals when V has fallen to ``loading.collapse_to`` x V_open, the
-  volume at its opening.
+  volume at its opening, or the pressure p to ``loading.seal_pressure`` (when > 0), whichever comes first.
 
 Each criterion is a level g of the state that the switch waits for, g >= 0 (the stress criterion
-g = tau_1 / collapse_stress - 1, the volume criterion g = 1 - V / (collapse_to V_open)); the simulation lands a
+g = tau_1 / collapse_stress - 1; the sealing g = max(1 - V / (collapse_to V_open), 1 - p / seal_pressure),
+the first of its two criteria); the simulation lands a
 step on g's crossing (to its ``LANDING_TOLERANCE``) and then calls :meth:`LeakValve.switch`, so the
 cycles' times do not depend on the step size.  Pure Python: the valve's state is the run's history
 (checkpointed, written to history.csv and summary.json).
@@ -28,13 +29,15 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class ValveCycle:
-    """One opening of the valve: when [t_i], the volume V/V0 and the stress tau_1 [E_i^a] that opened it, and
-    when and at which V/V0 it sealed again (None while it is open)."""
+    """One opening of the valve: when [t_i], the volume V/V0, the stress tau_1 [E_i^a] that opened it and the
+    pressure [E_i^a], and when, at which V/V0 and pressure it sealed again (None while it is open)."""
     open_time: float
     open_volume_ratio: float
     open_stress: float
+    open_pressure: float
     close_time: float | None = None
     close_volume_ratio: float | None = None
+    close_pressure: float | None = None
 
 
 class LeakValve:
@@ -54,22 +57,24 @@ class LeakValve:
         """The leak conductance L of the influx law now [V0 / (E_i^a t_i)]."""
         return self.loading.leak_open if self.is_open else self.loading.leak
 
-    def level(self, stress: float, volume_ratio: float) -> float:
-        """g of the switch the valve waits for at a state of blastocyst tau_1 max ``stress`` [E_i^a] and V/V0
-        ``volume_ratio``: it switches once g >= 0 (module docstring)."""
-        if self.is_open:
-            return 1.0 - volume_ratio / (self.loading.collapse_to * self.cycles[-1].open_volume_ratio)
-        return stress / self.loading.collapse_stress - 1.0
+    def level(self, stress: float, volume_ratio: float, pressure: float) -> float:
+        """g of the switch the valve waits for at a state of blastocyst tau_1 max ``stress`` [E_i^a], V/V0
+        ``volume_ratio`` and cavity pressure [E_i^a]: it switches once g >= 0 (module docstring)."""
+        ld = self.loading
+        if not self.is_open:
+            return stress / ld.collapse_stress - 1.0
+        volume = 1.0 - volume_ratio / (ld.collapse_to * self.cycles[-1].open_volume_ratio)
+        return max(volume, 1.0 - pressure / ld.seal_pressure) if ld.seal_pressure > 0 else volume
 
-    def switch(self, t: float, stress: float, volume_ratio: float) -> None:
+    def switch(self, t: float, stress: float, volume_ratio: float, pressure: float) -> None:
         """Open or seal the valve at the state reached at time t [t_i] (tau_1 max ``stress`` [E_i^a], V/V0
-        ``volume_ratio``), which lies on the crossing of :meth:`level`."""
+        ``volume_ratio``, ``pressure`` [E_i^a]), which lies on the crossing of :meth:`level`."""
         if self.is_open:
             cycle = self.cycles[-1]
-            cycle.close_time, cycle.close_volume_ratio = t, volume_ratio
-            log.info("leak valve sealed at t = %.6g t_i, V/V0 = %.5g", t, volume_ratio)
+            cycle.close_time, cycle.close_volume_ratio, cycle.close_pressure = t, volume_ratio, pressure
+            log.info("leak valve sealed at t = %.6g t_i, V/V0 = %.5g, p = %.5g E_i^a", t, volume_ratio, pressure)
         else:
-            self.cycles.append(ValveCycle(t, volume_ratio, stress))
+            self.cycles.append(ValveCycle(t, volume_ratio, stress, pressure))
             log.info("leak valve opened at t = %.6g t_i, V/V0 = %.5g, tau_1 = %.5g E_i^a", t, volume_ratio, stress)
 
     def state(self) -> list[dict]:

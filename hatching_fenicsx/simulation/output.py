@@ -3,8 +3,8 @@
 * ``config.toml``: the fully resolved parameters (``hatching run config.toml`` repeats the run)
 * ``history.csv``: one row per accepted step, appended and flushed as the run goes
 * ``summary.json``: counts, timings, termination reason, final state (written atomically); with the leak valve
-  (mechanics/valve.py) ``valve_cycles``, each opening's open/close times [t_i and hours], V/V0 and the
-  stress tau_1 [E_i^a] that opened it (null without a valve)
+  (mechanics/valve.py) ``valve_cycles``, each opening's open/close times [t_i and hours], V/V0 and pressure
+  [E_i^a], and the stress tau_1 [E_i^a] that opened it (null without a valve)
 * ``fields.bp``: VTX/ADIOS2 for ParaView (docs/paraview.md), every field at the Q2 Lagrange nodes of the
   reference mesh, written once (the mesh never moves: the deformation is the ``displacement`` field):
 

@@ -3,7 +3,8 @@
 ``Simulation(params).step()`` advances the committed state from ``t`` by one accepted step: the step
 controller proposes dt (landing on the requested times), the scheme tries it, a failed or inaccurate
 trial is rejected and retried shorter, a trial that passes a level the run must land on (``run.volume_end``,
-the leak valve's switch: mechanics/valve.py) is redone shorter to land on it; the valve switches there.  ``observe()`` gives the history row of the committed state, ``stop_reason()`` the physical end
+the leak valve's switch: mechanics/valve.py) is redone shorter to land on it; the valve switches there.
+``observe()`` gives the history row of the committed state, ``stop_reason()`` the physical end
 criteria, ``checkpoint()``/``restore()`` write and read everything a resume needs.  The time loop with
 its outputs is runner.py.
 """
@@ -145,7 +146,7 @@ class Simulation:
             self.controller.accept(outcome.error, outcome.newton_iterations)
             if valve_switches:
                 self.drive.valve.switch(self.t, self.observables.peak_tau1("blastocyst"),
-                                        self.observables.volume_ratio())
+                                        self.observables.volume_ratio(), self.scheme.cavity_pressure)
             return AcceptedStep(dt, outcome.newton_iterations, rejected, valve_switches)
 
     def _reject(self, outcome: StepOutcome, dt: float, rejected: int) -> None:
@@ -167,8 +168,8 @@ class Simulation:
         if math.isfinite(volume_end):
             levels["run.volume_end"] = (before / volume_end - 1, after / volume_end - 1)
         if valve is not None:
-            levels["valve"] = (valve.level(ob.peak_tau1("blastocyst"), before),
-                               valve.level(ob.trial_peak_tau1("blastocyst"), after))
+            levels["valve"] = (valve.level(ob.peak_tau1("blastocyst"), before, self.scheme.cavity_pressure),
+                               valve.level(ob.trial_peak_tau1("blastocyst"), after, self.scheme.trial_pressure))
         return levels
 
     def _shortened_to_a_level(self, dt: float, levels: dict[str, tuple[float, float]]) -> bool:

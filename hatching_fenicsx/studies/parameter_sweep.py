@@ -10,6 +10,7 @@ on an engine of ``sweep.run_cases`` (processes on this machine or Dask).  Per ru
   event (half of the blastocyst's volume outside the zona, events.py), empty if not reached;
   ``nearly_escaped_hours`` of the ``nearly_escaped`` event (90 % outside)
 * ``peak_pressure`` [E_i^a] and ``peak_tau1_<body>`` [E_i^a]: the largest values in the run's history
+* ``valve_openings``: how many times the leak valve opened (mechanics/valve.py; empty without a valve)
 * ``final_volume_ratio``, ``final_hours``, ``steps``, ``termination``, ``exit_status``, ``folder``
 
 and ``sweep.png`` draws the hatching time and the peak pressure against each varied
@@ -41,7 +42,7 @@ BODIES = ("blastocyst", "zona")
 THETA0 = "geometry.theta0"
 #: the columns of sweep.csv after the varied parameters
 COLUMNS = ("theta0_meshed_deg", "hatching_hours", "hatching_pressure", "nearly_escaped_hours", "peak_pressure",
-           *(f"peak_tau1_{body}" for body in BODIES), "final_volume_ratio", "final_hours", "steps", "termination",
+           *(f"peak_tau1_{body}" for body in BODIES), "valve_openings", "final_volume_ratio", "final_hours", "steps", "termination",
            "exit_status", "folder")
 
 
@@ -151,8 +152,9 @@ def run_figures(folder: Path, summary: dict | None) -> dict:
     """The figures of one run folder (see the module's docstring); None where the run has none."""
     figures = dict.fromkeys(c for c in COLUMNS if c not in ("exit_status", "folder"))
     if summary is not None:
+        cycles = summary.get("valve_cycles")
         figures.update(theta0_meshed_deg=summary["theta0_deg"], steps=summary["steps"],
-                       termination=summary["termination"])
+                       termination=summary["termination"], valve_openings=len(cycles) if cycles is not None else None)
     if not (Path(folder) / "history.csv").is_file():
         return figures
     history = history_rows(folder)
