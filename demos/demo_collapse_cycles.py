@@ -18,8 +18,8 @@
 # blastocyst's own stress opens a leak: once its largest tau_1 rises through
 # `loading.collapse_stress` [E_i^a] the leak conductance is `loading.leak_open`
 # instead of `loading.leak`, until the cavity has collapsed to
-# `loading.collapse_to` x its volume at the opening, or its pressure to
-# `loading.seal_pressure` (~0), whichever comes first; then the wall seals and
+# `loading.collapse_to` x its excess over the stress-free volume at the
+# opening (V/V0 - 1 = collapse_to (V_open/V0 - 1)); then the wall seals and
 # the cavity fills again.  Case 4 (the large opening, 47 deg) and case 6 (the
 # small one, 21.5 deg), both stiffening in a viscous medium, are run without
 # the valve (collapse_stress = inf) and with it at a few collapse stresses.
@@ -56,18 +56,16 @@ from hatching_fenicsx.studies.sweep import is_writer
 # The pump and the leak are case 1's of demo_volume_driven.py (Q = 0.05
 # V0/t_i, L = 2.5 V0/(E_i^a t_i)); the open wall leaks 100 times more
 # (L_open = 250: at the bulging pressure p ~ 0.007 the outflow is 35 times the
-# pump's) and seals at 70 % of the volume at its opening or once the pressure
-# is down to 5e-4 E_i^a (2.5 x the open wall's steady Q/L_open), which an
-# opening early in the expansion (V/V0 ~ 1.05) reaches first.  QUICK is what
-# the tests run: a coarse 24 x 2 mesh, the valve against none, to t = 12 t_i.
+# pump's) and seals once the cavity has lost half its excess volume.  QUICK is
+# what the tests run: a coarse 24 x 2 mesh, the valve against none, to t = 12
+# t_i.
 
 # %%
 QUICK = os.environ.get("HATCHING_DEMO_QUICK", "") not in ("", "0")
 CASES = ("case4", "case6")  # presets or TOML files, each without and with the valve
 INFLUX, LEAK = 0.05, 2.5  # pumping Q [V0 / t_i] and the sealed wall's leak L [V0 / (E_i^a t_i)]
 LEAK_OPEN = 250.0  # the open wall's leak [V0 / (E_i^a t_i)]
-COLLAPSE_TO = 0.7  # the cavity collapses to this fraction of its volume at the opening ...
-SEAL_PRESSURE = 5e-4  # ... or to this pressure [E_i^a]
+COLLAPSE_TO = 0.5  # the cavity collapses to this fraction of its excess volume V/V0 - 1 at the opening
 STRESSES = (math.inf, 0.02, 0.1, 0.2)  # collapse stresses [E_i^a]; inf: no valve
 T_END = 240.0  # end of every run [t_i] (80 h): not half out by then is "not hatched"
 JOBS = 1  # runs at the same time (processes)
@@ -104,7 +102,6 @@ if __name__ == "__main__":
 stresses = QUICK_STRESSES if QUICK else STRESSES
 overrides = ['loading.mode="influx"', f"loading.influx={INFLUX!r}", f"loading.leak={LEAK!r}",
              f"loading.leak_open={LEAK_OPEN!r}", f"loading.collapse_to={COLLAPSE_TO!r}",
-             f"loading.seal_pressure={SEAL_PRESSURE!r}",
              f"run.t_end={QUICK_T_END if QUICK else T_END!r}", *(QUICK_OVERRIDES if QUICK else ())]
 vary = {"loading.collapse_stress": stresses}
 for case in CASES:

@@ -180,10 +180,9 @@ class Loading:
     collapse_stress: float = math.inf
     #: ... the leak conductance is then leak_open [V0 / (E_i^a t_i)] (> leak) ...
     leak_open: float = 0.0
-    #: ... until V has fallen to collapse_to x its volume at the opening [-], where it seals again ...
+    #: ... until the cavity's excess over its stress-free volume, V/V0 - 1, has fallen to collapse_to x its value
+    #: at the opening [-], where it seals again
     collapse_to: float = 0.5
-    #: ... or the pressure to seal_pressure [E_i^a] (0: the volume alone), whichever comes first
-    seal_pressure: float = 0.0
 
     def check(self) -> None:
         """ParameterError for a negative or infinite rate (the mode's own needs: :func:`validate`)."""
@@ -778,12 +777,7 @@ def _validate_valve(ld: Loading) -> None:
     _check("loading.leak_open", ld.leak_open, _finite(ld.leak_open) and ld.leak_open > ld.leak,
            f"finite and > loading.leak = {ld.leak:g} V0/(E_i^a t_i) (the open valve leaks more)")
     _check("loading.collapse_to", ld.collapse_to, 0 < ld.collapse_to < 1,
-           "0 < collapse_to < 1 (a fraction of the volume at the opening)")
-    steady = ld.influx / ld.leak_open
-    _check("loading.seal_pressure", ld.seal_pressure,
-           ld.seal_pressure == 0 or (_finite(ld.seal_pressure) and ld.seal_pressure > steady),
-           f"0 (seal on the volume alone) or finite and > influx/leak_open = {steady:.4g} E_i^a (the open valve's "
-           "steady pressure, which it only approaches)")
+           "0 < collapse_to < 1 (a fraction of the excess volume V/V0 - 1 at the opening)")
 
 
 #: contact.penalty's bound: the springs of an interface facet of length l, K/delta_n x l, at most this many times as

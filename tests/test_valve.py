@@ -17,13 +17,14 @@ from hatching_fenicsx.simulation.simulation import LANDING_TOLERANCE
 
 COARSE = ["mesh.n_meridian=16", "mesh.n_thickness=2"]
 #: pumped at Q [V0/t_i] against L sealed and L_open open [V0/(E_i^a t_i)]; opens at tau_1 = STRESS [E_i^a]
-#: (V/V0 = 1.74 on this mesh, p = 0.068: Q - L p > 0), seals at COLLAPSE_TO x that volume (p = 0.041:
-#: Q - L_open p < 0, and the open valve's steady state p = Q/L_open = 0.01 lies below it)
+#: (V/V0 = 1.74 on this mesh, p = 0.068: Q - L p > 0), seals once V/V0 - 1 has fallen to COLLAPSE_TO x its value
+#: at the opening (V/V0 = 1.55, p = 0.058: Q - L_open p < 0, and the open valve's steady state p = Q/L_open = 0.01
+#: lies below it)
 Q, L, L_OPEN, STRESS, COLLAPSE_TO = 0.05, 0.2, 5.0, 0.3, 0.75
 VALVE = ['loading.mode="influx"', f"loading.influx={Q}", f"loading.leak={L}", f"loading.collapse_stress={STRESS}",
          f"loading.leak_open={L_OPEN}", f"loading.collapse_to={COLLAPSE_TO}"]
-#: just past the second sealing (the lumped ODE: openings at 17.97 and 31.15 t_i, sealings 1.91 t_i later)
-TWO_CYCLES = "run.t_end=34"
+#: just past the second sealing (the lumped ODE: openings at 17.97 and 23.62 t_i, sealings 0.67 t_i later)
+TWO_CYCLES = "run.t_end=25"
 
 
 def fixed_steps(h: float) -> list[str]:
@@ -45,12 +46,10 @@ def sphere_curves(tmp_path_factory):
     return V, p, tau1
 
 
-def lumped_switch_times(curves, cycles: int, collapse_to: float = COLLAPSE_TO,
-                        seal_pressure: float = 0.0) -> list[float]:
+def lumped_switch_times(curves, cycles: int) -> list[float]:
     """The open and close times [t_i] of the lumped ODE dV/dt = Q - L p(V), p(V) linear between the rows of
     ``curves``: each phase's duration is int dV / (Q - L p(V)) between its end volumes (composite 20-point
-    Gauss-Legendre), the first from the sphere's initial volume; sealed at ``collapse_to`` V_open or, if larger,
-    the volume where p(V) = ``seal_pressure``."""
+    Gauss-Legendre), the first from the sphere's initial volume; sealed at V/V0 - 1 = COLLAPSE_TO (V_open/V0 - 1)."""
     V_table, p_table, tau1_table = curves
     nodes, weights = np.polynomial.legendre.leggauss(20)
 
@@ -63,7 +62,7 @@ def lumped_switch_times(curves, cycles: int, collapse_to: float = COLLAPSE_TO,
         return total
 
     V_open = float(np.interp(STRESS, tau1_table, V_table))
-    V_close = max(collapse_to * V_open, float(np.interp(seal_pressure, p_table, V_table)))
+    V_close = 1 + COLLAPSE_TO * (V_open - 1)
     first, opened, sealed = (duration(V_table[0], V_open, L), duration(V_open, V_close, L_OPEN),
                              duration(V_close, V_open, L))
     times = []
@@ -83,22 +82,23 @@ def leaks(rows) -> np.ndarray:
 
 
 def assert_switches_land_on_their_crossings(result) -> None:
-    """Every opening at tau_1 = collapse_stress and every sealing at V = collapse_to V_open, each reached from
-    below to the landing tolerance (simulation.py)."""
+    """Every opening at tau_1 = collapse_stress and every sealing at V/V0 - 1 = collapse_to (V_open/V0 - 1), each
+    reached from below to the landing tolerance (simulation.py)."""
     for c in result.summary["valve_cycles"]:
         assert 0 <= c["open_stress"] / STRESS - 1 <= LANDING_TOLERANCE
         if c["close_time"] is not None:
-            assert 0 <= 1 - c["close_volume_ratio"] / (COLLAPSE_TO * c["open_volume_ratio"]) <= LANDING_TOLERANCE
+            assert 0 <= 1 - (c["close_volume_ratio"] - 1) / (COLLAPSE_TO * (c["open_volume_ratio"] - 1)) \
+                <= LANDING_TOLERANCE
 
 
 @pytest.mark.mpi
 def test_cycle_times_follow_the_lumped_ode_and_every_step_balances_the_volume(tmp_path, sphere_curves):
     """Three cycles at the default error control: every open and close time is the lumped ODE's with the FE's
-    own p(V) within 2 % (measured 0.69 to 0.85 %: backward Euler's first-order error, see the next test); every
+    own p(V) within 2 % (measured 0.60 to 0.70 %: backward Euler's first-order error, see the next test); every
     step obeys V_{n+1} - V_n = dt (Q - L p_{n+1}) with the leak of the valve's state at its start; the switches
     land on their crossings; history.csv's leak_flow is L p; summary.json holds the cycles."""
     out = shared_dir(tmp_path)
-    result = run(P.load("thick-sphere", [*COARSE, *VALVE, "run.t_end=48"]), out, progress=False)
+    result = run(P.load("thick-sphere", [*COARSE, *VALVE, "run.t_end=32"]), out, progress=False)
     assert result.termination == "end time reached"
     fe, lumped = switch_times(result), lumped_switch_times(sphere_curves, 3)
     assert len(fe) == 6
@@ -114,8 +114,8 @@ def test_cycle_times_follow_the_lumped_ode_and_every_step_balances_the_volume(tm
 
 def test_switch_times_converge_with_the_step_to_the_lumped_ode(tmp_path, sphere_curves):
     """Fixed steps h = 0.4, 0.2, 0.1 t_i over two cycles: the switch times' distance to the lumped ODE falls as h
-    (backward Euler; by a factor 1.6 to 2.4 each halving, measured 1.75 to 2.0), and the Richardson limit
-    2 t(h/2) - t(h) of the two finest is the ODE's to 5e-4 (measured 3e-4): the times converge, to the lumped
+    (backward Euler; by a factor 1.6 to 2.4 each halving, measured 1.8 to 2.0), and the Richardson limit
+    2 t(h/2) - t(h) of the two finest is the ODE's to 5e-4 (measured 2.8e-4): the times converge, to the lumped
     model's, independently of where the steps fall."""
     lumped = np.array(lumped_switch_times(sphere_curves, 2))
     times = {}
@@ -129,22 +129,6 @@ def test_switch_times_converge_with_the_step_to_the_lumped_ode(tmp_path, sphere_
     assert np.all((1.6 < errors[0.4] / errors[0.2]) & (errors[0.4] / errors[0.2] < 2.4))
     assert np.all((1.6 < errors[0.2] / errors[0.1]) & (errors[0.2] / errors[0.1] < 2.4))
     assert np.abs((2 * times[0.1] - times[0.2]) / lumped - 1).max() < 5e-4
-
-
-def test_the_valve_seals_at_seal_pressure_when_the_volume_criterion_comes_later(tmp_path, sphere_curves):
-    """collapse_to = 0.5 (V = 0.87 V0, below the rest volume: never reached) with seal_pressure = 0.03
-    (V/V0 = 1.21 on the way down, Q/L_open = 0.01 below it): the valve seals at p = 0.03 to the landing
-    tolerance, and two cycles' times are the lumped ODE's with that sealing volume within 2 % (measured
-    0.69 to 1.0 %)."""
-    overrides = [*COARSE, *VALVE, "loading.collapse_to=0.5", "loading.seal_pressure=0.03", "run.t_end=45"]
-    result = run(P.load("thick-sphere", overrides), tmp_path, progress=False)
-    cycles = result.summary["valve_cycles"]
-    assert len(cycles) == 2
-    for c in cycles:
-        assert 0 <= 1 - c["close_pressure"] / 0.03 <= LANDING_TOLERANCE
-        assert c["close_volume_ratio"] > 0.5 * c["open_volume_ratio"]
-    lumped = np.array(lumped_switch_times(sphere_curves, 2, collapse_to=0.5, seal_pressure=0.03))
-    assert np.abs(np.array(switch_times(result))[:4] / lumped - 1).max() < 0.02
 
 
 def test_a_run_split_inside_a_cycle_equals_the_whole(tmp_path):
@@ -173,9 +157,6 @@ def test_a_run_split_inside_a_cycle_equals_the_whole(tmp_path):
     ([*VALVE[:4], "loading.leak_open=inf"], r"loading.leak_open = inf is out of range"),
     ([*VALVE, "loading.collapse_to=1"], r"loading.collapse_to = 1.0 is out of range: valid is 0 < collapse_to < 1"),
     ([*VALVE, "loading.collapse_to=0"], r"loading.collapse_to = 0.0 is out of range"),
-    ([*VALVE, "loading.seal_pressure=0.01"], r"loading.seal_pressure = 0.01 is out of range: valid is 0 \(seal "
-                                             r"on the volume alone\) or finite and > influx/leak_open = 0.01 E_i\^a"),
-    ([*VALVE, "loading.seal_pressure=-1"], r"loading.seal_pressure = -1.0 is out of range"),
 ])
 def test_bad_valve_parameters_are_refused_in_one_line(overrides, message):
     with pytest.raises(P.ParameterError, match=message) as info:
@@ -186,13 +167,13 @@ def test_bad_valve_parameters_are_refused_in_one_line(overrides, message):
 @pytest.mark.slow
 def test_explicit_cycles_agree_with_the_implicit_scheme(tmp_path):
     """The free blastocyst (viscous, rho > 0) pumped at Q = 0.05 against L = 0.5, its valve opening at tau_1 =
-    0.015 into L_open = 50 and sealing at 0.985 V_open, to t = 1.28 t_i: the explicit scheme (central
+    0.015 into L_open = 50 and sealing at 0.7 of its excess volume, to t = 1.28 t_i: the explicit scheme (central
     differences, the pressure of each step from the influx law with the valve's leak) and the implicit one
     (error tolerance 1e-5 R_i: its close time moves 1.2633 -> 1.2495 -> 1.2443 with 1e-3, 1e-4, 1e-5) open,
     seal and open again (the surge as the outflow stops) at the same times to 2 % (measured 0.67, 0.76,
     0.70 %), each switch landing on its crossing."""
     overrides = [*COARSE, 'loading.mode="influx"', "loading.influx=0.05", "loading.leak=0.5",
-                 "loading.collapse_stress=0.015", "loading.leak_open=50", "loading.collapse_to=0.985",
+                 "loading.collapse_stress=0.015", "loading.leak_open=50", "loading.collapse_to=0.7",
                  "run.t_end=1.28"]
     times = {}
     for scheme, extra in (("implicit", ["numerics.error_tolerance=1e-5"]), ("explicit", [])):
@@ -202,7 +183,8 @@ def test_explicit_cycles_agree_with_the_implicit_scheme(tmp_path):
         cycles = result.summary["valve_cycles"]
         for c in cycles:
             assert 0 <= c["open_stress"] / 0.015 - 1 <= LANDING_TOLERANCE
-        assert 0 <= 1 - cycles[0]["close_volume_ratio"] / (0.985 * cycles[0]["open_volume_ratio"]) <= LANDING_TOLERANCE
+        excess = 0.7 * (cycles[0]["open_volume_ratio"] - 1)
+        assert 0 <= 1 - (cycles[0]["close_volume_ratio"] - 1) / excess <= LANDING_TOLERANCE
         times[scheme] = np.array(switch_times(result))
         assert len(times[scheme]) == 3
     assert np.abs(times["explicit"] / times["implicit"] - 1).max() < 0.02

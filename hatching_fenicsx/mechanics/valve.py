@@ -6,12 +6,16 @@ Under ``loading.mode = "influx"`` the cavity obeys dV/dt = Q - L p with a leak c
 * sealed: L = ``loading.leak``; the valve opens when the blastocyst's largest tau_1 (over its stress points)
   rises through ``loading.collapse_stress`` [E_i^a] (a crossing from below: a stress still above it when the
   valve seals does not open it again until it has fallen below and risen once more);
-* open: L = ``loading.leak_open``; the valve seals when V has fallen to ``loading.collapse_to`` x V_open, the
-  volume at its opening, or the pressure p to ``loading.seal_pressure`` (when > 0), whichever comes first.
+* open: L = ``loading.leak_open``; the valve seals when the cavity's excess over its stress-free volume has
+  fallen to ``loading.collapse_to`` x its value at the opening, V/V0 - 1 = collapse_to (V_open/V0 - 1).  (The
+  excess, not V itself: below V0 the wall would have to be sucked in, which an outflow L p >= 0 cannot do, so
+  collapse_to x V_open would never be reached by an opening early in the expansion; and a criterion on the
+  pressure would hold at once: at the opening the wall's inertia keeps the volume rate, and p falls at once
+  to where the outflow L_open p balances it, 8e-5 E_i^a on case 4 with L_open = 250.)
 
 Each criterion is a level g of the state that the switch waits for, g >= 0 (the stress criterion
-g = tau_1 / collapse_stress - 1; the sealing g = max(1 - V / (collapse_to V_open), 1 - p / seal_pressure),
-the first of its two criteria); the simulation lands a
+g = tau_1 / collapse_stress - 1, the sealing g = 1 - (V/V0 - 1) / (collapse_to (V_open/V0 - 1))); the
+simulation lands a
 step on g's crossing (to its ``LANDING_TOLERANCE``) and then calls :meth:`LeakValve.switch`, so the
 cycles' times do not depend on the step size.  Pure Python: the valve's state is the run's history
 (checkpointed, written to history.csv and summary.json).
@@ -57,14 +61,13 @@ class LeakValve:
         """The leak conductance L of the influx law now [V0 / (E_i^a t_i)]."""
         return self.loading.leak_open if self.is_open else self.loading.leak
 
-    def level(self, stress: float, volume_ratio: float, pressure: float) -> float:
-        """g of the switch the valve waits for at a state of blastocyst tau_1 max ``stress`` [E_i^a], V/V0
-        ``volume_ratio`` and cavity pressure [E_i^a]: it switches once g >= 0 (module docstring)."""
-        ld = self.loading
-        if not self.is_open:
-            return stress / ld.collapse_stress - 1.0
-        volume = 1.0 - volume_ratio / (ld.collapse_to * self.cycles[-1].open_volume_ratio)
-        return max(volume, 1.0 - pressure / ld.seal_pressure) if ld.seal_pressure > 0 else volume
+    def level(self, stress: float, volume_ratio: float) -> float:
+        """g of the switch the valve waits for at a state of blastocyst tau_1 max ``stress`` [E_i^a] and V/V0
+        ``volume_ratio``: it switches once g >= 0 (module docstring)."""
+        if self.is_open:
+            excess = self.loading.collapse_to * (self.cycles[-1].open_volume_ratio - 1.0)
+            return 1.0 - (volume_ratio - 1.0) / excess
+        return stress / self.loading.collapse_stress - 1.0
 
     def switch(self, t: float, stress: float, volume_ratio: float, pressure: float) -> None:
         """Open or seal the valve at the state reached at time t [t_i] (tau_1 max ``stress`` [E_i^a], V/V0

@@ -197,7 +197,6 @@ class ExplicitScheme(TimeScheme):
             self.forms.pressure.value = pressure
             self._pressures = (pressure, pressure)
         v_new[self._bc_dofs] = 0.0
-        self.trial_pressure = self._pressures[1]
         self._v_new = v_new
         s.u.x.array[:] = s.u_n.x.array + dt * v_new
         n = 2 * s.V.dofmap.index_map.size_local

@@ -84,6 +84,7 @@ class ImplicitScheme(TimeScheme):
         self._pattern_facet_pairs: list[np.ndarray] | None = None
         self.bordered = None if self.drive.prescribed_pressure else BorderedNewton(self)
         self.pressure_rate = 0.0  #: dp/dt of the last accepted step [E_i^a / t_i] (the pressure predictor)
+        self._trial_pressure = 0.0
 
     # ---------------------------------------------------------------- step
     def _couple_candidates(self) -> None:
@@ -156,7 +157,7 @@ class ImplicitScheme(TimeScheme):
                     *self.drive.step_law(t_new, dt, self.observables.volume_ratio()),
                     self.cavity_pressure + dt * self.pressure_rate, lag)
                 converged = name.startswith("CONVERGED")
-        self.trial_pressure = pressure
+        self._trial_pressure = pressure
         self.newton_iterations += its
         self.residual_assemblies += len(residuals)
         finite = self.state.shell_mesh.comm.allreduce(bool(np.isfinite(self.state.u.x.array).all()), MPI.LAND)
@@ -275,13 +276,13 @@ class ImplicitScheme(TimeScheme):
         s = self.state
         u, u_n, v_n, a_n = s.u.x.array, s.u_n.x.array, s.v_n.x.array, s.a_n.x.array
         v_new, a_new = self.rates(u, u_n, v_n, a_n, dt)
-        self.book_step(dt, (self.cavity_pressure, self.trial_pressure), *self._step_dissipation(dt, v_new, a_new))
+        self.book_step(dt, (self.cavity_pressure, self._trial_pressure), *self._step_dissipation(dt, v_new, a_new))
         if a_new is not None:
             a_n[:] = a_new
         v_n[:] = v_new
         s.stress_points.commit()
         u_n[:] = u
-        self.pressure_rate = (self.trial_pressure - self.cavity_pressure) / dt
-        self.cavity_pressure = self.trial_pressure
+        self.pressure_rate = (self._trial_pressure - self.cavity_pressure) / dt
+        self.cavity_pressure = self._trial_pressure
         if self.interface is not None:
             self.interface.commit()

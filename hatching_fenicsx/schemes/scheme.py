@@ -12,7 +12,7 @@ Between steps: ``checkpoint_state()``/``restore_state()`` (JSON-serialisable cou
 the energy account's among them; the fields are checkpointed by the simulation),
 ``checkpoint_arrays()``/``restore_arrays()`` (this rank's arrays of the scheme's own state), ``energies()``
 (the history columns of the energy account, the one writer of those columns),
-``cavity_pressure`` (p of the committed state), ``trial_pressure`` (of the trial), ``drive`` (the cavity's load law) and the counters
+``cavity_pressure`` (p of the committed state), ``drive`` (the cavity's load law) and the counters
 ``newton_iterations``, ``residual_assemblies``, ``full_newton_retries``.
 """
 
@@ -55,7 +55,6 @@ class TimeScheme(abc.ABC):
         self.timings = timings if timings is not None else Timings()
         self.drive = CavityDrive(state.params.loading, state.params.units)
         self.cavity_pressure = 0.0  #: p of the committed state [E_i^a]
-        self.trial_pressure = 0.0  #: p of the trial state, once ``solve_step`` has converged [E_i^a]
         self.newton_iterations = 0  #: over the run, rejected trials included
         self.residual_assemblies = 0  #: over the run, rejected trials included
         self.full_newton_retries = 0  #: over the run, failed modified-Newton solves tried again with full Newton

@@ -168,8 +168,8 @@ class Simulation:
         if math.isfinite(volume_end):
             levels["run.volume_end"] = (before / volume_end - 1, after / volume_end - 1)
         if valve is not None:
-            levels["valve"] = (valve.level(ob.peak_tau1("blastocyst"), before, self.scheme.cavity_pressure),
-                               valve.level(ob.trial_peak_tau1("blastocyst"), after, self.scheme.trial_pressure))
+            levels["valve"] = (valve.level(ob.peak_tau1("blastocyst"), before),
+                               valve.level(ob.trial_peak_tau1("blastocyst"), after))
         return levels
 
     def _shortened_to_a_level(self, dt: float, levels: dict[str, tuple[float, float]]) -> bool:
@@ -182,6 +182,8 @@ class Simulation:
         if not crossings:
             return False
         self.landing = min(crossings)
+        log.debug("step %d redone to land on a level at t = %.9g (from t = %g, dt = %g): %s", self.steps + 1,
+                  self.landing, self.t, dt, levels)
         self.scheme.reject()
         return True
 
