@@ -19,7 +19,8 @@
 # `loading.collapse_stress` [E_i^a] the leak conductance is `loading.leak_open`
 # instead of `loading.leak`, until the cavity has collapsed to
 # `loading.collapse_to` x its excess over the stress-free volume at the
-# opening (V/V0 - 1 = collapse_to (V_open/V0 - 1)); then the wall seals and
+# opening (V/V0 - 1 = collapse_to (V_open/V0 - 1)) or the wall has been open
+# for `loading.open_time`, whichever comes first; then the wall seals and
 # the cavity fills again.  Case 4 (the large opening, 47 deg) and case 6 (the
 # small one, 21.5 deg), both stiffening in a viscous medium, are run without
 # the valve (collapse_stress = inf) and with it at a few collapse stresses.
@@ -56,16 +57,20 @@ from hatching_fenicsx.studies.sweep import is_writer
 # The pump and the leak are case 1's of demo_volume_driven.py (Q = 0.05
 # V0/t_i, L = 2.5 V0/(E_i^a t_i)); the open wall leaks 100 times more
 # (L_open = 250: at the bulging pressure p ~ 0.007 the outflow is 35 times the
-# pump's) and seals once the cavity has lost half its excess volume.  QUICK is
-# what the tests run: a coarse 24 x 2 mesh, the valve against none, to t = 12
-# t_i.
+# pump's) and seals once the cavity has lost half its excess volume, or after
+# 1 t_i = 20 min open (the junctions reseal): the viscous wall relaxes within
+# mu/E = 2/3 t_i, so once the cavity is large it is hardly pressurised, and the
+# open leak only takes the pump's fluid instead of collapsing the cavity (without
+# the time limit the valve then stays open for good).  QUICK is what the tests
+# run: a coarse 24 x 2 mesh, the valve against none, to t = 12 t_i.
 
 # %%
 QUICK = os.environ.get("HATCHING_DEMO_QUICK", "") not in ("", "0")
 CASES = ("case4", "case6")  # presets or TOML files, each without and with the valve
 INFLUX, LEAK = 0.05, 2.5  # pumping Q [V0 / t_i] and the sealed wall's leak L [V0 / (E_i^a t_i)]
 LEAK_OPEN = 250.0  # the open wall's leak [V0 / (E_i^a t_i)]
-COLLAPSE_TO = 0.5  # the cavity collapses to this fraction of its excess volume V/V0 - 1 at the opening
+COLLAPSE_TO = 0.5  # the cavity collapses to this fraction of its excess volume V/V0 - 1 at the opening ...
+OPEN_TIME = 1.0  # ... or the wall reseals after this time open [t_i]
 STRESSES = (math.inf, 0.02, 0.1, 0.2)  # collapse stresses [E_i^a]; inf: no valve
 T_END = 240.0  # end of every run [t_i] (80 h): not half out by then is "not hatched"
 JOBS = 1  # runs at the same time (processes)
@@ -102,6 +107,7 @@ if __name__ == "__main__":
 stresses = QUICK_STRESSES if QUICK else STRESSES
 overrides = ['loading.mode="influx"', f"loading.influx={INFLUX!r}", f"loading.leak={LEAK!r}",
              f"loading.leak_open={LEAK_OPEN!r}", f"loading.collapse_to={COLLAPSE_TO!r}",
+             f"loading.open_time={OPEN_TIME!r}",
              f"run.t_end={QUICK_T_END if QUICK else T_END!r}", *(QUICK_OVERRIDES if QUICK else ())]
 vary = {"loading.collapse_stress": stresses}
 for case in CASES:

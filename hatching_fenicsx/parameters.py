@@ -181,8 +181,9 @@ class Loading:
     #: ... the leak conductance is then leak_open [V0 / (E_i^a t_i)] (> leak) ...
     leak_open: float = 0.0
     #: ... until the cavity's excess over its stress-free volume, V/V0 - 1, has fallen to collapse_to x its value
-    #: at the opening [-], where it seals again
+    #: at the opening [-], where it seals again, or until it has been open for open_time [t_i] (inf: no limit)
     collapse_to: float = 0.5
+    open_time: float = math.inf
 
     def check(self) -> None:
         """ParameterError for a negative or infinite rate (the mode's own needs: :func:`validate`)."""
@@ -778,6 +779,7 @@ def _validate_valve(ld: Loading) -> None:
            f"finite and > loading.leak = {ld.leak:g} V0/(E_i^a t_i) (the open valve leaks more)")
     _check("loading.collapse_to", ld.collapse_to, 0 < ld.collapse_to < 1,
            "0 < collapse_to < 1 (a fraction of the excess volume V/V0 - 1 at the opening)")
+    _check("loading.open_time", ld.open_time, ld.open_time > 0, "> 0 t_i (inf: sealed by the volume alone)")
 
 
 #: contact.penalty's bound: the springs of an interface facet of length l, K/delta_n x l, at most this many times as

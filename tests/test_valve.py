@@ -131,6 +131,32 @@ def test_switch_times_converge_with_the_step_to_the_lumped_ode(tmp_path, sphere_
     assert np.abs((2 * times[0.1] - times[0.2]) / lumped - 1).max() < 5e-4
 
 
+def test_open_time_seals_the_valve_on_time_at_the_lumped_odes_volume(tmp_path, sphere_curves):
+    """loading.open_time = 0.4 t_i, shorter than the 0.67 t_i the cavity takes to fall to its sealing volume: each
+    opening lasts 0.4 t_i to the landing tolerance, and the volume it seals at is the lumped ODE's after 0.4 t_i
+    open from the same V_open (RK4 on dV/dt = Q - L_open p(V), 400 steps) within 2 % of the volume lost
+    (measured 0.71 %)."""
+    result = run(P.load("thick-sphere", [*COARSE, *VALVE, "loading.open_time=0.4", TWO_CYCLES]), tmp_path,
+                 progress=False)
+    cycles = result.summary["valve_cycles"]
+    assert len(cycles) == 2
+    V_table, p_table, _ = sphere_curves
+
+    def rate(V):
+        return Q - L_OPEN * np.interp(V, V_table, p_table)
+
+    for c in cycles:
+        assert abs((c["close_time"] - c["open_time"]) / 0.4 - 1) <= LANDING_TOLERANCE
+        V, h = c["open_volume_ratio"], 0.4 / 400
+        for _ in range(400):
+            k1 = rate(V)
+            k2 = rate(V + 0.5 * h * k1)
+            k3 = rate(V + 0.5 * h * k2)
+            V += h * (k1 + 2 * k2 + 2 * k3 + rate(V + h * k3)) / 6
+        lost_fe, lost_ode = c["open_volume_ratio"] - c["close_volume_ratio"], c["open_volume_ratio"] - V
+        assert lost_fe == pytest.approx(lost_ode, rel=0.02)
+
+
 def test_a_run_split_inside_a_cycle_equals_the_whole(tmp_path):
     """Stopped at a step while the valve is open (its opening volume and the cycle so far in the checkpoint),
     then resumed: the same history, valve column included, and the same cycles as the uninterrupted run."""
@@ -157,6 +183,7 @@ def test_a_run_split_inside_a_cycle_equals_the_whole(tmp_path):
     ([*VALVE[:4], "loading.leak_open=inf"], r"loading.leak_open = inf is out of range"),
     ([*VALVE, "loading.collapse_to=1"], r"loading.collapse_to = 1.0 is out of range: valid is 0 < collapse_to < 1"),
     ([*VALVE, "loading.collapse_to=0"], r"loading.collapse_to = 0.0 is out of range"),
+    ([*VALVE, "loading.open_time=0"], r"loading.open_time = 0.0 is out of range: valid is > 0 t_i"),
 ])
 def test_bad_valve_parameters_are_refused_in_one_line(overrides, message):
     with pytest.raises(P.ParameterError, match=message) as info:
@@ -169,9 +196,9 @@ def test_explicit_cycles_agree_with_the_implicit_scheme(tmp_path):
     """The free blastocyst (viscous, rho > 0) pumped at Q = 0.05 against L = 0.5, its valve opening at tau_1 =
     0.015 into L_open = 50 and sealing at 0.7 of its excess volume, to t = 1.28 t_i: the explicit scheme (central
     differences, the pressure of each step from the influx law with the valve's leak) and the implicit one
-    (error tolerance 1e-5 R_i: its close time moves 1.2633 -> 1.2495 -> 1.2443 with 1e-3, 1e-4, 1e-5) open,
-    seal and open again (the surge as the outflow stops) at the same times to 2 % (measured 0.67, 0.76,
-    0.70 %), each switch landing on its crossing."""
+    (error tolerance 1e-5 R_i: with the default 1e-3 its close time is 2 % later, with 1e-4 1 %, converging
+    on the explicit one's) open, seal and open again (the surge as the outflow stops) at the same times to 2 %
+    (measured 0.68, 0.80, 0.67 %), each switch landing on its crossing."""
     overrides = [*COARSE, 'loading.mode="influx"', "loading.influx=0.05", "loading.leak=0.5",
                  "loading.collapse_stress=0.015", "loading.leak_open=50", "loading.collapse_to=0.7",
                  "run.t_end=1.28"]

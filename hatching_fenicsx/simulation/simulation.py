@@ -134,7 +134,7 @@ class Simulation:
                 rejected += 1
                 self._reject(outcome, dt, rejected)
                 continue
-            levels = self._levels()
+            levels = self._levels(dt)
             if self._shortened_to_a_level(dt, levels):
                 continue
             valve_switches = "valve" in levels and levels["valve"][0] < 0 <= levels["valve"][1]
@@ -158,8 +158,8 @@ class Simulation:
         if not self.controller.reject(reason, outcome.error if outcome.converged else None):
             raise StepFailure(reason, rejected)
 
-    def _levels(self) -> dict[str, tuple[float, float]]:
-        """(g at the committed state, g at the trial) of each level g = 0 the run lands on: "run.volume_end"
+    def _levels(self, dt: float) -> dict[str, tuple[float, float]]:
+        """(g at the committed state, g at the trial of the step ``dt``) of each level g = 0 the run lands on: "run.volume_end"
         (g = V/V_end - 1) when finite, "valve" (the switch it waits for, valve.py) with a valve."""
         ob, volume_end, valve = self.observables, self.params.run.volume_end, self.drive.valve
         levels = {}
@@ -168,8 +168,8 @@ class Simulation:
         if math.isfinite(volume_end):
             levels["run.volume_end"] = (before / volume_end - 1, after / volume_end - 1)
         if valve is not None:
-            levels["valve"] = (valve.level(ob.peak_tau1("blastocyst"), before),
-                               valve.level(ob.trial_peak_tau1("blastocyst"), after))
+            levels["valve"] = (valve.level(self.t, ob.peak_tau1("blastocyst"), before),
+                               valve.level(self.t + dt, ob.trial_peak_tau1("blastocyst"), after))
         return levels
 
     def _shortened_to_a_level(self, dt: float, levels: dict[str, tuple[float, float]]) -> bool:
