@@ -71,8 +71,8 @@ INFLUX, LEAK = 0.05, 2.5  # pumping Q [V0 / t_i] and the sealed wall's leak L [V
 LEAK_OPEN = 250.0  # the open wall's leak [V0 / (E_i^a t_i)]
 COLLAPSE_TO = 0.5  # the cavity collapses to this fraction of its excess volume V/V0 - 1 at the opening ...
 OPEN_TIME = 1.0  # ... or the wall reseals after this time open [t_i]
-STRESSES = (math.inf, 0.02, 0.1, 0.2)  # collapse stresses [E_i^a]; inf: no valve
-T_END = 240.0  # end of every run [t_i] (80 h): not half out by then is "not hatched"
+STRESSES = (math.inf, 0.05, 0.1, 0.2)  # collapse stresses [E_i^a]; inf: no valve
+T_END = 150.0  # end of every run [t_i] (50 h): not half out by then is "not hatched"
 JOBS = 1  # runs at the same time (processes)
 OUT = Path("results/demo_collapse_cycles")  # a folder per case (a sweep each), cycles.png, hatching.png
 
@@ -99,7 +99,7 @@ if __name__ == "__main__":
 # ## The sweeps: every case's runs checked, then run
 #
 # `parameter_sweep.run_sweep` is what `hatching sweep CASE --set ... --vary
-# loading.collapse_stress=inf,0.02,0.1,0.2` runs: every run's parameters are
+# loading.collapse_stress=inf,0.05,0.1,0.2` runs: every run's parameters are
 # checked before any starts, each runs in its folder, sweep.csv and
 # sweep.json hold the hatching time, the peaks and the valve's openings.
 
