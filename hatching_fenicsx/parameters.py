@@ -181,8 +181,9 @@ class Loading:
     #: ... the leak conductance is then leak_open [V0 / (E_i^a t_i)] (> leak) ...
     leak_open: float = 0.0
     #: ... until the cavity's excess over its stress-free volume, V/V0 - 1, has fallen to collapse_to x its value
-    #: at the opening [-], where it seals again, or until it has been open for open_time [t_i] (inf: no limit)
+    #: at the opening [-], where it seals again ...
     collapse_to: float = 0.5
+    #: ... or until it has been open for open_time [t_i] (the junctions reseal; inf: no limit)
     open_time: float = math.inf
 
     def check(self) -> None:
