@@ -34,7 +34,7 @@
 # parameters' cell; `HATCHING_DEMO_QUICK=1` in the environment turns QUICK on
 # (how the tests run the cells one by one).  The table's rows are left in `ROWS`.
 #
-#     .venv/bin/python demos/demo_collapse_cycles.py            # published mesh, 8 runs of 2-6 min
+#     .venv/bin/python demos/demo_collapse_cycles.py            # published mesh, 8 runs of 3-15 min
 #     .venv/bin/python demos/demo_collapse_cycles.py --jobs 2   # two runs at a time
 #     .venv/bin/python demos/demo_collapse_cycles.py --quick    # coarse mesh, early end (the tests)
 #     .venv/bin/mpiexec -n 2 .venv/bin/python demos/demo_collapse_cycles.py --quick
