@@ -21,10 +21,10 @@
 # A case that fails or never escapes keeps its results and shows '-'.
 #
 # The hatching time is the `half_escaped` event (half of the blastocyst's
-# volume outside the zona, see events.py: reached even when the calculation
+# volume beyond the zona's opening, see events.py: reached even when the calculation
 # ends before the escape is complete, as with a viscous medium), in hours with
 # t_i = 20 min; the pressure is p/E_i^a at that event.  The time of
-# `nearly_escaped` (90 % outside) is shown where reached.
+# `nearly_escaped` (the separation complete) is shown where reached.
 #
 # Run it as a script (the flags override the parameters below), or open it as a
 # notebook (Jupyter with jupytext: each `# %%` is a cell) and edit the
@@ -42,6 +42,7 @@ from pathlib import Path
 
 from mpi4py import MPI
 
+from hatching_fenicsx.notebook import show
 from hatching_fenicsx.studies.parameter_sweep import run_sweep, summary_table
 from hatching_fenicsx.studies.sweep import is_writer
 
@@ -100,4 +101,5 @@ ROWS = run_sweep(CASE, overrides, {"geometry.theta0": openings}, OUT, jobs=JOBS,
 if is_writer():
     print(summary_table(ROWS, ["geometry.theta0", "theta0_meshed_deg", "nearly_escaped_hours"]))
     print(f"wrote {OUT}/sweep.csv, sweep.json, sweep.png")
+    show(OUT / "sweep.png")
 MPI.COMM_WORLD.Barrier()  # the other ranks go on once rank 0 has written the pictures

@@ -139,7 +139,9 @@ class Contact:
     points_per_facet: int = 3  #: Gauss points per interface facet
     rim: bool = False  #: add the zona's opening rim face to the contact surface
     coupling: bool = True  #: keep the Jacobian blocks coupling the shells (False only to compare)
-    end_rounding: float = 1.0  #: springs fade out over this many facet lengths beyond the rim corner (0: at once)
+    #: springs fade out over this many facet lengths of the unrefined mesh (mesh.refine = 1) beyond the rim corner
+    #: (0: at once): a rounded corner of a fixed length, the same on every refinement level
+    end_rounding: float = 1.0
     #: master surface: "smooth" (the facets' quartics with shared vertex tangents: C1), "quadratic" (the
     #: element's facets) or "segment" (straight, as in the publication)
     facet: str = "smooth"
@@ -311,6 +313,9 @@ class Run:
     """What to compute and when to stop."""
 
     t_end: float = math.inf  #: stop at this time [t_i]
+    #: stop at this time in hours (units.t_i_minutes: t_i = 20 min, the publication's, unless set); the run ends at
+    #: the earlier of t_end and t_end_hours (:func:`end_time`)
+    t_end_hours: float = math.inf
     p_end: float = math.inf  #: stop at this pressure [E_i^a]
     volume_end: float = math.inf  #: stop at this V/V0
     max_steps: int = 100_000_000  #: stop after this many accepted steps (a safety net)
@@ -320,13 +325,13 @@ class Run:
     checkpoint_minutes: float = 10.0  #: ... and at least this often [wall-clock minutes]
     #: "implicit" (Newton, adaptive steps) or "explicit" (central differences, the publication's scheme)
     scheme: str = "implicit"
-    #: stop when the blastocyst is wholly out: 99.9 % of it outside the zona's current sphere, no contact left
-    #: ("escaped"; simulation.py, events.WHOLLY_ESCAPED_FRACTION)
+    #: stop when the blastocyst has escaped: separated from the zona, touching it at most at its rim
+    #: ("escaped"; the escape_complete event, simulation/events.py released)
     stop_when_escaped: bool = True
 
     def check(self) -> None:
         """ParameterError for an end criterion, scheme, checkpoint cadence or interval out of range."""
-        for key in ("t_end", "p_end"):
+        for key in ("t_end", "t_end_hours", "p_end"):
             v = getattr(self, key)
             _check(f"run.{key}", v, not math.isnan(v) and v > 0, "> 0 (inf: no limit)")
         _check("run.volume_end", self.volume_end, not math.isnan(self.volume_end) and self.volume_end > 1,
@@ -489,7 +494,7 @@ def computes_the_same(a: Parameters, b: Parameters) -> bool:
 VALUE_BEFORE_ADDED = {"contact.end_facet": "quadratic", "numerics.step_integral_gain": 0.7, "numerics.jacobian_lag": 1,
                       "numerics.newton_update_fraction": math.inf, "numerics.stability_every": 0,
                       "blastocyst.stiffening": "reversible", "zona.stiffening": "reversible",
-                      "run.stop_when_escaped": False, "numerics.quality_limit": -1.0}
+                      "run.stop_when_escaped": False, "numerics.quality_limit": -1.0, "run.t_end_hours": math.inf}
 
 
 def loads_stored(text: str, label: str) -> Parameters:
@@ -678,6 +683,8 @@ def validate(p: Parameters) -> None:
                f"<= {stiffest:.4g} E_i^a/R_i on this mesh ({PENALTY_STIFFNESS_MAX:g} x the softest E over the "
                "element size: stiffer springs hold the shells no better, they only shrink the time steps)")
     _check("run.t_end", r.t_end, r.t_end >= n.dt_min, f">= numerics.dt_min = {n.dt_min:g} t_i (inf: no limit)")
+    _check("run.t_end_hours", r.t_end_hours, end_time(p) >= n.dt_min,
+           f">= numerics.dt_min = {n.dt_min:g} t_i = {hours(n.dt_min, p.units):.3g} h (inf: no limit)")
     if r.scheme == "explicit":
         _check("numerics.rho", n.rho, n.rho > 0, '> 0 with run.scheme = "explicit" (central differences need a mass)')
         _check("loading.mode", p.loading.mode, p.loading.mode != "volume",
@@ -749,22 +756,24 @@ def _validate_drive(p: Parameters) -> None:
         v = getattr(ld, key)
         _check(f"loading.{key}", v, _finite(v) and v >= 0, "a finite number >= 0")
     if ld.mode == "pressure":
-        _check("loading.pdot", ld.pdot, ld.pdot > 0 or math.isfinite(r.t_end),
-               "> 0, or 0 with a finite run.t_end (a constant zero pressure never ends by itself)")
+        _check("loading.pdot", ld.pdot, ld.pdot > 0 or math.isfinite(end_time(p)),
+               "> 0, or 0 with a finite run.t_end or run.t_end_hours (a constant zero pressure never ends by itself)")
     if ld.mode == "volume":
         _check("loading.vdot", ld.vdot, (ld.vdot > 0) != bool(ld.volume_table),
                '> 0 with loading.volume_table = "", or 0 with a table (mode "volume")')
         if ld.volume_table:
             read_volume_table(ld.volume_table, p.units)
         else:
-            _check("run.t_end", r.t_end, math.isfinite(r.t_end) or math.isfinite(r.volume_end),
-                   "finite, or a finite run.volume_end (a volume rising for ever never ends by itself)")
+            _check("run.t_end", r.t_end, math.isfinite(end_time(p)) or math.isfinite(r.volume_end),
+                   "finite (or run.t_end_hours), or a finite run.volume_end (a volume rising for ever never ends by "
+                   "itself)")
     elif ld.volume_table:
         _check("loading.volume_table", ld.volume_table, False, '"" (a table needs loading.mode = "volume")')
     if ld.mode == "influx":
         _check("loading.influx", ld.influx, ld.influx > 0, '> 0 (mode "influx")')
-        _check("run.t_end", r.t_end, math.isfinite(r.t_end) or math.isfinite(r.volume_end),
-               'finite, or a finite run.volume_end (mode "influx" tends to a steady state, p = influx/leak)')
+        _check("run.t_end", r.t_end, math.isfinite(end_time(p)) or math.isfinite(r.volume_end),
+               'finite (or run.t_end_hours), or a finite run.volume_end (mode "influx" tends to a steady state, '
+               'p = influx/leak)')
     _validate_valve(ld)
 
 
@@ -908,9 +917,25 @@ def hours(time: float, units: Units) -> float:
     return time * units.t_i_minutes / 60.0
 
 
+def time_from_hours(h: float, units: Units) -> float:
+    """A time in hours as normalised time [t_i] (the inverse of :func:`hours`)."""
+    return h * 60.0 / units.t_i_minutes
+
+
+def end_time(p: Parameters) -> float:
+    """When the run ends at the latest by its time criteria [t_i]: the earlier of run.t_end and run.t_end_hours
+    (inf: neither is set)."""
+    return min(p.run.t_end, time_from_hours(p.run.t_end_hours, p.units))
+
+
 def kilopascals(stress: float, units: Units) -> float:
     """A normalised stress or pressure [E_i^a] in kPa."""
     return stress * units.E_kPa
+
+
+def micrometres(length: float, units: Units) -> float:
+    """A normalised length [R_i] in um."""
+    return length * units.R_i_um
 
 
 def picolitres(volume: float, units: Units) -> float:

@@ -64,9 +64,29 @@ def notebook_cells(path: Path) -> list[tuple[str, str]]:
     return cells
 
 
+def fake_kernel(monkeypatch) -> list:
+    """IPython as a Jupyter kernel's process has it (a shell whose config names IPKernelApp, with the event
+    hooks matplotlib's pyplot registers with), its display recording what it is given; returns the list of the
+    files displayed."""
+    import types
+
+    displayed = []
+    ipython, display = types.ModuleType("IPython"), types.ModuleType("IPython.display")
+    shell = types.SimpleNamespace(config={"IPKernelApp": {}}, events=types.SimpleNamespace(register=lambda *a: None),
+                                  enable_gui=lambda gui: None)
+    ipython.get_ipython, ipython.version_info = lambda: shell, (9, 0)
+    display.Image = display.SVG = lambda filename: filename
+    display.display = displayed.append
+    monkeypatch.setitem(sys.modules, "IPython", ipython)
+    monkeypatch.setitem(sys.modules, "IPython.display", display)
+    return displayed
+
+
 def run_as_notebook(name: str, tmp_path, monkeypatch) -> dict:
     """Execute the demo's code cells in order in one namespace, as a Jupyter kernel would: the kernel's own
-    command line in sys.argv, QUICK on through HATCHING_DEMO_QUICK=1, the results under tmp_path/results."""
+    command line in sys.argv, QUICK on through HATCHING_DEMO_QUICK=1, the results under tmp_path/results; the
+    pictures it displays inline in ``DISPLAYED`` (its namespace)."""
+    displayed = fake_kernel(monkeypatch)
     monkeypatch.setenv("HATCHING_DEMO_QUICK", "1")
     monkeypatch.setattr(sys, "argv", ["kernel", "-f", "/tmp/kernel.json"])
     monkeypatch.chdir(tmp_path)
@@ -77,6 +97,7 @@ def run_as_notebook(name: str, tmp_path, monkeypatch) -> dict:
             exec(compile(source, f"{path.name}, cell {k}", "exec"), namespace)
     assert namespace["QUICK"] is True
     assert not Path(namespace["OUT"]).is_absolute()  # the default folder, not one from the command line
+    namespace["DISPLAYED"] = displayed
     return namespace
 
 
@@ -97,6 +118,22 @@ def check_benchmark_published_cases(g, out):
             r["ms_per_iteration_total"], rel=1e-9)
         assert sum(r["rejections"].values()) == r["rejected"]
     assert (out / "benchmark.json").is_file()
+
+
+def check_benchmark_refinement(g, out):
+    """Both levels ran to their end; the parts of an iteration's cost add up to the whole; the explicit scheme's
+    stable step is proportional to the element size (steps per t_i double with the refinement)."""
+    rows = g["ROWS"]
+    assert [r["refine"] for r in rows] == [1, 2]
+    for r in rows:
+        assert r["termination"] == "end time reached" and r["newton_iterations"] >= r["steps"]
+        ms = dict(r["ms_per_iteration"])
+        total = ms.pop("total")
+        assert ms["rest"] >= 0 and sum(ms.values()) == pytest.approx(total, rel=1e-9)
+    assert rows[1]["dofs"] > 3 * rows[0]["dofs"]
+    rate = [r["explicit_steps"] / r["explicit_span"] for r in rows]
+    assert rate[1] / rate[0] == pytest.approx(2.0, rel=0.1)
+    assert (out / "benchmark.json").is_file() and (out / "refinement_cost.png").is_file()
 
 
 def check_membrane(g, out):
@@ -173,8 +210,10 @@ def check_collapse_cycles(g, out):
     assert (out / "cycles.png").is_file() and (out / "hatching.png").is_file()
 
 
-CHECKS = {"benchmark_free_blastocyst": check_benchmark, "demo_collapse_cycles": check_collapse_cycles, "demo_membrane": check_membrane,
-          "benchmark_published_cases": check_benchmark_published_cases, "demo_volume_driven": check_volume_driven,
+CHECKS = {"benchmark_free_blastocyst": check_benchmark, "demo_collapse_cycles": check_collapse_cycles,
+          "demo_membrane": check_membrane,
+          "benchmark_published_cases": check_benchmark_published_cases,
+          "benchmark_refinement": check_benchmark_refinement, "demo_volume_driven": check_volume_driven,
           "demo_large_opening": check_large_opening, "demo_small_opening": check_small_opening,
           "demo_implicit_vs_explicit": check_implicit_vs_explicit, "demo_mesh_refinement": check_mesh_refinement,
           "demo_opening_sweep": check_opening_sweep}
@@ -190,6 +229,10 @@ def test_demo_membrane_matches_the_closed_forms(tmp_path, monkeypatch):
 def test_benchmark_published_cases(tmp_path, monkeypatch):
     check_benchmark_published_cases(*run_demo("benchmark_published_cases", tmp_path, monkeypatch, "--jobs", "2",
                                               keep=("ROWS",)))
+
+
+def test_benchmark_refinement(tmp_path, monkeypatch):
+    check_benchmark_refinement(*run_demo("benchmark_refinement", tmp_path, monkeypatch, keep=("ROWS",)))
 
 
 @pytest.mark.mpi
@@ -254,6 +297,10 @@ CHEAP_NOTEBOOKS = ("benchmark_free_blastocyst", "demo_membrane")
                                   for name in ALL_DEMOS])
 def test_demo_runs_cell_by_cell_as_a_notebook(name, tmp_path, monkeypatch):
     """The cells in order in one namespace, with a Jupyter kernel's command line (-f kernel.json, ignored)
-    and QUICK from HATCHING_DEMO_QUICK=1; the demo shows what it shows as a script."""
+    and QUICK from HATCHING_DEMO_QUICK=1; the demo shows what it shows as a script, and its figures inline
+    (each a picture it wrote; the cost benchmark draws none)."""
     namespace = run_as_notebook(name, tmp_path, monkeypatch)
     CHECKS[name](namespace, tmp_path / namespace["OUT"])
+    shown = [tmp_path / path for path in namespace["DISPLAYED"]]
+    assert bool(shown) == (name != "benchmark_published_cases"), shown
+    assert all(path.read_bytes()[:4] in (b"\x89PNG", b"GIF8") for path in shown), shown

@@ -22,21 +22,23 @@ from hatching_fenicsx.simulation.runner import run
 from hatching_fenicsx.mechanics.state import MechanicsState
 
 
-def row(step, p, V, contact, escaped, stiff=0.0, zona_contact=1.0):
+def row(step, p, V, contact, escaped, stiff=0.0, zona_contact=1.0, depth=1.0):
     return {"step": step, "time": float(step), "hours": step / 3, "pressure": p, "volume_ratio": V,
-            "contact_fraction": contact, "zona_contact_fraction": zona_contact, "escaped_fraction": escaped,
-            "stiffened_fraction": stiff}
+            "contact_fraction": contact, "zona_contact_fraction": zona_contact, "zona_contact_depth": depth,
+            "escaped_fraction": escaped, "stiffened_fraction": stiff}
 
 
 def test_events_follow_their_definitions():
-    """Bulging does not count as separation (the blastocyst's contact falls, the zona's stays full); the zona's
-    contact falling below 95 % of its maximum does."""
-    history = [row(0, 0.0, 1.0, 0.5, 0.0), row(1, 0.1, 1.1, 0.9, 0.0), row(2, 0.2, 1.2, 0.9, 0.02),
+    """Bulging counts from the share beyond the opening at rest; bulging does not count as separation (the
+    blastocyst's contact falls, the zona's stays full); the zona's contact falling below 95 % of its maximum
+    does, below 5 % completes it; the blastocyst has escaped once the zona touches it only at the rim."""
+    history = [row(0, 0.0, 1.0, 0.5, 0.07), row(1, 0.1, 1.1, 0.9, 0.075), row(2, 0.2, 1.2, 0.9, 0.09),
                row(3, 0.3, 1.3, 0.8, 0.1), row(4, 0.3005, 2.0, 0.4, 0.5, 0.1, zona_contact=0.9),
-               row(5, 0.301, 4.0, 0.0, 0.95, 0.2, zona_contact=0.0)]
+               row(5, 0.301, 4.0, 0.05, 0.8, 0.2, zona_contact=0.04, depth=0.3),
+               row(6, 0.302, 5.0, 0.01, 0.85, 0.2, zona_contact=0.01, depth=0.05)]
     events = {e["name"]: e["step"] for e in detect(history)}
     assert events == {"bulging_onset": 2, "separation_onset": 4, "limit_point": 4, "stiffening_onset": 4,
-                      "half_escaped": 4, "nearly_escaped": 5, "escape_complete": 5, "termination": 5}
+                      "half_escaped": 4, "nearly_escaped": 5, "escape_complete": 6, "termination": 6}
 
 
 def test_run_writes_pictures_and_events(tmp_path, monkeypatch):
@@ -82,7 +84,7 @@ def test_run_writes_pictures_and_events(tmp_path, monkeypatch):
         assert (t in written) == (due or forced), (t, V, last_t, last_V)
         if t in written:
             last_t, last_V = t, V
-    fixed = {"blastocyst": (0.0, 1.0), "zona": (0.0, 4.286)}  # tau1_limit = 1, E_b of each shell [E_i^a]
+    fixed = {"blastocyst": (0.0, 7.0), "zona": (0.0, 4.286 * 7.0)}  # tau1_limit = 1, E_b of each shell, in kPa
     assert [r for r, _ in ranges] == [fixed, fixed] and [used for _, used in ranges] == [fixed, fixed]
 
 
@@ -362,3 +364,43 @@ def test_written_contact_pressure_is_the_spring_pressure_on_the_interface(tmp_pa
     if len(last["on"]):
         assert np.abs(last["on"] / exact - 1).max() < 0.02, (last["on"].min(), last["on"].max(), exact)
     assert np.all(last["off"] == 0.0)
+
+
+def test_every_run_writes_its_log_once(tmp_path):
+    """run.log in the run folder: the package's records of the run (its end named); a resume appends its own
+    session; a run whose whole output already goes to run.log (a sweep's child) has each record there once."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    args = ["run", "case1", "--set", "mesh.n_meridian=23", "--set", "mesh.n_thickness=1"]
+    assert cli.main([*args, "--until-time", "1", "--out", str(tmp_path / "a")]) == 0
+    ends = lambda folder: [line for line in (folder / "run.log").read_text().splitlines()  # noqa: E731
+                           if "INFO hatching_fenicsx.simulation.runner" in line and "end time reached after" in line]
+    assert [", t = 1," in line for line in ends(tmp_path / "a")] == [True]
+    assert cli.main(["run", "--resume", str(tmp_path / "a"), "--until-time", "2"]) == 0
+    assert [", t = 1," in line or ", t = 2," in line for line in ends(tmp_path / "a")] == [True, True]
+    (tmp_path / "b").mkdir()
+    with open(tmp_path / "b" / "run.log", "w") as logfile:
+        done = subprocess.run([sys.executable, "-m", "hatching_fenicsx", *args, "--until-time", "1", "--out",
+                               str(tmp_path / "b")], stdout=logfile, stderr=subprocess.STDOUT, timeout=300,
+                              env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parent.parent)})
+    assert done.returncode == 0
+    assert len(ends(tmp_path / "b")) == 1
+
+
+@pytest.mark.slow
+def test_a_movie_without_snapshots_has_at_least_20_frames(tmp_path):
+    """hatching run --movie without --snapshots: the default frames (DEFAULT_MOVIE_VOLUMES), 26 of them on a
+    run that escapes at V/V0 = 5.4 (case 1, 23 x 2 elements), each at the V/V0 it names."""
+    from PIL import Image
+
+    assert cli.main(["run", "case1", "--set", "mesh.n_meridian=23", "--set", "mesh.n_thickness=2", "--movie", "-q",
+                     "--out", str(tmp_path)]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    drawn = [s["volume_ratio"] for s in summary["snapshots"]]
+    reached = [v for v in snapshots.DEFAULT_MOVIE_VOLUMES if v <= summary["final"]["volume_ratio"]]
+    assert len(drawn) == len(reached) >= 20
+    assert all(v >= level for v, level in zip(drawn, reached))
+    assert Image.open(tmp_path / "movie.gif").n_frames == len(drawn)

@@ -39,7 +39,7 @@ VALUES = ["-1", "0", "1", "2", "0.5", "nan", "inf", "-inf", "1e400", "1e308", "5
           '"segment"', '"log"', '"Q"', "1e-300"]
 PETSC_KEYS = ["snes_linesearch_type", "ksp_type", "snes_max_it", "pc_type", "snes_rtol"]
 MALFORMED_SETS = ["nosuch.x=1", "geometry", "=3", "geometry.theta0", "name=x/y", "mesh.refne=2", "name=" + "n" * 200]
-UNTIL = ["--until-volume", "--until-time", "--until-pressure"]
+UNTIL = ["--until-volume", "--until-time", "--until-hours", "--until-pressure"]
 UNTIL_VALUES = ["0.5", "1", "nan", "inf", "-1", "1e400", "5e-324", "2", "0"]
 
 
@@ -127,7 +127,7 @@ def test_fuzzed_command_lines_end_in_exit_0_or_one_named_line(tmp_path, monkeypa
         raise _Solved
 
     monkeypatch.setattr(runner, "run", stub)
-    monkeypatch.chdir(tmp_path)  # a run without --out claims (and with --overwrite clears) results/NAME: here
+    monkeypatch.chdir(tmp_path)  # a run without --out claims (and with --overwrite clears) results/NAME-<hash>: here
     (tmp_path / "a_file").write_text("not a folder")
     rng = random.Random(20261213)
     outcomes = {"accepted": 0, "refused": 0}
@@ -732,7 +732,8 @@ def test_mpi_errors_on_one_rank_end_every_rank(tmp_path):
 
 
 def test_a_second_ctrl_c_during_the_final_writes_loses_nothing(tmp_path):
-    """Two SIGINTs in quick succession: exit 4, and the summary, checkpoint and p-V picture are all written."""
+    """Two SIGINTs in quick succession: exit 4, the summary, checkpoint and p-V picture all written, and the last
+    lines say "interrupted" once and how to continue."""
     proc = _start(tmp_path)
     end = time.time() + 120
     while not (tmp_path / "history.csv").exists() or len(_history(tmp_path)) < 6:
@@ -741,9 +742,10 @@ def test_a_second_ctrl_c_during_the_final_writes_loses_nothing(tmp_path):
     proc.send_signal(signal.SIGINT)
     time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
+    out, err = proc.communicate(timeout=120)
     assert proc.returncode == errors.EXIT_INTERRUPTED and "Traceback" not in err, err
     assert json.loads((tmp_path / "summary.json").read_text())["termination"] == "interrupted"
+    assert "case1 [implicit]: interrupted after " in out and f"hatching run --resume {tmp_path}" in out, out
     assert (tmp_path / "pv.png").read_bytes()[:4] == b"\x89PNG"
     assert (tmp_path / "checkpoint" / "state.json").exists()
 
@@ -793,6 +795,19 @@ def test_ctrl_c_during_start_up_says_interrupted_without_a_traceback(tmp_path, d
     _, err = proc.communicate(timeout=120)
     assert "Traceback" not in err, err
     assert proc.returncode in (0, errors.EXIT_INTERRUPTED), (proc.returncode, err)
+
+
+def test_a_simulation_closed_before_its_first_solve_leaves_no_petsc_warning(tmp_path):
+    """A run stopped before Newton's first factorisation (SIGTERM in its first step, a bad end criterion) ends
+    without PETSc's "options you set that were not used" (MUMPS's options are read at the first factorisation)."""
+    script = ("import hatching_fenicsx\n"
+              "from hatching_fenicsx import parameters as P\n"
+              "from hatching_fenicsx.simulation.simulation import Simulation\n"
+              "with Simulation(P.load('closed', ['mesh.n_meridian=8', 'mesh.n_thickness=1'])):\n"
+              "    pass\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "not used" not in done.stdout + done.stderr, done.stdout + done.stderr
 
 
 def _communicators_left(comm) -> int:

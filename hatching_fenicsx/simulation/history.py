@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 
 #: the columns of history.csv, one row per recorded step, the same for both schemes (units: docs/model.md §5;
-#: missing values are empty cells; ``hours``, ``pressure_kPa``, ``cavity_volume_pL``, ``escaped_volume_pL``: the
+#: missing values are empty cells; ``hours``, ``pressure_kPa``, ``cavity_volume_pL``, ``escaped_volume_pL``,
+#: ``blastocyst_diameter_um`` (the diameter of a sphere of the blastocyst's volume, its cavity and its wall): the
 #: run's ``units``, by default the publication's scale, R_i = 50 um assumed).  The energy account (schemes/energy.py, docs/numerical_method.md), in
 #: E_i^a R_i^3, cumulative from t = 0 but for the two energies of the state:
 #:   kinetic_energy         1/2 rho v . M v of the state (the explicit scheme: lumped M, half-step v)
@@ -35,14 +36,18 @@ ENERGY_COLUMNS = [
     "kinetic_energy", "external_work", "stress_work", "stored_energy", "viscous_dissipation", "medium_dissipation",
     "spring_energy", "numerical_dissipation", "energy_error", "relative_energy_error",
 ]
+#: where the lowest mode of a step's stability analysis lives (schemes/stability.py ModeShape; empty at the steps
+#: not analysed): the reference polar angle [deg] and radius [R_i] of its largest amplitude (radius < R_s: in the
+#: blastocyst, > R_s: in the zona) and its spread (the fraction of the nodes above 0.2 of it: ~1 global)
+MODE_COLUMNS = ["mode_polar_angle", "mode_radius", "mode_spread"]
 HISTORY_COLUMNS = [
     "step", "time", "hours", "dt", "pressure", "volume_ratio", "tau1_max", "newton_its", "rejected",
-    "contact_fraction", "zona_contact_fraction", "max_penetration", "contact_force", "escaped_fraction",
-    "stiffened_fraction",
+    "contact_fraction", "zona_contact_fraction", "zona_contact_depth", "max_penetration", "contact_force",
+    "escaped_fraction", "stiffened_fraction",
     "tau1_blastocyst", "tau1_zona",
     "eps_max_blastocyst", "eps_max_zona", *ENERGY_COLUMNS,
-    "membrane_stress", "element_quality", "smallest_angle", "lowest_eigenvalue",
-    "pressure_kPa", "cavity_volume_pL", "escaped_volume_pL",
+    "membrane_stress", "element_quality", "smallest_angle", "lowest_eigenvalue", *MODE_COLUMNS,
+    "pressure_kPa", "cavity_volume_pL", "escaped_volume_pL", "blastocyst_diameter_um",
     "leak_flow", "valve_open",
 ]
 #: the columns that hold whole numbers
@@ -102,10 +107,15 @@ def history_rows(folder: Path) -> list[dict]:
     return [dict(zip(h, values)) for values in zip(*h.values())]
 
 
+#: the columns of a p-V curve: normalised (p/E_i^a, V/V0) and, where the history has them, physical (kPa, pL)
+CURVE_COLUMNS = ("pressure", "volume_ratio", "pressure_kPa", "cavity_volume_pL")
+
+
 def history_curve(rows: list[dict], label: str, events: list[dict]) -> dict:
-    """A run's p-V curve and events in the form ``pictures.pv_picture`` takes."""
-    return {"label": label, "pressure": [r["pressure"] for r in rows],
-            "volume_ratio": [r["volume_ratio"] for r in rows], "events": events}
+    """A run's p-V curve (``CURVE_COLUMNS`` as far as the history has them) and events in the form
+    ``pictures.pv_picture`` takes."""
+    columns = [key for key in CURVE_COLUMNS if key in rows[0]]
+    return {"label": label, "events": events, **{key: [r[key] for r in rows] for key in columns}}
 
 
 def first_crossing(x: np.ndarray, y: np.ndarray, level: float) -> float:

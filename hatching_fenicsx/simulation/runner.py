@@ -7,7 +7,7 @@ physical stops (``status`` "finished") or numerical failures ("failed"):
 * finished: "end time reached", "end pressure reached", "end volume reached", "end of volume table reached",
   "step limit reached", "tau1 limit in <body>" (tau_1 above ``tau1_limit`` x the
   shell's current E, where the publication's calculations failed), "escaped" (``run.stop_when_escaped``:
-  the blastocyst wholly outside the zona's current sphere, no contact left)
+  the blastocyst separated from the zona, touching it at most at its rim: events.released)
 * failed: "element folded (...)" (the worst element's quality at or below ``numerics.quality_limit``: the mesh no
   longer represents the body), "unphysical state at t = ...: <why>" (plausibility.py: the shells hold more
   energy than the pressure gave them, or the cavity shrank under a rising pressure), "time step below dt_min
@@ -42,6 +42,7 @@ from .output import OutputError, Recorder
 from .pictures import pv_picture
 from .plausibility import Plausibility
 from .progress import Progress
+from .run_log import run_log
 from .simulation import Simulation, StepFailure
 
 log = logging.getLogger(__name__)
@@ -144,12 +145,13 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     ``snapshot_pressures``: p values [E_i^a] at which to do the same (the stepper lands on them);
     ``snapshot_last``: draw the last accepted state as well (where the run ended);
     ``resume``: continue from the checkpoint in ``out_dir`` (see checkpoint.py).
+    The package's log of the run goes to ``out_dir/run.log`` too (run_log.py).
     A run checkpoints every ``run.checkpoint_steps`` steps and ``run.checkpoint_minutes``
     minutes, and when it ends; SIGINT/SIGTERM end it after the current step ("interrupted").
     """
     check_snapshots(params, snapshots, snapshot_pressures)
     options = _Options(progress, on_step, snapshots, snapshot_pressures, snapshot_last, resume)
-    with _Interruption(comm) as interruption:
+    with _Interruption(comm) as interruption, run_log(out_dir, comm.rank, resume):
         job = _Run(params, Path(out_dir), comm, sim, options, interruption)
         result = job.to_the_end()
     if sim is None:  # the run's own Simulation is freed with it (Simulation.close, every rank together)
@@ -197,9 +199,9 @@ class _Run:
         self.recorder = Recorder(out_dir, params, sim.state, resume_rows=previous_rows, first_step=sim.steps,
                                  interface=sim.interface,
                                  mode=sim.stability.mode if sim.stability is not None else None)
-        self.display = Progress(comm, self.title, options.progress, sim.end_time)
         self.history_interval = r.history_interval or sim.scheme.history_interval
         self.row = self._first_row()
+        self.display = Progress(comm, self.title, options.progress, sim.end_time, params.run.volume_end, self.row)
         self.plausibility = Plausibility(params)
         self.renderer = None
         if self.loop.pending_snapshots or self.loop.pending_snapshot_times or options.snapshot_last:
@@ -429,7 +431,7 @@ def _summary(sim: Simulation, params: P.Parameters, status: str, termination: st
         "worst_element": _worst_element(rows),
         "final": {"time": last["time"], "hours": last["hours"], "pressure": last["pressure"],
                   "volume_ratio": last["volume_ratio"], "tau1_max": last["tau1_max"],
-                  **{k: last[k] for k in ("pressure_kPa", "cavity_volume_pL") if k in last},
+                  **{k: last[k] for k in ("pressure_kPa", "cavity_volume_pL", "blastocyst_diameter_um") if k in last},
                   # reference polar angle from +z [deg] of each body's tau_1 maximum (0: the north pole)
                   "tau1_at_deg": {b: math.degrees(math.atan2(R, Z)) for b, (R, Z) in last.get("tau1_at", {}).items()}},
     }

@@ -35,7 +35,7 @@ from ..schemes.stability import TangentSpectrum
 from ..schemes.stepping import StepController
 from ..timing import Timings
 from . import checkpoint
-from .events import WHOLLY_ESCAPED_FRACTION
+from .events import released
 from .output import OutputError
 
 log = logging.getLogger(__name__)
@@ -98,11 +98,12 @@ class Simulation:
         self.landing: float | None = None  #: end time [t_i] of a step redone to land on a level (LANDING_TOLERANCE)
         r = params.run
         p_end_time = self.drive.time_at_pressure(r.p_end) if math.isfinite(r.p_end) else None
+        t_end = P.end_time(params)  # run.t_end or run.t_end_hours
         #: times [t_i] the steps land on: the end time and pressure (when prescribed), the drive's own
         self.landing_times = ([p_end_time] if p_end_time is not None else []) + \
-            ([r.t_end] if math.isfinite(r.t_end) else []) + self.drive.must_hit_times()
+            ([t_end] if math.isfinite(t_end) else []) + self.drive.must_hit_times()
         #: when the run ends at the latest [t_i] (inf: only an observed criterion ends it)
-        self.end_time = min([t for t in (p_end_time, r.t_end) if t is not None] + [self.drive.end_time()])
+        self.end_time = min([t for t in (p_end_time, t_end) if t is not None] + [self.drive.end_time()])
 
     def close(self) -> None:
         """Free the solver's PETSc objects, so that the Simulation, its mesh and their MPI communicators go
@@ -215,10 +216,12 @@ class Simulation:
         row["tau1_max"] = max(e.tau1 for e in extremes.values())
         row["tau1_at"] = {b: e.tau1_at for b, e in extremes.items()}
         row["tau1_ratio"] = {b: e.tau1_ratio for b, e in extremes.items()}
+        blastocyst = 4 * math.pi * (g.R_s**3 - g.R_i**3) / 3  # its material volume (nearly incompressible)
+        outer = volume_ratio * ob.V0 + blastocyst  # the blastocyst's volume with its cavity [R_i^3], as a sphere's:
+        row["blastocyst_diameter_um"] = P.micrometres(2 * (3 * outer / (4 * math.pi)) ** (1 / 3), p.units)
         if self.interface is not None:
             row.update(self.interface.observables())
             row["escaped_fraction"] = ob.escaped_fraction()
-            blastocyst = 4 * math.pi * (g.R_s**3 - g.R_i**3) / 3  # its material volume (nearly incompressible)
             row["escaped_volume_pL"] = P.picolitres(row["escaped_fraction"] * blastocyst, p.units)
         row["stiffened_fraction"] = extremes["blastocyst"].stiffened_fraction
         row["membrane_stress"] = mean_membrane_stress(pressure, volume_ratio, g.R_i, g.R_s)
@@ -226,6 +229,8 @@ class Simulation:
         row["element_quality"], row["smallest_angle"] = worst.quality, worst.smallest_angle
         row["element_quality_at"] = (worst.body, worst.polar_angle)
         row["lowest_eigenvalue"], row["stability_mode_at"] = self._lowest_eigenvalue()
+        if (shape := row["stability_mode_at"]) is not None:
+            row["mode_polar_angle"], row["mode_radius"], row["mode_spread"] = shape.polar_angle, shape.radius, shape.spread
         row.update(self.scheme.energies())
         return row
 
@@ -245,7 +250,7 @@ class Simulation:
         observed values), or None."""
         r, drive, t = self.params.run, self.drive, self.t
         eps = 1e-9
-        if t >= r.t_end * (1 - eps):
+        if t >= P.end_time(self.params) * (1 - eps):
             return "end time reached"
         if t >= drive.end_time() * (1 - eps):
             return "end of volume table reached"
@@ -261,8 +266,7 @@ class Simulation:
             for body, ratio in row["tau1_ratio"].items():
                 if ratio >= self.params.numerics.tau1_limit:
                     return f"tau1 limit in {body}"
-            if (r.stop_when_escaped and row.get("contact_fraction") == 0
-                    and row.get("escaped_fraction", 0) >= WHOLLY_ESCAPED_FRACTION):
+            if r.stop_when_escaped and released(row):
                 return "escaped"
         return None
 

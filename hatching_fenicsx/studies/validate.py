@@ -48,12 +48,16 @@ class ValidationRun:
     label: str
     figure_times: tuple[float, ...] = ()  #: times [t_i] of the publication's snapshot figures
     minutes: float = 5.0  #: rough wall time on the published mesh, one core (the longest are started first)
+    overrides: tuple[str, ...] = ()  #: the run's own parameter overrides
 
 
+#: cases 1 and 3 run on past their escape to their mechanical end, as the publication's runs did: statements 3,
+#: 4, 9 and 10 read them there (V/V0 = 12 and 16, p = 0.01382, the end)
+PAST_THE_ESCAPE = ("run.stop_when_escaped=false",)
 RUNS = (
-    ValidationRun("case1", (33.3, 36.1), 2),
+    ValidationRun("case1", (33.3, 36.1), 2, PAST_THE_ESCAPE),
     ValidationRun("case2", (35.5, 38.0), 1),
-    ValidationRun("case3", (27.7, 36.2), 3),
+    ValidationRun("case3", (27.7, 36.2), 3, PAST_THE_ESCAPE),
     ValidationRun("case4", (28.9, 35.5, 37.8, 44.4), 3),
     ValidationRun("case5", (43.7, 59.0), 5),
     ValidationRun("case6", (62.7, 99.0, 103.9, 107.6), 45),
@@ -62,8 +66,8 @@ RUNS = (
 
 
 def parameters_of(run: ValidationRun, extra: tuple[str, ...] = ()) -> P.Parameters:
-    """The run's preset with the common and the given overrides, validated."""
-    return P.load(run.label, [*COMMON_OVERRIDES, *extra])
+    """The run's preset with the common, its own and the given overrides, validated."""
+    return P.load(run.label, [*COMMON_OVERRIDES, *run.overrides, *extra])
 
 
 #: the runs of the sensitivity study (those whose statements the choices below move)
@@ -118,7 +122,7 @@ def pending(out: Path, extra: tuple[str, ...] = (), rerun: bool = False,
         if folder.exists():
             shutil.rmtree(folder)
         pressures = tuple(params.loading.pdot * t for t in r.figure_times)  # the run lands on each exactly
-        cases.append(Case(f"{out.name}/{r.label}", r.label, folder, (*COMMON_OVERRIDES, *extra),
+        cases.append(Case(f"{out.name}/{r.label}", r.label, folder, (*COMMON_OVERRIDES, *r.overrides, *extra),
                           snapshot_pressures=pressures))
     return {r.label: out / r.label for r in chosen}, cases
 
@@ -249,13 +253,17 @@ def _compare(kind: str, publication, solver: float) -> tuple[float | None, str]:
 
 
 def _share(run: _Run) -> float:
-    """Time from the start of separation to the essentially complete escape, over the total time."""
+    """Time from the start of separation to its completion (the zona's contact from 95 % to 5 %: the escape
+    essentially complete, events.py), over the total time."""
     return (run.event("nearly_escaped") - run.event("separation_onset")) / run.event("nearly_escaped")
 
 
 def _kinetic_share(run: _Run) -> float:
-    """Largest kinetic energy over the stress work late in the run (p > 0.013)."""
-    late = run.h["pressure"] > 0.013
+    """Largest kinetic energy over the stress work late in the run (p > 0.013) and up to the publication's end,
+    where tau_1 first reaches E_a in the blastocyst (its dynamic runs stopped there; past it the pole that
+    thins runs away, docs/instability.md)."""
+    before_end = np.cumsum(run.h["tau1_blastocyst"] >= run.params.blastocyst.E_a) == 0
+    late = (run.h["pressure"] > 0.013) & before_end
     if not late.any():
         return math.nan
     return float(np.max(run.h["kinetic_energy"][late] / np.abs(run.h["stress_work"][late])))
@@ -276,7 +284,8 @@ def _elastic_membrane_maximum(run: _Run) -> float:
 #: V/V0 at which statement 2's pressure shifts are compared (the medium's effect at equal volume)
 SHIFT_VOLUMES = (2.0, 5.0)
 #: statement 9's kinetic-energy share: the peak of a fluctuating quantity, left out of the largest changes
-KINETIC_SHARE = "case 1: largest kinetic energy over stress work late in the run (p > 0.013; up to 6 %)"
+KINETIC_SHARE = ("case 1: largest kinetic energy over stress work late in the run (p > 0.013, until tau_1 = E: "
+                 "the publication's end; up to 6 %)")
 #: (statement, quantity, publication's value, kind (see _compare), runs needed, solver's value from them, unit)
 STATEMENTS = (
     *((1, f"cases 1-4: p up to which V/V0 agree within {round(100 * tol)} % ('essentially the same'; "
@@ -323,7 +332,8 @@ STATEMENTS = (
     (6, "case 6: start of separation to complete, share of the total time", 0.04, "value", ("case6",), _share, ""),
     (6, "case 6: time of the end of the run (the publication's ran to 107.6 at least)", 107.6, "lower", ("case6",),
      lambda c: c.final["time"], "t_i"),
-    (6, "case 6: escaped fraction of the blastocyst at the end of the run (nearly complete: 0.9)", 0.9, "lower",
+    (6, "case 6: share of the blastocyst beyond the opening at the end of the run (nearly complete: 0.9)", 0.9,
+     "lower",
      ("case6",), lambda c: c.h["escaped_fraction"][-1], ""),
     (7, "hatching time, 47 deg (case 4)", 14.8, "value", ("case4",), lambda c: c.event("nearly_escaped", "hours"),
      "h"),
@@ -442,8 +452,9 @@ def _largest_changes(tables: dict[str, list[dict]]) -> str:
 #: how the solver's values are read (printed under the table of docs/validation.md)
 NOTES = """\
 * Separation begins when the zona's interface area touching the blastocyst (gap below 0.01 R_i) falls below
-  95 % of its maximum; hatching is essentially complete ("nearly escaped") when 90 % of the blastocyst's
-  volume is outside the zona's current outer sphere (docs/model.md §5.2).
+  95 % of it; hatching is essentially complete ("nearly escaped", the separation complete) when below 5 %,
+  half of the blastocyst or more beyond the zona's opening (docs/model.md §5.2). Cases 1 and 3 run on past
+  their escape, as the publication's did.
 * The average membrane stress [Eq. 14] is read as sigma = p (V/V0) R_0 / (2 h_0) with R_0 = (R_i + R_s)/2
   and h_0 = R_s - R_i (the thin incompressible membrane of Eq. 13); the same R_0 enters Eq. 17.
 * A bound ("none before", "below", "up to") is reported as holding or violated, with the margin; a
