@@ -36,6 +36,7 @@
 #
 #     .venv/bin/python demos/demo_collapse_cycles.py            # published mesh, 8 runs of 3-15 min
 #     .venv/bin/python demos/demo_collapse_cycles.py --jobs 2   # two runs at a time
+#     .venv/bin/python demos/demo_collapse_cycles.py --resume   # continue an interrupted demo
 #     .venv/bin/python demos/demo_collapse_cycles.py --quick    # coarse mesh, early end (the tests)
 #     .venv/bin/mpiexec -n 2 .venv/bin/python demos/demo_collapse_cycles.py --quick
 
@@ -74,6 +75,7 @@ OPEN_TIME = 1.0  # ... or the wall reseals after this time open [t_i]
 STRESSES = (math.inf, 0.05, 0.1, 0.2)  # collapse stresses [E_i^a]; inf: no valve
 T_END = 150.0  # end of every run [t_i] (50 h): not half out by then is "not hatched"
 JOBS = 1  # runs at the same time (processes)
+RESUME = False  # continue the runs checkpointed in OUT (interrupted), keep the finished ones
 OUT = Path("results/demo_collapse_cycles")  # a folder per case (a sweep each), cycles.png, hatching.png
 
 QUICK_STRESSES = (math.inf, 0.02)
@@ -92,8 +94,10 @@ if __name__ == "__main__":
     parser.add_argument("--quick", action="store_true", default=QUICK, help="coarse mesh, early end (the tests)")
     parser.add_argument("--jobs", type=int, default=JOBS, help="runs at the same time (processes)")
     parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument("--resume", action="store_true", default=RESUME,
+                        help="continue the interrupted runs in --out, keep the finished ones")
     args, _ = parser.parse_known_args()
-    QUICK, JOBS, OUT = args.quick, args.jobs, args.out
+    QUICK, JOBS, OUT, RESUME = args.quick, args.jobs, args.out, args.resume
 
 # %% [markdown]
 # ## The sweeps: every case's runs checked, then run
@@ -112,7 +116,7 @@ overrides = ['loading.mode="influx"', f"loading.influx={INFLUX!r}", f"loading.le
 vary = {"loading.collapse_stress": stresses}
 for case in CASES:
     check_sweep(case, overrides, vary)
-sweeps = {case: run_sweep(case, overrides, vary, OUT / case, jobs=JOBS) for case in CASES}
+sweeps = {case: run_sweep(case, overrides, vary, OUT / case, jobs=JOBS, resume=RESUME) for case in CASES}
 
 # %% [markdown]
 # ## The table: how much later each case hatches, and whether at all
