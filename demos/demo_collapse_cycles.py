@@ -48,6 +48,7 @@ from pathlib import Path
 
 from mpi4py import MPI
 
+from hatching_fenicsx.notebook import show
 from hatching_fenicsx.simulation.history import history_rows
 from hatching_fenicsx.studies.parameter_sweep import check_sweep, run_sweep
 from hatching_fenicsx.studies.sweep import is_writer
@@ -169,6 +170,7 @@ if is_writer():
     fig.tight_layout()
     fig.savefig(OUT / "cycles.png", dpi=100)
     plt.close(fig)
+    show(OUT / "cycles.png")
 
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for case in CASES:
@@ -190,6 +192,7 @@ if is_writer():
     fig.tight_layout()
     fig.savefig(OUT / "hatching.png", dpi=100)
     plt.close(fig)
+    show(OUT / "hatching.png")
     print(TABLE)
     print(f"wrote {OUT}/cycles.png, {OUT}/hatching.png and each case's sweep.csv, sweep.json")
 MPI.COMM_WORLD.Barrier()  # the other ranks go on once rank 0 has written the pictures
