@@ -174,6 +174,13 @@ def _engine(engine: str, jobs: int, scheduler: str | None):
         yield partial(client.submit, pure=False), dask_completed
 
 
+def case_parameters(case: Case):
+    """The parameters ``case`` runs with (its model, overrides and scheme), checked (ParameterError)."""
+    from .. import parameters as P
+
+    return P.load(case.model, [*case.overrides, f"run.scheme={case.scheme}"])
+
+
 def override_text(key: str, value) -> str:
     """``key=value`` with the value exactly as TOML reads it back (a string quoted, a float's repr)."""
     if isinstance(value, bool):
@@ -193,7 +200,7 @@ def _resumed_end_criteria(case: Case) -> list[str] | None:
         stored = checkpoint.stored_parameters(case.out, checkpoint.read_meta(case.out))
     except ParameterError:  # none, damaged or of an older version: the case runs anew
         return None
-    requested = P.load(case.model, [*case.overrides, f"run.scheme={case.scheme}"])
+    requested = case_parameters(case)
     changed = [d.partition(":")[0] for d in P.differences(stored, requested)]
     if any(key not in checkpoint.SAFE_ON_RESUME for key in changed):
         return None
@@ -231,10 +238,9 @@ def _kept(case: Case) -> int | None:
     or failed where its path ends: ``folder.holds_complete_run``) with the case's parameters; else None."""
     if not case.resume:
         return None
-    from .. import parameters as P
     from ..simulation.folder import holds_finished_run, holds_finished_run_of
 
-    params = P.load(case.model, [*case.overrides, f"run.scheme={case.scheme}"])
+    params = case_parameters(case)
     if not holds_finished_run_of(case.out, params, complete=True):
         return None
     return 0 if holds_finished_run(case.out) else EXIT_NUMERICAL_FAILURE
@@ -258,7 +264,6 @@ def _run_here(case: Case) -> int:
     """Under mpiexec: the case on every rank of this process, as ``hatching run`` would run it; its exit status."""
     from mpi4py import MPI
 
-    from .. import parameters as P
     from ..errors import every_rank_ends_on_error, exit_status
     from ..simulation.folder import claim
     from ..simulation.runner import run
@@ -266,7 +271,7 @@ def _run_here(case: Case) -> int:
     comm = MPI.COMM_WORLD
     lock, refused, resume = None, None, False
     try:
-        params = P.load(case.model, [*case.overrides, f"run.scheme={case.scheme}"])
+        params = case_parameters(case)
         resume = comm.bcast(_resumed_end_criteria(case) is not None if comm.rank == 0 else None)
     except ParameterError as exc:  # the same on every rank
         refused = exit_status(exc)
