@@ -86,9 +86,9 @@ class Shell:
     #: measure of the maximum principal strain compared with eps_s: "nominal" (lambda_max - 1),
     #: "log" (ln lambda_max) or "green" ((lambda_max^2 - 1)/2); see docs/validation.md for the default
     strain_measure: str = "nominal"
-    #: "reversible": the *_b values hold while the strain exceeds eps_s (Eqs. 10-11 read literally: a point whose
-    #: strain falls back below eps_s returns to *_a); "permanent": once beyond, always (docs/model.md §8)
-    stiffening: str = "reversible"
+    #: "permanent": the *_b values hold once the strain has exceeded eps_s (the default: docs/model.md §8.15);
+    #: "reversible": only while it exceeds eps_s (Eqs. 10-11 read literally: a point falling back returns to *_a)
+    stiffening: str = "permanent"
     nu: float = 0.49  #: Poisson's ratio of the elastic part (not given in the publication)
 
     def check(self, body: str) -> None:
