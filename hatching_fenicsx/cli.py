@@ -393,7 +393,16 @@ def cmd_validate(args) -> int:
     tables = sensitivity(args.out / "sensitivity", done, args.jobs, args.rerun, tuple(args.set),
                          not args.report_only) if args.sensitivity else None
     report = args.report if args.report is not None else args.out
-    rows = write_report(done, report, tables)
+    beside = None
+    if args.beside is not None:
+        beside_runs = {label: args.beside / label for label in done if holds_complete_run(args.beside / label)}
+        if not beside_runs:
+            raise P.ParameterError(f"validate --beside {args.beside}: holds no complete run of these cases")
+        beside = (args.beside_title, beside_runs)
+    if args.refinement is not None and not args.refinement.is_dir():
+        raise P.ParameterError(f"validate --refinement {args.refinement}: no such folder (it holds the refinement "
+                               "studies, one per case: hatching refine CASE --out DIR/CASE)")
+    rows = write_report(done, report, tables, args.refinement, beside)
     for row in rows:
         print(f"[{row['statement']}] {row['quantity']}: publication {row['publication']}, "
               f"this solver {row['solver']:.4g} {row['unit']} ({row['verdict']})")
@@ -555,6 +564,13 @@ def _add_study_commands(sub, common: argparse.ArgumentParser) -> None:
                      help="run nothing: the report from the finished runs in --out")
     val.add_argument("--rerun", action="store_true", help="run again even where a finished run of the same "
                                                           "parameters exists")
+    val.add_argument("--refinement", type=Path, default=None, metavar="DIR",
+                     help="refinement studies, one per case (hatching refine CASE --out DIR/CASE): a GCI column")
+    val.add_argument("--beside", type=Path, default=None, metavar="DIR",
+                     help="finished runs of the same cases under other parameters (a validate --out of "
+                          "theirs): the statements that differ, side by side")
+    val.add_argument("--beside-title", default="The same statements from other runs", metavar="TEXT",
+                     help="the title of the --beside section")
     val.set_defaults(func=cmd_validate)
 
 

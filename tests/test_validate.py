@@ -67,3 +67,26 @@ def test_sensitivity_reports_each_choice_against_the_defaults(tmp_path, monkeypa
         r["quantity"] for r in tables["log"]}
     text = V.sensitivity_markdown(tables)
     assert text.count("\n") == len(tables["defaults"]) + 2
+
+
+def test_refinement_gives_each_statement_its_gci_and_beside_lists_what_differs(tmp_path):
+    """Case 1 on a tiny mesh at refine 1 and 2 (`hatching refine`): the GCI column of a statement read from the
+    two levels is Roache's two-grid index, 3 |f_2 - f_1| / |f_1| / (2^2 - 1); --beside lists a statement whose
+    value another set of runs (another penalty) changes."""
+    tiny = ["--set", "mesh.n_meridian=8", "--set", "mesh.n_thickness=1", "--set", "run.t_end=34"]
+    assert cli.main(["refine", "case1", "--levels", "1", "2", "--out", str(tmp_path / "studies" / "case1"),
+                     *tiny]) == 0
+    assert cli.main(["validate", "--only", "case1", "--out", str(tmp_path / "other"), *tiny,
+                     "--set", "contact.penalty=6"]) == 0
+    assert cli.main(["validate", "--only", "case1", "--out", str(tmp_path / "runs"), *tiny,
+                     "--refinement", str(tmp_path / "studies"), "--beside", str(tmp_path / "other")]) == 0
+    rows = {r["quantity"]: r for r in json.loads((tmp_path / "runs" / "validation.json").read_text())["statements"]}
+    row = rows["case 1: p at the start of separation (none before p ~ 0.0125)"]
+    f2, f1 = row["level_values"]
+    assert row["refines"] == [1, 2] and f1 != f2
+    assert row["gci"] == pytest.approx(3 * abs(f2 - f1) / abs(f1) / 3)
+    text = (tmp_path / "runs" / "validation.md").read_text()
+    assert "| GCI |" in text and f"{100 * row['gci']:.2g} %" in text
+    assert "`contact.penalty: 3.0 -> 6.0`" in text
+    beside = text.split("## The same statements from other runs")[1]
+    assert "case 1: p at the start of separation" in beside

@@ -32,6 +32,7 @@ from ..mechanics.closed_forms import mean_membrane_stress, membrane_pressure
 from ..simulation.events import detect
 from ..simulation.folder import holds_complete_run, holds_finished_run_of
 from ..simulation.history import first_crossing, read_history
+from .refine import convergence
 from .report import run_curve
 from .sweep import Case, run_cases
 
@@ -375,17 +376,49 @@ STATEMENTS = (
 )
 
 
-def statements(folders: dict[str, Path]) -> list[dict]:
+def refinement_levels(studies: Path) -> dict[str, dict[int, Path]]:
+    """The finished levels of the refinement studies under ``studies`` (one per case, as ``hatching refine CASE
+    --out STUDIES/CASE`` writes them): case label -> {refine factor: run folder}."""
+    found: dict[str, dict[int, Path]] = {}
+    for folder in sorted(Path(studies).glob("*/refine_*")):
+        refine = folder.name.removeprefix("refine_")
+        if refine.isdigit() and holds_complete_run(folder):
+            found.setdefault(folder.parent.name, {})[int(refine)] = folder
+    return found
+
+
+def _value_on_levels(value, needed: tuple[str, ...], levels: dict[str, dict[int, Path]],
+                     cache: dict[Path, _Run]) -> tuple[list[int], list[float | None]]:
+    """A statement's value on each refinement level that every run it needs has (coarse to fine)."""
+    common = sorted(set.intersection(*(set(levels.get(label, {})) for label in needed)))
+    values = []
+    for r in common:
+        runs = [cache.setdefault(levels[label][r], _Run(levels[label][r])) for label in needed]
+        v = float(value(*runs))
+        values.append(v if math.isfinite(v) else None)
+    return common, values
+
+
+def statements(folders: dict[str, Path], studies: Path | None = None) -> list[dict]:
     """The statements of docs/model.md §5.3 whose runs are in ``folders``, each with the publication's value,
-    this solver's and their relative difference (absolute where the publication's value is 0)."""
+    this solver's and their relative difference (absolute where the publication's value is 0); with
+    ``studies`` (refinement studies, :func:`refinement_levels`) also the value on each level and the GCI of the
+    finest (studies/refine.py's formula) where two levels or more reach it."""
     runs = {label: _Run(folder) for label, folder in folders.items()}
+    levels = refinement_levels(studies) if studies is not None else {}
+    cache: dict[Path, _Run] = {}
     rows = []
     for number, quantity, publication, kind, needed, value, unit in STATEMENTS:
         if all(label in runs for label in needed):
             solver = float(value(*(runs[label] for label in needed)))
             difference, verdict = _compare(kind, publication, solver)
-            rows.append({"statement": number, "quantity": quantity, "publication": publication, "kind": kind,
-                         "solver": solver, "unit": unit, "difference": difference, "verdict": verdict})
+            row = {"statement": number, "quantity": quantity, "publication": publication, "kind": kind,
+                   "solver": solver, "unit": unit, "difference": difference, "verdict": verdict}
+            if levels:
+                refines, values = _value_on_levels(value, needed, levels, cache)
+                study = convergence(values, refines) if len(refines) >= 2 else {"gci": None}
+                row.update(refines=refines, level_values=values, gci=study["gci"])
+            rows.append(row)
     return rows
 
 
@@ -397,12 +430,24 @@ def _cell(value) -> str:
     return str(value)
 
 
+def _gci_cell(row: dict) -> str:
+    """The GCI of a row's value (percent) with its levels' values, '-' where no study reaches it."""
+    if row.get("gci") is None:
+        return "-"
+    values = " / ".join(_cell(v if v is not None else math.nan) for v in row["level_values"])
+    return f"{100 * row['gci']:.2g} % (refine {', '.join(map(str, row['refines']))}: {values})"
+
+
 def markdown(rows: list[dict], runs: dict[str, Path]) -> str:
-    """The statements' table and a table of the runs (termination, steps, wall time, final state)."""
-    lines = ["| # | quantity | publication | this solver | unit | difference |", "|---|---|---|---|---|---|"]
+    """The statements' table (with a GCI column where refinement studies were given) and a table of the runs
+    (termination, steps, wall time, final state)."""
+    with_gci = any("gci" in row for row in rows)
+    lines = ["| # | quantity | publication | this solver | unit | difference |" + (" GCI |" if with_gci else ""),
+             "|---|---|---|---|---|---|" + ("---|" if with_gci else "")]
     for row in rows:
         lines.append(f"| {row['statement']} | {row['quantity']} | {_cell(row['publication'])} | "
-                     f"{_cell(row['solver'])} | {row['unit']} | {row['verdict']} |")
+                     f"{_cell(row['solver'])} | {row['unit']} | {row['verdict']} |"
+                     + (f" {_gci_cell(row)} |" if with_gci else ""))
     lines += ["", "| run | termination | steps | rejected | wall s | final t [t_i] | final p | final V/V0 |",
               "|---|---|---|---|---|---|---|---|"]
     for label, folder in runs.items():
@@ -457,6 +502,11 @@ NOTES = """\
   their escape, as the publication's did.
 * The average membrane stress [Eq. 14] is read as sigma = p (V/V0) R_0 / (2 h_0) with R_0 = (R_i + R_s)/2
   and h_0 = R_s - R_i (the thin incompressible membrane of Eq. 13); the same R_0 enters Eq. 17.
+* GCI (with `--refinement`): the statement's value read the same way from each level of the refinement
+  studies (`hatching refine CASE --out DIR/CASE`: whole runs at refine 1, 2, 4, the time tolerance scaled per
+  level), Roache's grid convergence index of the finest level (F_s = 1.25 with three levels and the observed
+  order, F_s = 3 and order 2 with two; docs/convergence.md). The study's runs write fewer snapshots than
+  validate's, so its refine-1 value may differ from the column "this solver" in the last digits.
 * A bound ("none before", "below", "up to") is reported as holding or violated, with the margin; a
   publication's value given in words has no difference.
 * Statement 2 is read as the publication's figures show it: the pressure shift of the p-V curve at equal
@@ -469,12 +519,36 @@ NOTES = """\
 """
 
 
-def write_report(runs: dict[str, Path], out: Path, tables: dict[str, list[dict]] | None = None) -> list[dict]:
+def beside_markdown(rows: list[dict], runs: dict[str, Path], other: dict[str, Path]) -> str:
+    """The statements whose value differs between ``runs`` and a second set of finished runs ``other`` (the
+    same cases under other parameters, e.g. the publication's tau_1 = E end), side by side, headed by the
+    parameters in which the two sets differ."""
+    other_rows = {row["quantity"]: row for row in statements(other)}
+    label = next((k for k in runs if k in other), None)
+    changed = P.differences(P.load_stored(str(runs[label] / "config.toml")),
+                            P.load_stored(str(other[label] / "config.toml"))) if label else []
+    lines = [f"The same statements from the runs in `{Path(next(iter(other.values()))).parent}` beside those above; "
+             f"their parameters differ in {', '.join(f'`{d}`' for d in changed) or 'nothing'} ({label}). "
+             "Only the rows that differ are listed.", "",
+             "| # | quantity | publication | above | difference | beside | difference |", "|---|---|---|---|---|---|---|"]
+    for row in rows:
+        twin = other_rows.get(row["quantity"])
+        if twin is None or _cell(twin["solver"]) == _cell(row["solver"]):
+            continue
+        lines.append(f"| {row['statement']} | {row['quantity']} | {_cell(row['publication'])} | {_cell(row['solver'])} "
+                     f"| {row['verdict']} | {_cell(twin['solver'])} | {twin['verdict']} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_report(runs: dict[str, Path], out: Path, tables: dict[str, list[dict]] | None = None,
+                 studies: Path | None = None, beside: tuple[str, dict[str, Path]] | None = None) -> list[dict]:
     """validation.md and validation.json in ``out``, the p-V overlays and snapshots in out/validation/,
-    from finished run folders (``tables``: the sensitivity study, if it ran)."""
+    from finished run folders (``tables``: the sensitivity study, if it ran; ``studies``: refinement studies
+    for a GCI column, :func:`statements`; ``beside``: a section title and a second set of finished runs,
+    :func:`beside_markdown`)."""
     from ..simulation.pictures import pv_picture
 
-    rows = statements(runs)
+    rows = statements(runs, studies)
     pictures_dir = out / "validation"
     pictures_dir.mkdir(parents=True, exist_ok=True)
     (out / "validation.json").write_text(json.dumps({"statements": rows, "runs": {k: str(v) for k, v in runs.items()},
@@ -493,6 +567,8 @@ def write_report(runs: dict[str, Path], out: Path, tables: dict[str, list[dict]]
             "![p-V, cases 5-6](validation/pv_small_opening.png)", "", "## Snapshots at the publication's figure times",
             ""]
     text += [f"![{p.stem}](validation/{p.name})" for p in pictures]
+    if beside:
+        text += ["", f"## {beside[0]}", "", beside_markdown(rows, runs, beside[1])]
     if tables:
         text += ["", "## Sensitivity", "",
                  "`hatching validate --sensitivity`: cases 1 and 4 (3 and 4 for the strain measure) again under each "
