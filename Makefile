@@ -8,6 +8,9 @@ PYTHON ?= $(shell for p in python3.12 $$HOME/.pyenv/versions/3.12*/bin/python3.1
              $$p -c 'import sys; assert sys.version_info[:2] == (3, 12)' 2>/dev/null && { echo $$p; break; }; done)
 CASE   ?= case1
 MPI_N  ?= 2
+# serial tests on this many processes (pytest-xdist; each test file on one of them, so that its module
+# fixtures run once): `make test TEST_N=1` runs them in this process
+TEST_N ?= 2
 
 .PHONY: run test test-serial test-mpi setup clean
 
@@ -26,7 +29,7 @@ run: $(STAMP)
 test: test-serial test-mpi
 
 test-serial: $(STAMP)
-	$(VENV)/bin/python -m pytest -m "not slow" $(PYTEST_ARGS)
+	$(VENV)/bin/python -m pytest -m "not slow" $(if $(filter-out 1,$(TEST_N)),-n $(TEST_N) --dist loadfile) $(PYTEST_ARGS)
 
 # Tests marked `mpi` again on MPI_N ranks; pytest's "no tests collected" (exit 5) is not a failure.
 test-mpi: $(STAMP)
