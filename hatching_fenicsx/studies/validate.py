@@ -317,6 +317,8 @@ STATEMENTS = (
      ("case2",), lambda c: c.final.get("tau1_at_deg", {}).get("blastocyst", math.nan), "deg"),
     (4, "V/V0 of case 1 at p = 0.01382", 12.2, "value", ("case1",), lambda c: c.volume_at(0.01382), ""),
     (4, "V/V0 of case 3 at p = 0.01382", 7.1, "value", ("case3",), lambda c: c.volume_at(0.01382), ""),
+    (4, "stiffening's reduction of V/V0 at p = 0.01382: case 3 over case 1 (7.1 / 12.2)", 7.1 / 12.2, "value",
+     ("case1", "case3"), lambda c1, c3: c3.volume_at(0.01382) / c1.volume_at(0.01382), ""),
     (5, "case 4: time where hatching is essentially complete", 44.4, "value", ("case4",),
      lambda c: c.event("nearly_escaped"), "t_i"),
     (5, "case 4: start of separation to complete, share of the total time", 0.18, "value", ("case4",), _share, ""),
