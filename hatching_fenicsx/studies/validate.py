@@ -526,12 +526,12 @@ def beside_markdown(rows: list[dict], runs: dict[str, Path], other: dict[str, Pa
     same cases under other parameters, e.g. the publication's tau_1 = E end), side by side, headed by the
     parameters in which the two sets differ."""
     other_rows = {row["quantity"]: row for row in statements(other)}
-    label = next((k for k in runs if k in other), None)
-    changed = P.differences(P.load_stored(str(runs[label] / "config.toml")),
-                            P.load_stored(str(other[label] / "config.toml"))) if label else []
-    lines = [f"The same statements from the runs in `{Path(next(iter(other.values()))).parent}` beside those above; "
-             f"their parameters differ in {', '.join(f'`{d}`' for d in changed) or 'nothing'} ({label}). "
-             "Only the rows that differ are listed.", "",
+    changed = sorted({d for label in runs if label in other
+                      for d in P.differences(P.load_stored(str(runs[label] / "config.toml")),
+                                             P.load_stored(str(other[label] / "config.toml")))})
+    lines = [f"The same statements from runs of the same cases (`hatching validate --beside`) whose parameters "
+             f"differ from those above in {', '.join(f'`{d}`' for d in changed) or 'nothing'} (in one case or "
+             "more). Only the rows that differ are listed.", "",
              "| # | quantity | publication | above | difference | beside | difference |", "|---|---|---|---|---|---|---|"]
     for row in rows:
         twin = other_rows.get(row["quantity"])
