@@ -381,6 +381,12 @@ def cmd_validate(args) -> int:
         for _, overrides, variant_runs in sensitivity_variants() if args.sensitivity else []:
             if r.label in variant_runs:
                 parameters_of(r, (*args.set, *overrides))
+    if args.refinement is not None and not args.refinement.is_dir():
+        raise P.ParameterError(f"validate --refinement {args.refinement}: no such folder (it holds the refinement "
+                               "studies, one per case: hatching refine CASE --out DIR/CASE)")
+    if args.beside is not None and not args.beside.is_dir():
+        raise P.ParameterError(f"validate --beside {args.beside}: no such folder (it holds finished runs of the "
+                               "cases, as hatching validate --out DIR writes them)")
     runs = run_all(args.out, args.jobs, tuple(args.set), args.rerun, labels, not args.report_only)
     missing = [label for label, folder in runs.items() if not holds_complete_run(folder)]
     if args.report_only and len(missing) == len(runs):
@@ -399,9 +405,6 @@ def cmd_validate(args) -> int:
         if not beside_runs:
             raise P.ParameterError(f"validate --beside {args.beside}: holds no complete run of these cases")
         beside = (args.beside_title, beside_runs)
-    if args.refinement is not None and not args.refinement.is_dir():
-        raise P.ParameterError(f"validate --refinement {args.refinement}: no such folder (it holds the refinement "
-                               "studies, one per case: hatching refine CASE --out DIR/CASE)")
     rows = write_report(done, report, tables, args.refinement, beside)
     for row in rows:
         print(f"[{row['statement']}] {row['quantity']}: publication {row['publication']}, "
