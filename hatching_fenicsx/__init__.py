@@ -4,9 +4,11 @@ import sys as _sys
 
 
 def _started_as_the_command_line() -> bool:
-    """Whether this process is ``hatching ...`` or ``python -m hatching_fenicsx[.cli] ...``."""
+    """Whether this process is ``hatching ...``, ``python -m hatching_fenicsx[.cli] ...`` or a sweep's worker
+    (``python -m hatching_fenicsx.simulation.job``)."""
     argv = getattr(_sys, "orig_argv", _sys.argv)
-    as_module = any(a == "-m" and b in ("hatching_fenicsx", "hatching_fenicsx.cli") for a, b in zip(argv, argv[1:]))
+    as_module = any(a == "-m" and b in ("hatching_fenicsx", "hatching_fenicsx.cli", "hatching_fenicsx.simulation.job")
+                    for a, b in zip(argv, argv[1:]))
     return as_module or (bool(_sys.argv) and _sys.argv[0].rsplit("/", 1)[-1] == "hatching")
 
 
@@ -28,15 +30,16 @@ except ImportError:
 from .parameters import load  # noqa: E402  (parameters need no solver)
 from .version import __version__  # noqa: E402
 
-__all__ = ["load", "run", "Simulation", "__version__"]
+__all__ = ["load", "run", "RunOptions", "Simulation", "__version__"]
 
 
 def __getattr__(name: str):
-    """``run`` and ``Simulation`` on first use, so that importing the package needs no DOLFINx."""
-    if name == "run":
-        from .simulation.runner import run
+    """``run`` (simulation/job.py: the folder claimed, the input checked as the command line checks it),
+    ``RunOptions`` and ``Simulation`` on first use, so that importing the package needs no DOLFINx."""
+    if name in ("run", "RunOptions"):
+        from .simulation import job
 
-        return run
+        return getattr(job, name)
     if name == "Simulation":
         from .simulation.simulation import Simulation
 

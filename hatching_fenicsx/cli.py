@@ -19,13 +19,16 @@ from pathlib import Path
 
 from .version import __version__
 from . import parameters as P
-from .errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_NUMERICAL_FAILURE, every_rank_ends_on_error, exit_status
-from .simulation.folder import claim as claim_folder, default_folder
+from .errors import (EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_NUMERICAL_FAILURE, collectively,
+                     every_rank_ends_on_error, exit_status)
+from .simulation.folder import default_folder, make_folder
 from .studies.parameter_sweep import MAX_RUNS
 
 log = logging.getLogger("hatching_fenicsx")
 
 
+#: the remedies of errors.UserError in this command line's flags
+REMEDIES = {"used folder": "give another --out, --overwrite to replace it, or --resume to continue it"}
 #: --out's default as _out_dir chooses it (run, mesh, compare)
 OUT_HELP = ("output folder (default results/NAME-<hash>: the case's name and 8 hex digits of its parameters, "
             "the end criteria left out)")
@@ -59,44 +62,8 @@ def _parameters(args, refine: int | None = None) -> P.Parameters:
 
 
 def _out_dir(args, params: P.Parameters) -> Path:
-    """--out, or results/NAME-<hash of the parameters> (folder.default_folder), made."""
-    out = args.out if args.out is not None else default_folder(params, args.model)
-    _make_folder(out)
-    return out
-
-
-def _make_folder(path: Path) -> None:
-    """``path`` and its parents as folders; ParameterError naming what is in the way."""
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except FileExistsError:
-        raise P.ParameterError(f"--out {path}: a file of that name is in the way (valid: a folder, or a name not "
-                               "used yet)") from None
-    except OSError as exc:
-        raise P.ParameterError(f"--out {path}: cannot create the folder ({exc.strerror})") from None
-
-
-_held_locks = []  # open lock files of the folders this process writes into (released by _release_folders)
-
-
-def _claimed_folder(locate, subfolders, overwrite: bool, resume: bool) -> tuple[Path | None, str | None]:
-    """(folder, None) once each of ``subfolders`` of the folder ``locate()`` gives is locked for this process
-    (``_held_locks``; folder.claim), or (None, the reason it is refused)."""
-    try:
-        out = locate()
-        for sub in subfolders:
-            _make_folder(out / sub)
-            _held_locks.append(claim_folder(out / sub, overwrite, resume))
-    except P.ParameterError as exc:
-        return None, str(exc)
-    except OSError as exc:
-        return None, f"{exc.filename}: {exc.strerror or exc}"
-    return out, None
-
-
-def _release_folders() -> None:
-    while _held_locks:
-        _held_locks.pop().close()
+    """--out, or results/NAME-<hash of the parameters> (folder.default_folder)."""
+    return args.out if args.out is not None else default_folder(params, args.model)
 
 
 def cmd_presets(args) -> int:
@@ -121,8 +88,8 @@ def cmd_mesh(args) -> int:
     from .simulation.pictures import mesh_picture
 
     comm = MPI.COMM_WORLD
-    out = _out_dir(args, params) if comm.rank == 0 else None
-    out = comm.bcast(out, root=0)
+    out = _out_dir(args, params)
+    collectively(comm, lambda: make_folder(out))
     shell_mesh = M.create(params, comm)
     info = M.summary(shell_mesh)
     outlines = M.cell_outlines(shell_mesh)
@@ -141,11 +108,9 @@ def cmd_mesh(args) -> int:
     return 0
 
 
-def _resume_parameters(args) -> P.Parameters:
-    """The checkpoint's parameters with the (safe) overrides; refuses options a resume would ignore and a
-    config.toml edited since the checkpoint."""
-    from .simulation import checkpoint
-
+def _refuse_options_a_resume_ignores(args) -> None:
+    """ParameterError for an option ``run --resume`` would ignore (the run continues with what it was started
+    with)."""
     given = [option for option, value in (("a model", args.model), ("--out", args.out), ("--scheme", args.scheme),
                                           ("--snapshots", args.snapshots),
                                           ("--snapshot-pressures", args.snapshot_pressures),
@@ -153,77 +118,39 @@ def _resume_parameters(args) -> P.Parameters:
              if value]
     if given:
         raise P.ParameterError(f"--resume {args.resume}: {given[0]} cannot be given with --resume (the run "
-                               "continues with what it was started with; only run.* end criteria may change)")
-    meta = checkpoint.read_meta(args.resume)
-    stored = checkpoint.stored_parameters(args.resume, meta)
-    config = args.resume / "config.toml"
-    base = stored
-    if config.is_file():  # its run.* end criteria are taken (edited by a user, or by a resume killed early)
-        base = P.load_stored(str(config))
-        edits = [d for d in P.differences(stored, base) if d.partition(":")[0] not in checkpoint.SAFE_ON_RESUME]
-        if edits:
-            raise P.ParameterError(f"--resume {args.resume}: config.toml was edited since the checkpoint ({edits[0]}); "
-                                   "a resume continues the checkpoint's parameters: change only run.* end criteria "
-                                   "(there, with --set or --until-*), or start a new run from the edited file")
-    requested = P.apply_overrides(base, _overrides(args))
-    P.validate(requested)
-    checkpoint.check_resumable(stored, requested)
-    return requested
-
-
-def _finished_termination(folder: Path, params: P.Parameters) -> str | None:
-    """How the run in ``folder`` ended if it finished with these parameters (those of its last checkpoint, not
-    of a config.toml edited since): a resume has nothing to do; else None."""
-    from .files import read_json_object
-    from .simulation import checkpoint
-
-    try:
-        summary = read_json_object(folder / "summary.json")
-    except (OSError, ValueError):
-        return None
-    stored = checkpoint.stored_parameters(folder, checkpoint.read_meta(folder))
-    if summary.get("status") != "finished" or not P.computes_the_same(stored, params):
-        return None
-    return str(summary.get("termination"))
+                               "continues with what it was started with; only run.* end criteria may change: "
+                               "--set or --until-*)")
 
 
 def cmd_run(args) -> int:
-    """``hatching run``: one run (or ``--resume``) into its folder; exit 0 finished, 3 failed, 4 interrupted."""
+    """``hatching run``: one run (or ``--resume``) into its folder (simulation/job.py); exit 0 finished, 3 failed,
+    4 interrupted."""
+    from mpi4py import MPI
+
+    from .simulation import job
+
     if args.resume is not None:
-        params = _resume_parameters(args)
-        if (finished := _finished_termination(args.resume, params)) is not None:
+        _refuse_options_a_resume_ignores(args)
+        params = job.resume_parameters(args.resume, _overrides(args))
+        if (finished := job.finished_termination(args.resume, params)) is not None:
             print(f"{args.resume}: the run is finished ({finished}); nothing to do: a later run.* end (--set or "
                   "--until-*) continues it")
             return 0
+        out = args.resume
     else:
         if args.model is None:
             raise P.ParameterError("run: give a preset or TOML file, or --resume DIR")
         params = _parameters(args)
-    from mpi4py import MPI
-
-    from .schemes import solver_options
-    from .simulation.runner import check_snapshots, run
-
-    solver_options.check(params)
-    check_snapshots(params, args.snapshots, args.snapshot_pressures)
-    comm = MPI.COMM_WORLD
-    out, refused = comm.bcast(_claimed_folder(
-        lambda: args.resume if args.resume is not None else _out_dir(args, params), ["."], args.overwrite,
-        args.resume is not None) if comm.rank == 0 else None, root=0)
-    if refused:  # decided on rank 0, raised on every rank
-        raise P.ParameterError(refused)
+        out = _out_dir(args, params)
     snapshots = tuple(args.snapshots)
     if args.movie and not snapshots and not args.snapshot_pressures:
         from .simulation.snapshots import DEFAULT_MOVIE_VOLUMES
 
         snapshots = DEFAULT_MOVIE_VOLUMES
-    try:
-        with every_rank_ends_on_error(comm):
-            result = run(params, out, comm, snapshots=snapshots,
-                         snapshot_pressures=tuple(args.snapshot_pressures), snapshot_last=args.snapshot_last,
-                         resume=args.resume is not None)
-    finally:
-        _release_folders()
+    comm = MPI.COMM_WORLD
+    result = job.run(params, out, comm, job.RunOptions(
+        overwrite=args.overwrite, resume=args.resume is not None, snapshots=snapshots,
+        snapshot_pressures=tuple(args.snapshot_pressures), snapshot_last=args.snapshot_last))
     if args.movie and comm.rank == 0:
         from .simulation.snapshots import write_movie
 
@@ -257,24 +184,15 @@ def _until_overrides(args) -> list[str]:
 
 def cmd_compare(args) -> int:
     """``hatching compare``: the implicit and the explicit scheme on the same case, compare.json/png."""
-    if args.overwrite and args.resume:
-        raise P.ParameterError("compare: --overwrite (run both anew) and --resume (continue them) exclude each other")
     params = _parameters(args)
     from mpi4py import MPI
 
     from .studies.compare import compare
 
     comm = MPI.COMM_WORLD
-    out, refused = comm.bcast(_claimed_folder(lambda: _out_dir(args, params), P.SCHEMES, args.overwrite,
-                                              args.resume) if comm.rank == 0 else None, root=0)
-    if refused:  # decided on rank 0, raised on every rank
-        _release_folders()
-        raise P.ParameterError(refused)
-    try:
-        with every_rank_ends_on_error(comm):
-            report = compare(params, out, comm, resume=args.resume)
-    finally:
-        _release_folders()
+    out = _out_dir(args, params)
+    with every_rank_ends_on_error(comm):
+        report = compare(params, out, comm, resume=args.resume, overwrite=args.overwrite)
     if comm.rank == 0:
         print(f"{'':10s} {'wall s':>9s} {'steps':>9s} {'residuals':>10s}  termination")
         for scheme, r in report["schemes"].items():
@@ -585,7 +503,7 @@ def main(argv=None) -> int:
     try:
         return args.func(args)
     except (Exception, KeyboardInterrupt) as exc:
-        status = exit_status(exc, args.command)
+        status = exit_status(exc, args.command, REMEDIES)
         if status is None:
             raise
         if _rank() == 0:  # an error before the collective work is the same on every rank: said once

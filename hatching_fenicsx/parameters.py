@@ -31,18 +31,11 @@ from typing import Any
 import numpy as np
 import tomli_w
 
+from .errors import ParameterError
+
 
 #: the largest whole number a parameter may hold (counts and step limits; beyond it is a typo)
 MAX_WHOLE_NUMBER = 10**15
-
-
-class ParameterError(ValueError):
-    """Bad user input: the message names the parameter, its value and the valid range."""
-
-
-class CollectiveParameterError(ParameterError):
-    """Bad input that every MPI rank found together (through a collective call) and raises itself:
-    the ranks end normally with the message said once, no rank aborts the others."""
 
 
 @dataclass(frozen=True)

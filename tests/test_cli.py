@@ -194,11 +194,11 @@ def test_an_argument_that_is_not_utf8_is_refused_before_dolfinx_starts(tmp_path)
 
 
 @pytest.mark.parametrize("option, words", [
-    (["--snapshots", "nan", "1.001"], "--snapshots nan is out of range: valid is a finite V/V0 > 1"),
-    (["--snapshots", "1.5", "inf"], "--snapshots inf"), (["--snapshots", "0"], "--snapshots 0"),
-    (["--snapshots", "-2"], "--snapshots -2"), (["--snapshots", "1"], "--snapshots 1 "),
-    (["--snapshot-pressures", "-1"], "--snapshot-pressures -1 is out of range: valid is a finite pressure > 0"),
-    (["--snapshot-pressures", "0"], "--snapshot-pressures 0"), (["--snapshot-pressures", "nan"], "nan"),
+    (["--snapshots", "nan", "1.001"], "a snapshot at V/V0 = nan is out of range: valid is a finite V/V0 > 1"),
+    (["--snapshots", "1.5", "inf"], "V/V0 = inf is"), (["--snapshots", "0"], "V/V0 = 0 is"),
+    (["--snapshots", "-2"], "V/V0 = -2 is"), (["--snapshots", "1"], "V/V0 = 1 is"),
+    (["--snapshot-pressures", "-1"], "a snapshot at p = -1 is out of range: valid is a finite pressure > 0"),
+    (["--snapshot-pressures", "0"], "p = 0 is"), (["--snapshot-pressures", "nan"], "nan"),
     (["--snapshot-pressures", "inf"], "inf")])
 def test_snapshots_that_cannot_be_drawn_are_refused_before_any_work(tmp_path, capsys, option, words):
     out = tmp_path / "run"

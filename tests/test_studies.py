@@ -6,6 +6,7 @@ import json
 import pytest
 
 from hatching_fenicsx import parameters as P
+from hatching_fenicsx.errors import FolderError
 from hatching_fenicsx.mechanics.closed_forms import compressible_hencky_sphere_pressure
 from hatching_fenicsx.studies.refine import (check_same_opening, convergence, observed_order, refine_levels,
                                              refinement_study)
@@ -35,7 +36,8 @@ def test_a_resumed_refinement_study_continues_its_levels_bit_for_bit(tmp_path):
     """``resume``: each level stopped after 8 steps (an end that does not shape the steps) continues from its
     checkpoint to the study's end and ends as the whole run does, row for row; a level already at the study's
     end is kept untouched; changed physics runs anew."""
-    from hatching_fenicsx.studies.sweep import _kept, _resumed_end_criteria
+    from hatching_fenicsx.simulation.job import resumable
+    from hatching_fenicsx.studies.sweep import _kept, case_parameters
 
     split, whole = tmp_path / "split", tmp_path / "whole"
     refinement_study("closed", [*TINY, "run.volume_end=1.04", "run.max_steps=8"], [1, 2], split)
@@ -54,7 +56,7 @@ def test_a_resumed_refinement_study_continues_its_levels_bit_for_bit(tmp_path):
     assert history.stat().st_mtime_ns == before  # finished at this end: nothing to do
     other = Case("refine 1", "closed", split / "refine_1", (*TINY, "run.volume_end=1.04", "contact.penalty=4.0"),
                  resume=True)
-    assert _resumed_end_criteria(other) is None  # other physics: not a continuation
+    assert not resumable(other.out, case_parameters(other))  # other physics: not a continuation
     same = Case("refine 1", "closed", split / "refine_1", (*TINY, "run.volume_end=1.04"), resume=True)
     summary_file = split / "refine_1" / "summary.json"
     summary = json.loads(summary_file.read_text())
@@ -62,7 +64,7 @@ def test_a_resumed_refinement_study_continues_its_levels_bit_for_bit(tmp_path):
                                       ("failed", "element folded (quality -0.1 ...)", 3),  # its path's end
                                       ("failed", "output error (disk full)", None), ("interrupted", "interrupted", None)):
         summary_file.write_text(json.dumps({**summary, "status": status, "termination": termination}))
-        assert _kept(same) == kept, (status, termination)
+        assert _kept(same, case_parameters(same)) == kept, (status, termination)
 
 
 def test_observed_order_and_richardson_of_a_known_sequence():
@@ -179,7 +181,7 @@ def test_a_resumed_comparison_reads_back_an_explicit_run_of_other_newton_setting
     first = C.compare(params, tmp_path / "cmp")
     kept = {s: (tmp_path / "cmp" / s / "history.csv").read_text() for s in ("implicit", "explicit")}
     edited = P.apply_overrides(params, ["numerics.jacobian_lag=1", "numerics.newton_rtol=1e-6"])
-    with pytest.raises(P.ParameterError, match="implicit holds a run of other parameters .numerics.jacobian_lag"):
+    with pytest.raises(FolderError, match="implicit holds a run of other parameters .numerics.jacobian_lag"):
         C.compare(edited, tmp_path / "cmp", resume=True)
     assert all((tmp_path / "cmp" / s / "history.csv").read_text() == kept[s] for s in kept)
 

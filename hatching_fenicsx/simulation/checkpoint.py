@@ -34,6 +34,7 @@ from typing import Callable
 import numpy as np
 
 from .. import parameters as P
+from ..errors import InputFileError, UserError
 from ..files import read_json_object, write_atomic
 
 SAFE_ON_RESUME = ("run.t_end", "run.t_end_hours", "run.p_end", "run.volume_end", "run.max_steps", "run.output_interval",
@@ -117,24 +118,24 @@ def save(out_dir: Path, comm, state, meta: dict, arrays: dict[str, np.ndarray] |
 
 
 def read_meta(out_dir: Path) -> dict:
-    """The checkpoint's metadata (state.json, checked against its SHA-256), or a ParameterError saying why the
+    """The checkpoint's metadata (state.json, checked against its SHA-256), or an InputFileError saying why the
     folder cannot be resumed."""
     meta_path = folder(out_dir) / "state.json"
     if not meta_path.is_file():
-        raise P.ParameterError(f"--resume {out_dir}: no checkpoint there ({meta_path} is missing)")
+        raise InputFileError(f"{out_dir} cannot be resumed: no checkpoint there ({meta_path} is missing)")
     try:
         meta = read_json_object(meta_path)
     except (OSError, ValueError) as exc:
-        raise P.ParameterError(f"--resume {out_dir}: the checkpoint {meta_path} is damaged ({exc})") from None
+        raise InputFileError(f"{out_dir} cannot be resumed: the checkpoint {meta_path} is damaged ({exc})") from None
     if "format" not in meta and "sha256" not in meta:
-        raise P.ParameterError(f"--resume {out_dir}: the checkpoint was written by an older version "
-                               "(no checksum in state.json): run the case again")
+        raise InputFileError(f"{out_dir} cannot be resumed: the checkpoint was written by an older version "
+                             "(no checksum in state.json): run the case again")
     if meta.get("sha256") == _record_sha256(meta) and meta.get("format") != FORMAT:
-        raise P.ParameterError(f"--resume {out_dir}: the checkpoint has format {meta.get('format')}, this version "
-                               f"reads format {FORMAT}: run the case again")
+        raise InputFileError(f"{out_dir} cannot be resumed: the checkpoint has format {meta.get('format')}, this "
+                             f"version reads format {FORMAT}: run the case again")
     if meta.get("sha256") != _record_sha256(meta):
-        raise P.ParameterError(f"--resume {out_dir}: the checkpoint {meta_path} does not match its checksum "
-                               "(it was edited or is damaged)")
+        raise InputFileError(f"{out_dir} cannot be resumed: the checkpoint {meta_path} does not match its "
+                             "checksum (it was edited or is damaged)")
     return meta
 
 
@@ -149,7 +150,7 @@ def holds_checkpoint_of(out_dir: Path, params: P.Parameters) -> bool:
     try:
         meta = read_meta(out_dir)
         return P.computes_the_same(stored_parameters(out_dir, meta), params)
-    except P.ParameterError:
+    except UserError:
         return False
 
 
@@ -159,8 +160,9 @@ def load(out_dir: Path, comm, state) -> tuple[dict, dict[str, np.ndarray]]:
     together, so that none waits for the others."""
     meta = read_meta(out_dir)
     if meta["ranks"] != comm.size:
-        raise P.CollectiveParameterError(f"--resume {out_dir}: the checkpoint was written on {meta['ranks']} MPI "
-                                         f"ranks, this run has {comm.size}: resume with mpiexec -n {meta['ranks']}")
+        raise InputFileError(f"{out_dir} cannot be resumed here: the checkpoint was written on {meta['ranks']} MPI "
+                             f"ranks, this run has {comm.size}: resume with mpiexec -n {meta['ranks']}",
+                             collective=True)
     path = _rank_file(out_dir, comm)
     problem, arrays = None, {}
     try:
@@ -175,7 +177,8 @@ def load(out_dir: Path, comm, state) -> tuple[dict, dict[str, np.ndarray]]:
         problem = f"{path.name}: {exc}"
     problems = [p for p in comm.allgather(problem) if p]
     if problems:
-        raise P.CollectiveParameterError(f"--resume {out_dir}: the checkpoint is damaged ({problems[0]})")
+        raise InputFileError(f"{out_dir} cannot be resumed: the checkpoint is damaged ({problems[0]})",
+                             collective=True)
     return meta, arrays
 
 
@@ -184,5 +187,5 @@ def check_resumable(stored: P.Parameters, requested: P.Parameters) -> None:
     changed = [d for d in P.differences(stored, requested) if d.partition(":")[0] not in SAFE_ON_RESUME]
     if changed:
         key, _, change = changed[0].partition(": ")
-        raise P.ParameterError(f"--resume: {key} changed ({change}); only {', '.join(SAFE_ON_RESUME)} may change "
-                               "on resume")
+        raise P.ParameterError(f"{key} changed since the checkpoint ({change}); a resume may change only "
+                               f"{', '.join(SAFE_ON_RESUME)}")

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import IO
 
 from .. import parameters as P
+from ..errors import FolderError
 from ..files import read_json_object
 from .checkpoint import SAFE_ON_RESUME
 
@@ -40,28 +41,39 @@ RUN_FILES = (*SINGLE_FILES, "checkpoint", "fields*.bp", "snapshot_*.png")
 
 
 def claim(out: Path, overwrite: bool, resume: bool) -> IO:
-    """Lock ``out`` for this process and return the lock file (close it when the run is over); refuse a
-    folder another run is writing into, or that holds a run unless ``overwrite`` (which clears it) or
-    ``resume``."""
+    """Lock ``out`` (made if need be) for this process and return the lock file (close it when the run is
+    over); FolderError for a folder another run is writing into, or that holds a run unless ``overwrite``
+    (which clears it) or ``resume``, or for a file in the way."""
+    make_folder(out)
     lock = open(out / ".lock", "w")
     try:
         fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
         lock.close()
-        raise P.ParameterError(f"{out}: another run is writing into this folder") from None
+        raise FolderError(f"{out}: another run is writing into this folder") from None
     found = run_files(out)
     if found and not resume and not overwrite:
         lock.close()
-        raise P.ParameterError(f"{out} holds a run ({found[0].name}, ...): give another --out, "
-                             "--overwrite to replace it, or --resume to continue it")
+        raise FolderError(f"{out} holds a run ({found[0].name}, ...)", remedy="used folder")
     in_the_way = [name for name in SINGLE_FILES if resume and (out / name).exists() and not (out / name).is_file()]
     if in_the_way:
         lock.close()
-        raise P.ParameterError(f"{out / in_the_way[0]} is not a file (a folder?): the resumed run rewrites it; "
-                               "remove it first")
+        raise FolderError(f"{out / in_the_way[0]} is not a file (a folder?): the resumed run rewrites it; "
+                          "remove it first")
     for path in found if not resume else ():
         shutil.rmtree(path) if path.is_dir() else path.unlink()
     return lock
+
+
+def make_folder(path: Path) -> None:
+    """``path`` and its parents as folders; FolderError naming what is in the way."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise FolderError(f"{path}: a file of that name is in the way (valid: a folder, or a name not used "
+                          "yet)") from None
+    except OSError as exc:
+        raise FolderError(f"{path}: cannot create the folder ({exc.strerror})") from None
 
 
 def run_files(out: Path) -> list[Path]:

@@ -46,7 +46,7 @@ import ufl
 from petsc4py import PETSc
 
 from .. import parameters as P
-from ..errors import DISK_FULL
+from ..errors import DISK_FULL, InputFileError, OutputError, collectively
 from ..files import free_space, write_atomic
 from .field_names import BODY_IDS, FIELD_NAMES, STRESS_NAMES
 from .history import HISTORY_COLUMNS, format_row, read_rows
@@ -55,25 +55,16 @@ from ..mechanics.mesh import ShellMesh
 from ..mechanics.state import MechanicsState
 
 def _read_rows(path: Path, count: int) -> list[dict]:
-    """The first ``count`` rows of a history.csv as dicts of numbers (empty cells: NaN); ParameterError if the
+    """The first ``count`` rows of a history.csv as dicts of numbers (empty cells: NaN); InputFileError if the
     file has fewer rows or cannot be read (the folder is damaged)."""
     try:
         rows = read_rows(path, count)
     except (OSError, ValueError, TypeError) as exc:
-        raise P.ParameterError(f"--resume {path.parent}: {path.name} cannot be read ({exc})") from None
+        raise InputFileError(f"{path.parent} cannot be resumed: {path.name} cannot be read ({exc})") from None
     if len(rows) < count:
-        raise P.ParameterError(f"--resume {path.parent}: {path.name} has {len(rows)} rows, the checkpoint needs "
-                               f"{count} (the folder is damaged: the checkpoint alone cannot rebuild the history)")
+        raise InputFileError(f"{path.parent} cannot be resumed: {path.name} has {len(rows)} rows, the checkpoint "
+                             f"needs {count} (the folder is damaged: the checkpoint alone cannot rebuild the history)")
     return rows
-
-
-class OutputError(RuntimeError):
-    """The run folder cannot take more output: removed, the disk nearly full, or a write refused.
-    ``disk_full``: because the disk (or the quota) is full, not because of the folder."""
-
-    def __init__(self, message: str, disk_full: bool = False):
-        super().__init__(message)
-        self.disk_full = disk_full
 
 
 def _one_line(exc: BaseException) -> str:
@@ -132,16 +123,7 @@ class Recorder:
         self.state = state
         self.rows: list[dict] = []
         if resume_rows is not None:
-            rows = None
-            if self.root:
-                try:
-                    rows = _read_rows(self.out_dir / "history.csv", resume_rows)
-                except P.ParameterError as exc:
-                    rows = exc
-            rows = self.comm.bcast(rows)
-            if isinstance(rows, P.ParameterError):  # raised on every rank
-                raise rows
-            self.rows = rows
+            self.rows = collectively(self.comm, lambda: _read_rows(self.out_dir / "history.csv", resume_rows))
         self._history_file = None
         _all_ranks(self.comm, lambda: self._open_history(params) if self.root else None)
         self.fields_name = "fields.bp" if resume_rows is None else f"fields_from_step{first_step}.bp"
@@ -207,8 +189,8 @@ class Recorder:
                 lost["the last fields"] = str(exc)
         summary["fields"] = {"file": self.fields_name, "steps": len(self.schedule.times),
                              "policy": self.schedule.policy()}
-        removed = self.comm.bcast(not (self.out_dir / "history.csv").is_file() if self.root else None)
-        room = self.comm.bcast(free_space(self.out_dir) >= FIELDS_CLOSE_ROOM if self.root else None)
+        removed, room = collectively(self.comm, lambda: (not (self.out_dir / "history.csv").is_file(),
+                                                         free_space(self.out_dir) >= FIELDS_CLOSE_ROOM))
         try:  # ADIOS2 writes its metadata into the folder on closing: it must exist (again)
             _all_ranks(self.comm, lambda: (self.out_dir / self.fields_name).mkdir(parents=True, exist_ok=True)
                        if self.root else None)
@@ -229,10 +211,9 @@ class Recorder:
                 write_atomic(self.out_dir / "summary.json", json.dumps(summary, indent=2, default=float) + "\n")
             except OSError as exc:
                 lost["summary.json"] = _one_line(exc)
-        return self.comm.bcast(lost)
+        return collectively(self.comm, lambda: lost)
 
 
-#: key a snapshot sets in the row it drew (snapshots.py): that row's fields are always written
 #: with run.output_interval = 0: write the fields when V/V0 changed by more than this fraction since the last
 #: written state ...
 FIELD_VOLUME_CHANGE = 0.02

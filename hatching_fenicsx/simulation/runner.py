@@ -33,12 +33,12 @@ from pathlib import Path
 from mpi4py import MPI
 
 from .. import parameters as P
-from ..errors import EXIT_INTERRUPTED, EXIT_NUMERICAL_FAILURE
+from ..errors import EXIT_INTERRUPTED, EXIT_NUMERICAL_FAILURE, OutputError, collectively
 from ..mechanics import mesh as M
 from . import checkpoint
 from .events import detect
 from .history import history_curve
-from .output import OutputError, Recorder
+from .output import Recorder
 from .pictures import pv_picture
 from .plausibility import Plausibility
 from .progress import Progress
@@ -149,7 +149,6 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     A run checkpoints every ``run.checkpoint_steps`` steps and ``run.checkpoint_minutes``
     minutes, and when it ends; SIGINT/SIGTERM end it after the current step ("interrupted").
     """
-    check_snapshots(params, snapshots, snapshot_pressures)
     options = _Options(progress, on_step, snapshots, snapshot_pressures, snapshot_last, resume)
     with _Interruption(comm) as interruption, run_log(out_dir, comm.rank, resume):
         job = _Run(params, Path(out_dir), comm, sim, options, interruption)
@@ -157,22 +156,6 @@ def run(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     if sim is None:  # the run's own Simulation is freed with it (Simulation.close, every rank together)
         job.sim.close()
     return result
-
-
-def check_snapshots(params: P.Parameters, snapshots, snapshot_pressures) -> None:
-    """ParameterError for a requested snapshot that cannot be drawn: V/V0 values finite and > 1 (a run starts at
-    1), pressures finite and > 0 [E_i^a] (and only when the pressure is prescribed)."""
-    for x in snapshots:
-        if not (math.isfinite(x) and x > 1):
-            raise P.ParameterError(f"--snapshots {x:g} is out of range: valid is a finite V/V0 > 1 (a run starts "
-                                   "at V/V0 = 1)")
-    for p in snapshot_pressures:
-        if not (math.isfinite(p) and p > 0):
-            raise P.ParameterError(f"--snapshot-pressures {p:g} is out of range: valid is a finite pressure > 0 "
-                                   "E_i^a")
-    if snapshot_pressures and params.loading.mode != "pressure":
-        raise P.ParameterError(f"--snapshot-pressures with loading.mode = {params.loading.mode!r}: valid only "
-                               'with "pressure" (the pressure is an output here: draw at volumes with --snapshots)')
 
 
 class _Run:
@@ -190,7 +173,7 @@ class _Run:
         snapshot_times = [drive.time_at_pressure(p) for p in options.snapshot_pressures]
         self.loop = LoopState(next_output=r.output_interval, pending_snapshots=sorted(options.snapshots),
                               pending_snapshot_times=sorted(t for t in snapshot_times if t is not None),
-                              run_id=comm.bcast(uuid.uuid4().hex if comm.rank == 0 else None))
+                              run_id=collectively(comm, lambda: uuid.uuid4().hex))
         previous_rows = None
         if options.resume:
             meta = sim.restore(out_dir)

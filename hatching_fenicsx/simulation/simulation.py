@@ -19,7 +19,7 @@ from pathlib import Path
 from mpi4py import MPI
 
 from .. import parameters as P
-from ..errors import DISK_FULL
+from ..errors import DISK_FULL, OutputError, collectively
 from ..files import free_space
 from ..mechanics import mesh as M
 from ..mechanics.closed_forms import mean_membrane_stress
@@ -27,7 +27,6 @@ from ..mechanics.element_quality import ElementQuality
 from ..mechanics.forms import VirtualWork
 from ..mechanics.observables import Observables
 from ..mechanics.state import MechanicsState
-from ..schemes import solver_options
 from ..schemes.explicit import ExplicitScheme
 from ..schemes.implicit import ImplicitScheme
 from ..schemes.scheme import StepOutcome, TimeScheme
@@ -36,7 +35,6 @@ from ..schemes.stepping import StepController
 from ..timing import Timings
 from . import checkpoint
 from .events import released
-from .output import OutputError
 
 log = logging.getLogger(__name__)
 
@@ -73,9 +71,9 @@ class Simulation:
     """Everything a run needs, built once (forms compiled once per run), and its committed state's clock."""
 
     def __init__(self, params: P.Parameters, comm: MPI.Comm = MPI.COMM_WORLD):
+        """``params`` as a job checks them (simulation.job.check: ranges, PETSc options)."""
         self.params = params
         self.timings = Timings()
-        solver_options.check(params)
         with self.timings("setup"):
             self.shell_mesh = M.create(params, comm)
             self.state = MechanicsState(self.shell_mesh, params)
@@ -291,7 +289,7 @@ class Simulation:
         the others waiting in the checkpoint's barrier."""
         comm = self.shell_mesh.comm
         need = comm.allreduce(sum(a.nbytes for a in self.state.snapshot())) + CHECKPOINT_MARGIN
-        free = comm.bcast(free_space(out_dir) if comm.rank == 0 else None)
+        free = collectively(comm, lambda: free_space(out_dir))
         if free < need:
             raise OutputError(f"the checkpoint cannot be written (it needs {need / 1e6:.2f} MB, the disk of "
                               f"{out_dir} has {free / 1e6:.2f} MB free)", disk_full=True)

@@ -17,6 +17,7 @@ import dolfinx.fem as fem
 import numpy as np
 
 from .. import parameters as P
+from ..errors import collectively
 from ..mechanics import mesh as M
 from .pictures import snapshot_picture, write_gif
 
@@ -42,8 +43,7 @@ class SnapshotRenderer:
         self.um = sim.params.units.R_i_um  #: um per R_i (the pictures' lengths)
         self.reference = self._in_um(M.cell_outlines(sim.shell_mesh))
         # a resumed run goes on numbering; rank 0 writes the files, so it counts them
-        existing = len(list(self.out_dir.glob("snapshot_*.png"))) if sim.shell_mesh.comm.rank == 0 else 0
-        self.count = sim.shell_mesh.comm.bcast(existing, root=0)
+        self.count = collectively(sim.shell_mesh.comm, lambda: len(list(self.out_dir.glob("snapshot_*.png"))))
         self.drawn: list[dict] = []  #: file, step, time [t_i], pressure [E_i^a], V/V0 of each picture drawn
         self.ranges = colour_ranges(sim.params)  #: body -> (low, high) tau_1 colour range [kPa] of every frame
 

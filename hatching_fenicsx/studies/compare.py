@@ -10,11 +10,11 @@ import numpy as np
 from mpi4py import MPI
 
 from .. import parameters as P
+from ..errors import FolderError, UserError
 from ..files import read_json_object, write_atomic
-from ..simulation import checkpoint
+from ..simulation import checkpoint, job
 from ..simulation.folder import holds_finished_run_of, run_files
 from ..simulation.history import VOLUME_LEVELS, history_rows, pressure_at_volumes
-from ..simulation.runner import run
 
 
 #: what the comparison takes of each scheme's summary.json
@@ -24,21 +24,25 @@ CURVE_POINTS_PER_DECADE = 200
 
 
 def compare(params: P.Parameters, out_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD, progress=None,
-            resume: bool = False) -> dict:
-    """Run both schemes into out_dir/implicit and out_dir/explicit; write compare.json and compare.png.
+            resume: bool = False, overwrite: bool = False) -> dict:
+    """Run both schemes into out_dir/implicit and out_dir/explicit (both claimed first: job.claimed, a used
+    folder refused unless ``overwrite`` or ``resume``); write compare.json and compare.png.
 
     ``resume``: a scheme's folder that holds a finished run of the same computation is read, not run again
     (the explicit run's ignores the implicit solver's parameters, ``P.computes_the_same``), one that holds a
-    checkpoint of it is continued (``hatching run --resume``), and one that holds a run of other parameters is
-    refused (ParameterError) and kept; so a comparison that takes hours can be interrupted (SIGINT/SIGTERM:
-    KeyboardInterrupt after the checkpoint) and called again, also with other Newton settings."""
+    checkpoint of it is continued, and one that holds a run of other parameters is refused (FolderError) and
+    kept; so a comparison that takes hours can be interrupted (SIGINT/SIGTERM: KeyboardInterrupt after the
+    checkpoint) and called again, also with other Newton settings."""
     out_dir = Path(out_dir)
+    runs = {scheme: replace(params, run=replace(params.run, scheme=scheme)) for scheme in P.SCHEMES}
+    for scheme_params in runs.values():
+        job.check(scheme_params, job.RunOptions(overwrite=overwrite, resume=resume))
     results, histories = {}, {}
-    for scheme in ("implicit", "explicit"):
-        scheme_params = replace(params, run=replace(params.run, scheme=scheme))
-        summary, histories[scheme] = _run_or_read(scheme_params, out_dir / scheme, comm, progress, resume)
-        results[scheme] = {k: summary[k] for k in SUMMARY_KEYS}
-        results[scheme]["pressure_at_volume"] = pressure_at_volumes(histories[scheme])
+    with job.claimed([out_dir / scheme for scheme in runs], comm, overwrite, resume):
+        for scheme, scheme_params in runs.items():
+            summary, histories[scheme] = _run_or_read(scheme_params, out_dir / scheme, comm, progress, resume)
+            results[scheme] = {k: summary[k] for k in SUMMARY_KEYS}
+            results[scheme]["pressure_at_volume"] = pressure_at_volumes(histories[scheme])
     curves = {scheme: ([r["pressure"] for r in h], [r["volume_ratio"] for r in h]) for scheme, h in histories.items()}
     differences = _relative_differences(results["implicit"]["pressure_at_volume"],
                                         results["explicit"]["pressure_at_volume"])
@@ -72,13 +76,13 @@ def _run_or_read(params: P.Parameters, folder: Path, comm: MPI.Comm, progress, r
                 raise ValueError(f"{folder / 'summary.json'} has no {missing[0]!r}")
             return summary, history_rows(folder)
         except ValueError as exc:
-            raise P.ParameterError(f"{folder} holds a finished run that is damaged ({exc}): it is kept; compare "
-                                   "into another folder, or remove it to run again") from None
+            raise FolderError(f"{folder} holds a finished run that is damaged ({exc}): it is kept; compare "
+                              "into another folder, or remove it to run again") from None
     continuing = resume and checkpoint.holds_checkpoint_of(folder, params)
     if resume and not continuing and run_files(folder):
-        raise P.ParameterError(f"{folder} holds a run {_why_not_resumed(folder, params)}: it is kept; compare "
-                               "into another folder, or remove it to run again")
-    result = run(params, folder, comm, progress=progress, resume=continuing)
+        raise FolderError(f"{folder} holds a run {_why_not_resumed(folder, params)}: it is kept; compare "
+                          "into another folder, or remove it to run again")
+    result = job.run_claimed(params, folder, comm, job.RunOptions(resume=continuing, progress=progress))
     if result.status == "interrupted":
         raise KeyboardInterrupt
     return result.summary, result.history
@@ -89,7 +93,7 @@ def _why_not_resumed(folder: Path, params: P.Parameters) -> str:
     config.toml) differs from ``params``, or what of it is damaged or missing."""
     try:
         found = P.differences(P.load_stored(str(folder / "config.toml")), params)
-    except P.ParameterError as exc:
+    except UserError as exc:
         return f"whose config.toml cannot be read ({exc})"
     if found:
         return f"of other parameters ({found[0]})"
@@ -102,8 +106,8 @@ def _why_not_resumed(folder: Path, params: P.Parameters) -> str:
     try:
         checkpoint.read_meta(folder)
         resumable = "the checkpoint's own parameters differ"
-    except P.ParameterError as exc:
-        resumable = str(exc).partition(": ")[2]  # without its "--resume FOLDER"
+    except UserError as exc:
+        resumable = str(exc).partition(": ")[2]  # without its "FOLDER cannot be resumed"
     return f"of these parameters, neither finished ({finished}) nor resumable ({resumable})"
 
 

@@ -1,7 +1,8 @@
 """Independent runs in parallel processes (refinement studies, parameter sweeps).
 
-Each case is a ``hatching run`` in its own process (optionally itself an MPI
-run on ``ranks`` ranks through ``mpiexec``).  The engine starts them: "local"
+Each case is a job (simulation/job.py) in a worker process of its own, started on the job file the sweep
+writes into the case's folder (``python -m hatching_fenicsx.simulation.job FOLDER/job.json``, optionally
+itself an MPI run on ``ranks`` ranks through ``mpiexec``).  The engine starts them: "local"
 runs ``jobs`` of them at a time on this machine (a thread pool, each thread
 waiting for its process); "dask" submits the same per-case function to
 dask.distributed, a ``LocalCluster`` of ``jobs`` workers or the cluster whose
@@ -10,8 +11,8 @@ system shared with this process: the case folders).  A case writes its own
 folder (``run.log`` holds its output), so the results of finished cases are
 kept whatever happens to later ones; a failed case is reported with its exit
 status and the sweep goes on.  A sweep started under ``mpiexec`` runs its
-cases one after the other in this process, each on all the ranks (``jobs``
-and ``ranks`` are then ignored).
+cases as jobs one after the other in this process, each on all the ranks
+(``jobs`` and ``ranks`` are then ignored).
 """
 
 from __future__ import annotations
@@ -20,9 +21,7 @@ import json
 import logging
 import math
 import os
-import shutil
 import subprocess
-import sys
 import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from contextlib import contextmanager
@@ -30,8 +29,7 @@ from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 
-from ..errors import EXIT_NUMERICAL_FAILURE
-from ..parameters import ParameterError
+from ..errors import EXIT_NUMERICAL_FAILURE, ParameterError, UserError, collectively, exit_status
 
 log = logging.getLogger(__name__)
 
@@ -188,114 +186,65 @@ def override_text(key: str, value) -> str:
     return f"{key}={json.dumps(value) if isinstance(value, str) else repr(value)}"
 
 
-def _resumed_end_criteria(case: Case) -> list[str] | None:
-    """With ``case.resume``, if its folder holds a checkpoint of a run of the case's parameters but for its end
-    criteria (``checkpoint.SAFE_ON_RESUME``): the overrides that set those to the case's; else None."""
-    if not case.resume:
-        return None
-    from .. import parameters as P
-    from ..simulation import checkpoint
+def _options(case: Case, params, comm):
+    """The RunOptions of the job that runs ``case`` (of parameters ``params``): continuing the checkpoint in its
+    folder if ``case.resume`` and the case continues it (simulation.job.resumable; under mpiexec decided on rank
+    0 of ``comm``), else anew into the study's own folder (overwritten)."""
+    from ..simulation import job
 
-    try:
-        stored = checkpoint.stored_parameters(case.out, checkpoint.read_meta(case.out))
-    except ParameterError:  # none, damaged or of an older version: the case runs anew
-        return None
-    requested = case_parameters(case)
-    changed = [d.partition(":")[0] for d in P.differences(stored, requested)]
-    if any(key not in checkpoint.SAFE_ON_RESUME for key in changed):
-        return None
-    values = P.flat(requested)
-    return [override_text(key, values[key]) for key in changed]
+    def continues() -> bool:
+        return job.resumable(case.out, params)
+
+    resume = case.resume and (collectively(comm, continues) if comm is not None else continues())
+    return job.RunOptions(overwrite=not resume, resume=resume, snapshots=case.snapshots,
+                          snapshot_pressures=case.snapshot_pressures, snapshot_last=case.snapshot_last)
 
 
-def _run_arguments(case: Case) -> list[str]:
-    if (ends := _resumed_end_criteria(case)) is not None:  # from its last checkpoint; a finished run is kept
-        return ["run", "--resume", str(case.out), *(arg for end in ends for arg in ("--set", end))]
-    args = ["run", case.model, "--out", str(case.out), "--scheme", case.scheme, "--overwrite"]  # the sweep's own folder
-    for override in case.overrides:
-        args += ["--set", override]
-    if case.snapshots:
-        args += ["--snapshots", *map(str, case.snapshots)]
-    if case.snapshot_pressures:
-        args += ["--snapshot-pressures", *map(repr, case.snapshot_pressures)]
-    if case.snapshot_last:
-        args.append("--snapshot-last")
-    return args
-
-
-def _command(case: Case, ranks: int) -> list[str]:
-    cmd = [sys.executable, "-m", "hatching_fenicsx.cli", *_run_arguments(case)]
-    if ranks > 1:
-        mpiexec = shutil.which("mpiexec", path=str(Path(sys.executable).parent)) or shutil.which("mpiexec")
-        if mpiexec is None:
-            raise ParameterError(f"--ranks {ranks}: no mpiexec found next to {sys.executable} or on PATH")
-        cmd = [mpiexec, "-n", str(ranks), *cmd]
-    return cmd
-
-
-def _kept(case: Case) -> int | None:
+def _kept(case: Case, params) -> int | None:
     """With ``case.resume``: the exit status of the run its folder holds if that run went to its end (finished,
-    or failed where its path ends: ``folder.holds_complete_run``) with the case's parameters; else None."""
+    or failed where its path ends: ``folder.holds_complete_run``) with the case's parameters ``params``; else
+    None."""
     if not case.resume:
         return None
     from ..simulation.folder import holds_finished_run, holds_finished_run_of
 
-    params = case_parameters(case)
     if not holds_finished_run_of(case.out, params, complete=True):
         return None
     return 0 if holds_finished_run(case.out) else EXIT_NUMERICAL_FAILURE
 
 
 def _run_one(case: Case, ranks: int) -> CaseResult:
+    """``case`` as a job (simulation/job.py): on every rank of this process under mpiexec, else in a worker
+    process of its own (on ``ranks`` MPI ranks) started on the job file written into its folder, its output
+    into run.log; a complete run is kept (``_kept``)."""
+    from ..simulation import job
+
     start = time.perf_counter()
-    if (status := _kept(case)) is not None:
-        log.info("%s: kept the complete run in %s", case.label, case.out)
-        return _result(case, status, time.perf_counter() - start)
+    comm = None
     if under_mpi_launcher():
-        status = _run_here(case)
-    else:
-        case.out.mkdir(parents=True, exist_ok=True)
-        with open(case.out / "run.log", "a" if case.resume else "w") as logfile:
-            status = subprocess.run(_command(case, ranks), stdout=logfile, stderr=subprocess.STDOUT).returncode
-    return _result(case, status, time.perf_counter() - start)
+        from mpi4py import MPI
 
-
-def _run_here(case: Case) -> int:
-    """Under mpiexec: the case on every rank of this process, as ``hatching run`` would run it; its exit status."""
-    from mpi4py import MPI
-
-    from ..errors import every_rank_ends_on_error, exit_status
-    from ..simulation.folder import claim
-    from ..simulation.runner import run
-
-    comm = MPI.COMM_WORLD
-    lock, refused, resume = None, None, False
+        comm = MPI.COMM_WORLD
     try:
         params = case_parameters(case)
-        resume = comm.bcast(_resumed_end_criteria(case) is not None if comm.rank == 0 else None)
-    except ParameterError as exc:  # the same on every rank
-        refused = exit_status(exc)
-    if refused is None and comm.rank == 0:  # the sweep's own folder: cleared unless resumed
-        try:
-            case.out.mkdir(parents=True, exist_ok=True)
-            lock = claim(case.out, overwrite=not resume, resume=resume)
-        except (ParameterError, OSError) as exc:
-            refused = exit_status(exc)
-    refused = comm.bcast(refused)
-    if refused is not None:
-        log.error("%s: %s", case.label, refused[1])
-        return refused[0]
-    try:
-        with every_rank_ends_on_error(comm):
-            return run(params, case.out, comm, snapshots=case.snapshots, snapshot_pressures=case.snapshot_pressures,
-                       snapshot_last=case.snapshot_last, resume=resume).exit_status
-    except ParameterError as exc:  # serial, or raised alike on every rank before any collective work
+        if (status := _kept(case, params)) is not None:
+            log.info("%s: kept the complete run in %s", case.label, case.out)
+            return _result(case, status, time.perf_counter() - start)
+        options = _options(case, params, comm)
+    except UserError as exc:  # the case's input (the same on every rank): said in its run.log, the sweep goes on
         log.error("%s: %s", case.label, exc)
-        return exit_status(exc)[0]
-    finally:
-        if lock is not None:
-            lock.close()
+        if is_writer():
+            case.out.mkdir(parents=True, exist_ok=True)
+            (case.out / "run.log").write_text(f"hatching: error: {exc}\n")
+        return _result(case, exit_status(exc)[0], time.perf_counter() - start)
+    if comm is not None:
+        status = job.exit_status_of(params, case.out, comm, options)
         comm.Barrier()
+    else:
+        command = job.worker_command(job.write_job(case.out, params, options), ranks)
+        with open(case.out / "run.log", "a" if options.resume else "w") as logfile:
+            status = subprocess.run(command, stdout=logfile, stderr=subprocess.STDOUT).returncode
+    return _result(case, status, time.perf_counter() - start)
 
 
 def _result(case: Case, status: int, wall: float) -> CaseResult:
