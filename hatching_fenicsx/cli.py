@@ -148,7 +148,7 @@ def cmd_run(args) -> int:
 
         snapshots = DEFAULT_MOVIE_VOLUMES
     comm = MPI.COMM_WORLD
-    result = job.run(params, out, comm, job.RunOptions(
+    result = job.run(params, out, comm=comm, options=job.RunOptions(
         overwrite=args.overwrite, resume=args.resume is not None, snapshots=snapshots,
         snapshot_pressures=tuple(args.snapshot_pressures), snapshot_last=args.snapshot_last))
     if args.movie and comm.rank == 0:

@@ -124,6 +124,30 @@ def test_python_api_load_and_run(tmp_path):
         hf.nothing_here  # noqa: B018
 
 
+def test_python_api_refuses_a_used_folder_unless_overwrite_and_checks_every_parameter(tmp_path):
+    """hf.run as hatching run (simulation/job.py): a second run into a folder holding one is refused in one line
+    before any work (the run kept), overwrite=True replaces it; parameters out of range (made past load's checks,
+    with dataclasses.replace) or a PETSc option PETSc refuses are refused naming the parameter, nothing written."""
+    from dataclasses import replace
+
+    import hatching_fenicsx as hf
+
+    params = hf.load("case1", ["mesh.n_meridian=23", "mesh.n_thickness=1", "run.t_end=0.5"])
+    hf.run(params, tmp_path / "a", progress=False)
+    kept = (tmp_path / "a" / "history.csv").read_bytes()
+    with pytest.raises(errors.FolderError, match=r"a holds a run \(history.csv, ...\): .*overwrite=True") as refused:
+        hf.run(params, tmp_path / "a", progress=False)
+    assert "\n" not in str(refused.value) and (tmp_path / "a" / "history.csv").read_bytes() == kept
+    again = hf.run(params, tmp_path / "a", hf.RunOptions(overwrite=True, progress=False))
+    assert again.termination == "end time reached" and again.history[-1]["time"] == pytest.approx(0.5)
+    for bad, name in ((replace(params, geometry=replace(params.geometry, theta0=-5.0)), "geometry.theta0"),
+                      (replace(params, numerics=replace(params.numerics, dt_min=-1.0)), "numerics.dt_min"),
+                      (replace(params, petsc={"snes_max_it": "many"}), "snes_max_it")):
+        with pytest.raises(P.ParameterError, match=name):
+            hf.run(bad, tmp_path / "b", progress=False)
+        assert not (tmp_path / "b").exists()
+
+
 def test_progress_lines_when_the_output_is_not_a_terminal(tmp_path, capsys, monkeypatch):
     """Under nohup or a batch system a run prints a progress line every LOG_SECONDS, with the time left."""
     from hatching_fenicsx.simulation import progress

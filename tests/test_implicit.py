@@ -112,7 +112,7 @@ def test_newton_converges_quadratically():
                                      "numerics.jacobian_lag=1"])
     sim = Simulation(params)
     outcome = sim.scheme.solve_step(1.0, 1.0)
-    sim.scheme.commit(1.0)
+    sim.scheme.commit(1.0, 1)
     outcome = sim.scheme.solve_step(2.0, 1.0)
     r = [x for x in outcome.residuals if x > 1e-11]
     assert len(r) >= 3

@@ -29,43 +29,45 @@ pressure change that closes the constraint), the update's displacement part, and
 from __future__ import annotations
 
 import math
+from typing import Callable
 
+import dolfinx.fem
 import dolfinx.fem.petsc
 from petsc4py import PETSc
 
 from .cavity_terms import CavityTerms
-from .newton import StoppingRule
+from .newton import NewtonSolver, StoppingRule
 
 #: the volume law must hold to this (|C|, in units of V0) for a step to converge
 VOLUME_TOLERANCE = 1e-10
 
 
 class BorderedNewton:
-    """The Newton loop above on the implicit scheme's residual, Jacobian and linear solver (its NewtonSolver's)."""
+    """The Newton loop above on a NewtonSolver's residual, Jacobian and linear solver (the implicit scheme's)."""
 
-    def __init__(self, scheme):
-        self.scheme = scheme
-        forms = scheme.forms
-        self.V0 = forms.reference_cavity_volume()
-        self.cavity = CavityTerms(forms, scheme.bcs)
-        self.newton = scheme.newton
-        x = self.newton.x
-        self.g, self.G, self.a, self.b = (x.duplicate() for _ in range(4))
-        self.ksp = self.newton.ksp
+    def __init__(self, newton: NewtonSolver, cavity: CavityTerms, pressure: dolfinx.fem.Constant,
+                 trial_volume_ratio: Callable[[], float], V0: float):
+        """``newton``: owns u, the residual R(u, p), the Jacobian K and its LU; ``cavity``: g(u) and dV/du;
+        ``pressure``: the constant p of the forms [E_i^a]; ``trial_volume_ratio()``: V(u)/V0 of the current u;
+        ``V0``: the reference cavity volume [R_i^3]."""
+        self.newton, self.cavity, self.pressure, self.trial_volume_ratio, self.V0 = \
+            newton, cavity, pressure, trial_volume_ratio, V0
+        x = newton.x
+        self.g, self.G, self.a, self.b = (x.duplicate() for _ in range(4))  # ghosted, as x
+        self.ksp = newton.ksp
 
     def solve(self, v_target: float, c: float, p: float, lag: int) -> tuple[str, int, list[float], float]:
         """Newton from the current u and pressure p [E_i^a], the Jacobian rebuilt at every ``lag``-th iteration:
         (reason, iterations, residual norms, p)."""
-        s = self.scheme
-        x, R = self.newton.x, self.newton.b
-        dolfinx.fem.petsc.assign(s.state.u, x)
+        x, R, timings = self.newton.x, self.newton.b, self.newton.timings
+        dolfinx.fem.petsc.assign(self.newton.u, x)
         rule = StoppingRule.of(self.newton.snes, self.newton.update_tolerance)
         residuals, step_norm, step_max, weight = [], math.inf, math.inf, 0.0
         it = 0
         while True:
-            s.forms.pressure.value = p
+            self.pressure.value = p
             self.newton.assemble_residual(x, R)
-            force, C = R.norm(), s.observables.trial_volume_ratio() - v_target + c * p
+            force, C = R.norm(), self.trial_volume_ratio() - v_target + c * p
             norm = math.hypot(force, weight * C)
             if not (math.isfinite(norm) and math.isfinite(C)):
                 return "DIVERGED_FNORM_NAN", it, residuals + [norm], p
@@ -79,11 +81,11 @@ class BorderedNewton:
             rebuild = it % lag == 0  # else the chord (modified Newton): K, g, G and b of the last rebuild
             if rebuild:
                 A = self.newton.assemble_jacobian(x)
-                with s.timings("assemble jacobian"):
+                with timings("assemble jacobian"):
                     self.cavity.load(self.g)
                     self.cavity.volume_derivative(self.G)
                     self.G.scale(1.0 / self.V0)
-            with s.timings("linear solves"):
+            with timings("linear solves"):
                 if rebuild:
                     self.ksp.setOperators(A, A)
                     self.g.scale(-1.0)

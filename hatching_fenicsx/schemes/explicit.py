@@ -91,7 +91,6 @@ class ExplicitScheme(TimeScheme):
         self._tangent = fem.form(ufl.derivative(static, u))
         self._dt_stable = self._estimate_stable_dt()
         self.reference_stable_dt = self._dt_stable  #: the stable step of the reference mesh [t_i]
-        self._steps = 0
         self._v_new = np.zeros_like(state.u.x.array)
         self._dissipation = 0.0  #: the medium's drag over the trial step [E_i^a R_i^3]
         self._pressures = (0.0, 0.0)  #: (p_n, p_{n+1}) of the trial step's external work [E_i^a]
@@ -145,7 +144,7 @@ class ExplicitScheme(TimeScheme):
         return SAFETY * 2.0 / math.sqrt(omega2)
 
     # ------------------------------------------------------------- step
-    _CHECKPOINTED = ("residual_assemblies", "_dt_stable", "_steps", "cavity_pressure")
+    _CHECKPOINTED = ("residual_assemblies", "_dt_stable", "cavity_pressure")
 
     def checkpoint_state(self) -> dict:
         """The counters, the stable step and the energy account a checkpoint keeps (JSON-serialisable)."""
@@ -238,9 +237,10 @@ class ExplicitScheme(TimeScheme):
         Gw, Gs = (comm.allreduce(float(G @ a[:n]), MPI.SUM) for a in (w, step))
         return self.drive.influx_pressure(Gw, Gs)
 
-    def commit(self, dt: float) -> None:
-        """Accept u_{n+1}: the step booked into the energy account (no numerical dissipation: central
-        differences conserve the discrete energy), half-step velocity, acceleration, stress, stiffening flags."""
+    def commit(self, dt: float, step: int) -> None:
+        """Accept u_{n+1} as step ``step``: the step booked into the energy account (no numerical dissipation:
+        central differences conserve the discrete energy), half-step velocity, acceleration, stress, stiffening
+        flags; the stable step estimated again every ``RESTIMATE_EVERY`` steps."""
         s = self.state
         self.book_step(dt, self._pressures, self._dissipation, 0.0)
         self.cavity_pressure = float(self.forms.pressure.value)
@@ -248,12 +248,11 @@ class ExplicitScheme(TimeScheme):
         s.v_n.x.array[:] = self._v_new
         s.stress_points.commit()
         s.u_n.x.array[:] = s.u.x.array
-        self._steps += 1
-        if self._steps % RESTIMATE_EVERY == 0:
+        if step % RESTIMATE_EVERY == 0:
             self._dt_stable = self._estimate_stable_dt()
         if self.interface is not None:
             self.interface.commit()
-            if self._steps % RESTIMATE_EVERY == 0:
+            if step % RESTIMATE_EVERY == 0:
                 self.interface.begin_step()
 
     def kinetic_energy(self) -> float:

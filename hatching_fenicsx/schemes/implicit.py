@@ -37,6 +37,7 @@ import numpy as np
 from mpi4py import MPI
 
 from .bordered import BorderedNewton
+from .cavity_terms import CavityTerms
 from .mass_terms import MassTerms
 from .newton import NewtonSolver
 from ..mechanics.contact.interface import PATTERN_MARGIN, ContactInterface
@@ -82,7 +83,9 @@ class ImplicitScheme(TimeScheme):
         self._predictor = fem.Function(state.V)
         #: per contact pass, the facet pairs whose node pairs the Jacobian's pattern holds (None: not known yet)
         self._pattern_facet_pairs: list[np.ndarray] | None = None
-        self.bordered = None if self.drive.prescribed_pressure else BorderedNewton(self)
+        self.bordered = None if self.drive.prescribed_pressure else BorderedNewton(
+            self.newton, CavityTerms(forms, self.bcs), forms.pressure, observables.trial_volume_ratio,
+            forms.reference_cavity_volume())
         self.pressure_rate = 0.0  #: dp/dt of the last accepted step [E_i^a / t_i] (the pressure predictor)
         self._trial_pressure = 0.0
 
@@ -270,9 +273,9 @@ class ImplicitScheme(TimeScheme):
                              - dt * (self.gamma - 0.5) * m.inner(v_mean, jump))
         return medium, numerical
 
-    def commit(self, dt: float) -> None:
-        """Accept the trial state: its step booked into the energy account, rates, stress, stiffening flags,
-        then u_n <- u."""
+    def commit(self, dt: float, step: int) -> None:
+        """Accept the trial state as step ``step``: its step booked into the energy account, rates, stress,
+        stiffening flags, then u_n <- u."""
         s = self.state
         u, u_n, v_n, a_n = s.u.x.array, s.u_n.x.array, s.v_n.x.array, s.a_n.x.array
         v_new, a_new = self.rates(u, u_n, v_n, a_n, dt)

@@ -5,8 +5,9 @@ A step from the committed state (u_n, v_n, a_n, tau_n, flags at t_n) to t_{n+1}:
 1. ``limit_dt(dt)``: the step the scheme can take of the size proposed (its stability limit);
 2. ``solve_step(t_{n+1}, dt)``: the trial state into ``u`` (and the scheme's own trial values); the
    committed state is untouched, so a trial can be thrown away;
-3. either ``reject()``: back to the committed state (u <- u_n), or ``commit(dt)``: the trial becomes the
-   committed state, its step booked into the energy account (``book_step``, energy.py).
+3. either ``reject()``: back to the committed state (u <- u_n), or ``commit(dt, step)``: the trial becomes the
+   committed state, accepted step number ``step`` (the simulation owns the one step counter), its step booked
+   into the energy account (``book_step``, energy.py).
 
 Between steps: ``checkpoint_state()``/``restore_state()`` (JSON-serialisable counters and accumulators,
 the energy account's among them; the fields are checkpointed by the simulation),
@@ -76,8 +77,9 @@ class TimeScheme(abc.ABC):
         self.state.u.x.array[:] = self.state.u_n.x.array
 
     @abc.abstractmethod
-    def commit(self, dt: float) -> None:
-        """Accept the trial state of the step ``dt`` [t_i] and book it into the energy account."""
+    def commit(self, dt: float, step: int) -> None:
+        """Accept the trial state of the step ``dt`` [t_i] as accepted step number ``step`` (the simulation's
+        count, 1 for the first) and book it into the energy account."""
 
     def book_step(self, dt: float, pressures: tuple[float, float], medium: float, numerical: float) -> None:
         """Book the trial step of ``dt`` [t_i] into the energy account, before the stress points' commit and

@@ -97,9 +97,9 @@ def claimed(folders: list[Path], comm, overwrite: bool, resume: bool):
             lock.close()
 
 
-def run(params: P.Parameters, out_dir: Path, comm=None, options: RunOptions | None = None, **option_values):
-    """Run ``params`` into ``out_dir`` (the module docstring) on ``comm`` (default MPI.COMM_WORLD) with
-    ``options`` (RunOptions; its fields may be given by name instead, ``run(params, out, progress=False)``);
+def run(params: P.Parameters, out_dir: Path, options: RunOptions | None = None, *, comm=None, **option_values):
+    """Run ``params`` into ``out_dir`` (the module docstring) with ``options`` (RunOptions; its fields may be
+    given by name instead, ``run(params, out, progress=False)``) on ``comm`` (default MPI.COMM_WORLD);
     returns the run's outcome (runner.RunResult).  UserError before any work for bad input, a used folder
     (unless ``overwrite`` or ``resume``) or a resume the checkpoint does not allow."""
     if comm is None:
@@ -197,7 +197,7 @@ def read_job(path: Path) -> tuple[P.Parameters, RunOptions]:
 def exit_status_of(params: P.Parameters, out_dir: Path, comm, options: RunOptions) -> int:
     """The job's exit status (errors.py): a UserError is logged in one line (on rank 0), not raised."""
     try:
-        return run(params, out_dir, comm, options).exit_status
+        return run(params, out_dir, options, comm=comm).exit_status
     except UserError as exc:  # serial, or raised alike on every rank before any collective work
         if comm.rank == 0:
             log.error("%s: %s", out_dir, exc)

@@ -138,7 +138,7 @@ class Simulation:
                 continue
             valve_switches = "valve" in levels and levels["valve"][0] < 0 <= levels["valve"][1]
             with self.timings("commit"):
-                self.scheme.commit(dt)
+                self.scheme.commit(dt, self.steps + 1)
             self.t, self.steps = self.t + dt, self.steps + 1
             log.debug("step %d accepted: t = %g, dt = %g, %d Newton iterations, error %.3g", self.steps, self.t,
                       dt, outcome.newton_iterations, outcome.error)
