@@ -19,7 +19,7 @@ from pathlib import Path
 
 from .version import __version__
 from . import parameters as P
-from .errors import (EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_NUMERICAL_FAILURE, collectively,
+from .errors import (EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_NUMERICAL_FAILURE, FolderError, collectively,
                      every_rank_ends_on_error, exit_status)
 from .simulation.folder import default_folder, make_folder
 from .studies.parameter_sweep import MAX_RUNS
@@ -302,8 +302,8 @@ def cmd_validate(args) -> int:
     runs = run_all(args.out, args.jobs, tuple(args.set), args.rerun, labels, not args.report_only)
     missing = [label for label, folder in runs.items() if not holds_complete_run(folder)]
     if args.report_only and len(missing) == len(runs):
-        raise P.ParameterError(f"validate --report-only: {args.out} holds no complete run to report on (run "
-                               "hatching validate without --report-only first)")
+        raise FolderError(f"validate --report-only: {args.out} holds no complete run to report on (run "
+                          "hatching validate without --report-only first)")
     for label in missing:
         print(f"hatching: {label} did not go to its end (see {runs[label] / 'run.log'}): left out of the report",
               file=sys.stderr)

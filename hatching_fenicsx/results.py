@@ -21,6 +21,7 @@ from xml.etree import ElementTree
 import numpy as np
 
 from . import parameters as P
+from .errors import InputFileError
 from .simulation.field_names import BODY_IDS
 from .simulation.history import first_crossing, read_history
 
@@ -65,14 +66,14 @@ class Run:
     def __init__(self, folder: Path):
         self.folder = Path(folder)
         if not self.folder.is_dir():
-            raise P.ParameterError(f"{self.folder}: no such run folder")
+            raise InputFileError(f"{self.folder}: no such run folder")
         for name in ("history.csv", "config.toml"):
             if not (self.folder / name).is_file():
-                raise P.ParameterError(f"{self.folder} has no {name}: not a run folder")
+                raise InputFileError(f"{self.folder} has no {name}: not a run folder")
         try:
             self.history = read_history(self.folder / "history.csv")
         except (ValueError, KeyError) as exc:
-            raise P.ParameterError(f"{self.folder}/history.csv cannot be read as a run's history ({exc})") from None
+            raise InputFileError(f"{self.folder}/history.csv cannot be read as a run's history ({exc})") from None
         self.params = P.load_stored(str(self.folder / "config.toml"))
         summary = self.folder / "summary.json"
         self.summary = json.loads(summary.read_text()) if summary.is_file() else {}
@@ -106,7 +107,7 @@ class Run:
                                                         key=lambda p: int(p.stem.removeprefix("fields_from_step")))]
             paths = [p for p in paths if p.is_dir()]
             if not paths:
-                raise P.ParameterError(f"{self.folder} has no fields.bp (the run wrote no fields yet)")
+                raise InputFileError(f"{self.folder} has no fields.bp (the run wrote no fields yet)")
             files = [_FieldFile(p) for p in paths]
             for earlier, later in zip(files, files[1:]):
                 earlier.keep = earlier.times < later.times[0] if len(later.times) else earlier.keep
@@ -203,7 +204,7 @@ class _FieldFile:
                 geometry = [_block(reader, "geometry", b, 0)[:, :2] for b in blocks]
                 cells = [_block(reader, "connectivity", b, 0)[:, 1:].astype(np.int64) for b in blocks]
         except (KeyError, ValueError, RuntimeError, IndexError, AttributeError, ElementTree.ParseError) as exc:
-            raise P.ParameterError(f"{path} cannot be read as a VTX fields file ({exc})") from None
+            raise InputFileError(f"{path} cannot be read as a VTX fields file ({exc})") from None
         unique, inverse = np.unique(np.concatenate(ids), return_inverse=True)
         starts = np.cumsum([0, *(len(i) for i in ids)])
         self._index = [inverse[a:b] for a, b in zip(starts, starts[1:])]  #: each block's points in the merged mesh

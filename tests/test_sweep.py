@@ -137,7 +137,7 @@ def test_a_sweep_beyond_max_runs_says_its_size_before_checking_its_points(tmp_pa
 
 def test_dask_engine_without_distributed_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed raises ImportError
-    with pytest.raises(P.ParameterError, match=r"pip install 'hatching-fenicsx\[sweep\]'"):
+    with pytest.raises(errors.UserError, match=r"pip install 'hatching-fenicsx\[sweep\]'"):
         check_engine("dask", None)
 
 
@@ -163,7 +163,7 @@ def test_an_unreachable_scheduler_is_refused_before_any_run(tmp_path, monkeypatc
     from hatching_fenicsx.studies import sweep
 
     monkeypatch.setattr(sweep, "SCHEDULER_TIMEOUT", 1)
-    with pytest.raises(P.ParameterError, match="--scheduler tcp://127.0.0.1:1: no Dask scheduler answers there"):
+    with pytest.raises(errors.UserError, match="--scheduler tcp://127.0.0.1:1: no Dask scheduler answers there"):
         run_sweep("closed", CLOSED_OVERRIDES, CLOSED_VARY, tmp_path / "sweep", engine="dask",
                   scheduler="tcp://127.0.0.1:1")
     assert not any((tmp_path / "sweep").iterdir())  # no run started

@@ -111,9 +111,9 @@ def test_results_frame(case4):
 
 
 def test_results_reader_refuses_a_folder_without_a_run(tmp_path):
-    with pytest.raises(P.ParameterError, match="no such run folder"):
+    with pytest.raises(errors.InputFileError, match="no such run folder"):
         results.open(tmp_path / "missing")
-    with pytest.raises(P.ParameterError, match="no history.csv"):
+    with pytest.raises(errors.InputFileError, match="no history.csv"):
         results.open(tmp_path)
 
 

@@ -24,7 +24,8 @@ from pathlib import Path
 from typing import Callable
 
 from .. import parameters as P
-from ..errors import EXIT_BAD_INPUT, ParameterError, UserError, collectively, every_rank_ends_on_error, exit_status
+from ..errors import (EXIT_BAD_INPUT, InputFileError, ParameterError, UserError, collectively,
+                      every_rank_ends_on_error, exit_status)
 from ..files import read_json_object, write_atomic
 from . import checkpoint
 from .folder import claim
@@ -142,7 +143,7 @@ def resume_parameters(folder: Path, overrides: list[str] | tuple[str, ...] = ())
         base = P.load_stored(str(config))
         edits = [d for d in P.differences(stored, base) if d.partition(":")[0] not in checkpoint.SAFE_ON_RESUME]
         if edits:
-            raise ParameterError(f"{folder}: config.toml was edited since the checkpoint ({edits[0]}); a resume "
+            raise InputFileError(f"{folder}: config.toml was edited since the checkpoint ({edits[0]}); a resume "
                                  "continues the checkpoint's parameters: change only run.* end criteria, or start "
                                  "a new run from the edited file")
     requested = P.apply_overrides(base, overrides)
@@ -190,7 +191,7 @@ def read_job(path: Path) -> tuple[P.Parameters, RunOptions]:
         record = read_json_object(path)
         options = RunOptions(**{k: tuple(v) if isinstance(v, list) else v for k, v in record["options"].items()})
     except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise ParameterError(f"{path}: not a job file ({exc})") from None
+        raise InputFileError(f"{path}: not a job file ({exc})") from None
     return P.loads_stored(record["parameters"], str(path)), options
 
 
@@ -212,7 +213,7 @@ def worker_command(job_file: Path, ranks: int = 1) -> list[str]:
         return command
     mpiexec = shutil.which("mpiexec", path=str(Path(sys.executable).parent)) or shutil.which("mpiexec")
     if mpiexec is None:
-        raise ParameterError(f"{ranks} MPI ranks: no mpiexec found next to {sys.executable} or on PATH")
+        raise UserError(f"{ranks} MPI ranks: no mpiexec found next to {sys.executable} or on PATH")
     return [mpiexec, "-n", str(ranks), *command]
 
 

@@ -29,6 +29,7 @@ from pathlib import Path
 
 from .. import parameters as P
 from ..simulation.events import detect
+from ..simulation.folder import make_folder
 from ..simulation.history import history_rows
 from ..files import write_atomic
 from ..parameters import ParameterError
@@ -124,10 +125,7 @@ def run_sweep(model: str, overrides: list[str], vary: dict[str, tuple], out: Pat
     check_jobs(jobs, ranks)
     check_engine(engine, scheduler)
     out = Path(out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ParameterError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
+    make_folder(out)
     cases = [Case(point_folder(out, point).name, model, point_folder(out, point),
                   (*overrides, *point_overrides(point)), resume=resume) for point in points]
     results = run_cases(cases, jobs=jobs, ranks=ranks, engine=engine, scheduler=scheduler)

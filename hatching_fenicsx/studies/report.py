@@ -8,6 +8,7 @@ import math
 from pathlib import Path
 
 from .. import parameters as P
+from ..errors import InputFileError
 from ..files import read_json_object
 from ..simulation.pictures import PV_AXES
 from ..simulation.events import detect
@@ -91,7 +92,7 @@ def plot(folders: list[Path], out: Path, labels: list[str] | None = None, units:
                                + ", ".join(f".{f}" for f in formats))
     for folder in folders:
         if not (folder / "history.csv").is_file():
-            raise P.ParameterError(f"{folder} has no history.csv: not a run folder")
+            raise InputFileError(f"{folder} has no history.csv: not a run folder")
     if labels and len(labels) != len(folders):
         raise P.ParameterError(f"plot --label: give one label per run folder ({len(folders)}), got {len(labels)}")
     for label in labels or ():
@@ -101,7 +102,7 @@ def plot(folders: list[Path], out: Path, labels: list[str] | None = None, units:
         try:
             curves.append(run_curve(folder, units))
         except ValueError as exc:
-            raise P.ParameterError(f"plot: {exc}") from None
+            raise InputFileError(f"plot: {exc}") from None
     shown = labels or distinct_labels([c["label"] for c in curves], folders)
     for curve, label in zip(curves, shown):
         curve["label"] = label

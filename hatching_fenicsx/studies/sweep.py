@@ -138,12 +138,12 @@ def check_engine(engine: str, scheduler: str | None) -> None:
     if engine != "dask":
         return
     if under_mpi_launcher():
-        raise ParameterError("--engine dask: start the sweep without mpiexec (each case is a process of its own; "
+        raise UserError("--engine dask: start the sweep without mpiexec (each case is a process of its own; "
                              "--ranks N runs each on N ranks)")
     try:
         import distributed  # noqa: F401
     except ImportError:
-        raise ParameterError("--engine dask needs dask.distributed, which is not installed: "
+        raise UserError("--engine dask needs dask.distributed, which is not installed: "
                              "pip install 'hatching-fenicsx[sweep]'") from None
 
 
@@ -167,7 +167,7 @@ def _engine(engine: str, jobs: int, scheduler: str | None):
     try:
         client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
     except (OSError, TimeoutError, ValueError) as exc:
-        raise ParameterError(f"--scheduler {scheduler}: no Dask scheduler answers there ({exc})") from None
+        raise UserError(f"--scheduler {scheduler}: no Dask scheduler answers there ({exc})") from None
     with client:
         yield partial(client.submit, pure=False), dask_completed
 
