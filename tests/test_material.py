@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from hatching_fenicsx.mechanics.closed_forms import viscous_membrane_stress
 from hatching_fenicsx.mechanics.material import PointDriver, principal_log_strains
 from hatching_fenicsx.parameters import Shell
 
@@ -47,7 +48,7 @@ def test_viscous_membrane_equal_biaxial_eq24(dt_over_tc):
         lam = math.exp(eps_rate * t)
         tau = driver.step(np.diag([lam, lam, lam**-2]), dt)
         sigma = tau[0, 0] - tau[2, 2]  # membrane stress: thickness stress removed by incompressibility
-        exact = 3 * mu * eps_rate * (1 - math.exp(-t / t_c))
+        exact = viscous_membrane_stress(t, eps_rate, mu, E)
         worst = max(worst, abs(sigma - exact) / (3 * mu * eps_rate))
     assert worst < 1e-3
 

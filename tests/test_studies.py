@@ -131,15 +131,16 @@ def test_an_interrupted_comparison_continues_where_it_was(tmp_path, monkeypatch)
     to the same history as a comparison run straight through; the whole common curve is compared."""
     import os
     import signal
+    from dataclasses import replace
 
     import hatching_fenicsx.studies.compare as C
     from hatching_fenicsx.simulation.history import history_rows
 
     params = P.load("case2", ["mesh.n_meridian=16", "mesh.n_thickness=1", "loading.pdot=3e-3", "run.volume_end=1.03"])
     straight = C.compare(params, tmp_path / "straight")
-    run_through = C.run
+    run_through = C.job.run_claimed
 
-    def interrupted(p, folder, comm, **options):
+    def interrupted(p, folder, comm, options):
         rows = []
 
         def stop_at_the_third_row(sim, row):
@@ -147,9 +148,9 @@ def test_an_interrupted_comparison_continues_where_it_was(tmp_path, monkeypatch)
             if len(rows) == 3:
                 os.kill(os.getpid(), signal.SIGINT)
         on_step = stop_at_the_third_row if p.run.scheme == "explicit" else None
-        return run_through(p, folder, comm, **options, on_step=on_step)
+        return run_through(p, folder, comm, replace(options, on_step=on_step))
 
-    monkeypatch.setattr(C, "run", interrupted)
+    monkeypatch.setattr(C.job, "run_claimed", interrupted)
     with pytest.raises(KeyboardInterrupt):
         C.compare(params, tmp_path / "continued", resume=True)
     monkeypatch.undo()

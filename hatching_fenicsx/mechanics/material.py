@@ -110,7 +110,7 @@ def kirchhoff_update(F_n, F_new, tau_n, m, ops):
     """Kirchhoff stress tau_{n+1} from the committed (F_n, tau_n) and the trial F_{n+1}.
 
     ``m`` has attributes two_G, K, decay, phi (floats or UFL expressions);
-    ``ops`` is ``UFL_ALGEBRA`` or ``NUMPY_ALGEBRA``.
+    ``ops`` is ``ufl_algebra()`` or ``NUMPY_ALGEBRA``.
     """
     I = ops.identity
     D, W = kinematic_increment(F_n, F_new, ops)

@@ -30,7 +30,7 @@ left its window at a step's residual (``pairing_escaped``), the candidates are
 re-fixed at u_n and the step's residual recomputed (an explicit step cannot be
 rejected for accuracy, only recomputed); ``commit`` after every accepted step.
 
-Stable step: dt = safety * 2 / omega_max with omega_max^2 bounded by the
+Stable step: dt = STABLE_STEP_FRACTION * 2 / omega_max with omega_max^2 bounded by the
 Gershgorin row sums of M^{-1} K (K the current instantaneous tangent and the
 contact springs' normal stiffness): safe
 for any element and lumping; re-estimated every ``RESTIMATE_EVERY`` steps.
@@ -58,7 +58,8 @@ from .scheme import StepOutcome, TimeScheme
 
 log = logging.getLogger(__name__)
 
-SAFETY = 0.5
+#: the stable step taken, as a fraction of the central differences' limit 2 / omega_max
+STABLE_STEP_FRACTION = 0.5
 RESTIMATE_EVERY = 200
 #: the run has stalled once its stable step has fallen below this fraction of the reference mesh's (the
 #: mesh has degenerated); a shrinking stable step is no stall by itself (case 1: 2.6e-5 t_i at rest,
@@ -96,7 +97,7 @@ class ExplicitScheme(TimeScheme):
         self._pressures = (0.0, 0.0)  #: (p_n, p_{n+1}) of the trial step's external work [E_i^a]
         if interface is not None:
             interface.begin_step()
-        log.info("explicit scheme: stable dt = %.3g t_i (safety %.2f)", self._dt_stable, SAFETY)
+        log.info("explicit scheme: stable dt = %.3g t_i (safety %.2f)", self._dt_stable, STABLE_STEP_FRACTION)
 
     # ----------------------------------------------------------- set-up
     def _lumped_mass(self) -> np.ndarray:
@@ -117,7 +118,7 @@ class ExplicitScheme(TimeScheme):
         return lumped.x.array.copy()
 
     def _estimate_stable_dt(self) -> float:
-        """safety * 2 / omega_max, omega_max^2 bounded by the Gershgorin row sums of M^{-1} K.
+        """STABLE_STEP_FRACTION * 2 / omega_max, omega_max^2 bounded by the Gershgorin row sums of M^{-1} K.
 
         K is the tangent of the static residual at the current state (the stress
         update's instantaneous, elastic stiffness) plus the contact springs' normal
@@ -129,19 +130,17 @@ class ExplicitScheme(TimeScheme):
         self.forms.set_time_step(1e-12)
         K = dolfinx.fem.petsc.assemble_matrix(self._tangent, bcs=self.bcs, diag=1.0)
         K.assemble()
-        rows = K.getSize()[0]
         n = 2 * self.state.V.dofmap.index_map.size_local
         start = K.getOwnershipRange()[0]
         row_sums = np.array([np.abs(K.getRow(start + i)[1]).sum() for i in range(n)])
         K.destroy()
         if self.interface is not None:  # the springs' stiffness, every slave point taken in contact
             row_sums += self.interface.stiffness_row_sums(self.bcs)
-        del rows
         free = np.ones(n, dtype=bool)
         free[self._bc_dofs[self._bc_dofs < n]] = False
         omega2 = (row_sums[free] / self.mass[:n][free]).max(initial=0.0)
         omega2 = self.state.shell_mesh.comm.allreduce(float(omega2), MPI.MAX)
-        return SAFETY * 2.0 / math.sqrt(omega2)
+        return STABLE_STEP_FRACTION * 2.0 / math.sqrt(omega2)
 
     # ------------------------------------------------------------- step
     _CHECKPOINTED = ("residual_assemblies", "_dt_stable", "cavity_pressure")
