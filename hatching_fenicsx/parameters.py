@@ -93,11 +93,9 @@ class Shell:
             _check(f"{body}.{key}", v, not math.isnan(v) and v >= MIN_VISCOSITY,
                    f">= {MIN_VISCOSITY:g} E_i^a t_i (inf: elastic)")
         _check(f"{body}.eps_s", self.eps_s, not math.isnan(self.eps_s) and self.eps_s > 0, "> 0 (inf: no stiffening)")
-        _check(f"{body}.strain_measure", self.strain_measure, self.strain_measure in STRAIN_MEASURES,
-               " or ".join(f'"{m}"' for m in STRAIN_MEASURES))
+        _check_choice(f"{body}.strain_measure", self.strain_measure, STRAIN_MEASURES)
         _check(f"{body}.nu", self.nu, _finite(self.nu) and 0 <= self.nu < 0.5, "0 <= nu < 0.5")
-        _check(f"{body}.stiffening", self.stiffening, self.stiffening in STIFFENING_RULES,
-               " or ".join(f'"{m}"' for m in STIFFENING_RULES))
+        _check_choice(f"{body}.stiffening", self.stiffening, STIFFENING_RULES)
 
 
 #: the time integration schemes (run.scheme)
@@ -106,6 +104,14 @@ SCHEMES = ("implicit", "explicit")
 STRAIN_MEASURES = ("nominal", "log", "green")
 #: whether a stiffened point may return to the *_a values (Shell.stiffening)
 STIFFENING_RULES = ("reversible", "permanent")
+#: the contact's master surface, its facet at a free end, and the slave surface its springs act on
+#: (Contact.facet, end_facet, area)
+FACETS = ("smooth", "quadratic", "segment")
+END_FACETS = ("vertices", "quadratic")
+SPRING_AREAS = ("current", "reference")
+#: the finite elements (numerics.element) and the norms of the local error (numerics.error_norm)
+ELEMENTS = {"S": "serendipity", "Q": "Lagrange"}
+ERROR_NORMS = ("max", "rms")
 
 
 def _zona_default() -> Shell:
@@ -147,11 +153,9 @@ class Contact:
     def check(self) -> None:
         """ParameterError for a penalty, facet kind, area, rounding or rule out of range."""
         _check_range("contact.penalty", self.penalty, *PENALTY_RANGE, " E_i^a / R_i")
-        _check("contact.facet", self.facet, self.facet in ("smooth", "quadratic", "segment"),
-               '"smooth", "quadratic" or "segment"')
-        _check("contact.end_facet", self.end_facet, self.end_facet in ("vertices", "quadratic"),
-               '"vertices" or "quadratic"')
-        _check("contact.area", self.area, self.area in ("current", "reference"), '"current" or "reference"')
+        _check_choice("contact.facet", self.facet, FACETS)
+        _check_choice("contact.end_facet", self.end_facet, END_FACETS)
+        _check_choice("contact.area", self.area, SPRING_AREAS)
         _check("contact.end_rounding", self.end_rounding,
                _finite(self.end_rounding) and 0 <= self.end_rounding <= 5, "0 to 5 facet lengths")
         _check("contact.points_per_facet", self.points_per_facet, 1 <= self.points_per_facet <= 10, "1 to 10")
@@ -235,8 +239,8 @@ class Numerics:
     def check(self) -> None:
         """ParameterError for a density, element, rule, Newmark pair, step, tolerance or limit out of range."""
         _check_range("numerics.rho", self.rho, 0, MAX_DENSITY, " (0: quasi-static)")
-        _check("numerics.element", self.element, self.element in ("S", "Q"), '"S" (serendipity) or "Q" (Lagrange)')
-        _check("numerics.error_norm", self.error_norm, self.error_norm in ("max", "rms"), '"max" or "rms"')
+        _check_choice("numerics.element", self.element, ELEMENTS)
+        _check_choice("numerics.error_norm", self.error_norm, ERROR_NORMS)
         for key in ("stress_points", "mass_points", "pressure_points"):
             v = getattr(self, key)
             _check(f"numerics.{key}", v, 1 <= v <= 6, "1 to 6")
@@ -330,7 +334,7 @@ class Run:
         _check("run.volume_end", self.volume_end, not math.isnan(self.volume_end) and self.volume_end > 1,
                "> 1, a V/V0 above the initial one (inf: no limit)")
         _check("run.max_steps", self.max_steps, self.max_steps >= 1, "a whole number >= 1")
-        _check("run.scheme", self.scheme, self.scheme in SCHEMES, " or ".join(f'"{s}"' for s in SCHEMES))
+        _check_choice("run.scheme", self.scheme, SCHEMES)
         _check("run.checkpoint_steps", self.checkpoint_steps, self.checkpoint_steps >= 1, "a whole number >= 1")
         _check("run.checkpoint_minutes", self.checkpoint_minutes, self.checkpoint_minutes > 0, "> 0")
         for key in ("history_interval", "output_interval"):
@@ -641,6 +645,14 @@ def _check(name: str, value, ok: bool, valid: str) -> None:
         raise ParameterError(f"{name} = {_shown(value)} is out of range: valid is {valid}")
 
 
+def _check_choice(name: str, value: str, choices: tuple[str, ...] | dict[str, str]) -> None:
+    """ParameterError unless ``value`` is one of ``choices`` (a dict: each with what it means), which the
+    message lists."""
+    shown = [f'"{c}" ({choices[c]})' if isinstance(choices, dict) else f'"{c}"' for c in choices]
+    _check(name, value, value in choices, " or ".join(shown) if len(shown) < 3 else
+           f"{', '.join(shown[:-1])} or {shown[-1]}")
+
+
 def _check_range(name: str, value: float, low: float, high: float, unit: str = "") -> None:
     """ParameterError unless ``low <= value <= high`` (which excludes NaN and, for a finite ``high``, inf)."""
     _check(name, value, low <= value <= high, f"{low:g} to {high:g}{unit}")
@@ -744,7 +756,7 @@ def read_volume_table(path: str, units: Units) -> tuple[np.ndarray, np.ndarray]:
 def _validate_drive(p: Parameters) -> None:
     """loading.* of the chosen mode (and its volume table, read here: before any work)."""
     ld, r = p.loading, p.run
-    _check("loading.mode", ld.mode, ld.mode in MODES, " or ".join(f'"{m}"' for m in MODES))
+    _check_choice("loading.mode", ld.mode, MODES)
     for key in ("vdot", "influx", "leak"):
         v = getattr(ld, key)
         _check(f"loading.{key}", v, _finite(v) and v >= 0, "a finite number >= 0")

@@ -174,7 +174,7 @@ def test_explicit_scheme_refuses_a_prescribed_volume_before_any_mesh():
 
 
 @pytest.mark.parametrize("overrides, message", [
-    (['loading.mode="flow"'], r"loading.mode = 'flow' is out of range: valid is \"pressure\" or \"volume\""),
+    (['loading.mode="flow"'], r"loading.mode = 'flow' is out of range: valid is \"pressure\", \"volume\" or \"influx\""),
     ([VOLUME, "run.t_end=5"], r"loading.vdot = 0.0 is out of range: valid is > 0 with"),
     ([VOLUME, "loading.vdot=0.1"], r"run.t_end = inf is out of range"),
     ([VOLUME, "loading.vdot=-0.1", "run.t_end=5"], r"loading.vdot = -0.1 is out of range"),

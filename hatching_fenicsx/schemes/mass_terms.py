@@ -6,8 +6,7 @@ holds exactly in the dofs: the rates v, a of implicit.py (Newmark, or backward E
 of u, u_n, v_n, a_n in the same space, and M has the Gauss rule of the form (``numerics.mass_points``). M is
 assembled once. A residual adds one product M w, w = c v + rho a; a Jacobian adds (dw/du) M, w being linear
 in u, from a copy of M in the Jacobian's own sparsity pattern (made again when newton.py rebuilds that
-matrix): 0.1 ms each. Measured on case 1 at V/V0 = 2, one core: a Jacobian (with the contact's) 13.2-13.8 ms
-against 16.1-16.4 ms with these terms an integral of the form, a residual 2.3-2.5 ms against 2.9-3.2 ms.
+matrix), cheaper than these terms as an integral of the form (docs/numerical_method.md has the timings).
 
 M's rows and columns at the Dirichlet dofs are zero: the axis condition is homogeneous, so u, u_n, v_n, a_n
 and hence w vanish there, and the Jacobian's unit diagonal there is the form assembly's.

@@ -71,9 +71,10 @@ def _check_snapshots(params: P.Parameters, snapshots, snapshot_pressures) -> Non
         if not (math.isfinite(x) and x > 1):
             raise ParameterError(f"a snapshot at V/V0 = {x:g} is out of range: valid is a finite V/V0 > 1 (a run "
                                  "starts at V/V0 = 1)")
-    for p in snapshot_pressures:
-        if not (math.isfinite(p) and p > 0):
-            raise ParameterError(f"a snapshot at p = {p:g} is out of range: valid is a finite pressure > 0 E_i^a")
+    for pressure in snapshot_pressures:
+        if not (math.isfinite(pressure) and pressure > 0):
+            raise ParameterError(f"a snapshot at p = {pressure:g} is out of range: valid is a finite pressure > 0 "
+                                 "E_i^a")
     if snapshot_pressures and params.loading.mode != "pressure":
         raise ParameterError(f"snapshots at pressures with loading.mode = {params.loading.mode!r}: valid only "
                              'with "pressure" (the pressure is an output here: draw at volumes)')

@@ -46,9 +46,8 @@ from .surface import InterfaceNodes, Surface, axis_nodes, gather_surface
 #: candidate facets on each side of a point's closest facet, fixed within a step
 WINDOW = 4
 #: facets by which the Jacobian's pattern widens each window on each side (not projected on): the matrix,
-#: and with it MUMPS's analysis, is kept while the windows of later steps stay inside (newton.py couple).
-#: Measured (case 1, published mesh, 60 steps): matrices built 65 / 9 / 9 / 3 / 1 times with margins
-#: 0 / 2 / 4 / 8 / 16, while the explicit zeros make each numeric LU dearer (16: the run 25 % slower than 2)
+#: and with it MUMPS's analysis, is kept while the windows of later steps stay inside (newton.py couple); a
+#: wider margin rebuilds less often but makes each numeric LU dearer (docs/numerical_method.md, "Contact")
 PATTERN_MARGIN = 2
 #: a point is a candidate when closer than this to the master surface at the step start, or penetrating it
 #: where its spring acts (not beyond the fading past a free end) [R_i]
