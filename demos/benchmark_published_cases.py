@@ -40,7 +40,8 @@ import json
 import os
 from pathlib import Path
 
-from hatching_fenicsx.studies.sweep import Case, checked_overrides, published_cases_options, run_cases
+from hatching_fenicsx.studies.demo_options import checked_overrides, published_cases_options
+from hatching_fenicsx.studies.engine import Case, run_cases
 from hatching_fenicsx.timing import ITERATION_PARTS, iteration_split
 
 # %% [markdown]

@@ -54,7 +54,7 @@ import matplotlib.pyplot as plt
 
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.notebook import show
-from hatching_fenicsx.studies.sweep import Case, run_cases
+from hatching_fenicsx.studies.engine import Case, run_cases
 from hatching_fenicsx.timing import ITERATION_PARTS, iteration_split
 
 plt.switch_backend("Agg")  # the figure is written to a file (and shown inline in a notebook from it)

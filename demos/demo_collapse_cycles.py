@@ -50,8 +50,8 @@ from mpi4py import MPI
 
 from hatching_fenicsx.notebook import show
 from hatching_fenicsx.simulation.history import history_rows
-from hatching_fenicsx.studies.parameter_sweep import check_sweep, run_sweep
-from hatching_fenicsx.studies.sweep import is_writer
+from hatching_fenicsx.studies.sweep import check_sweep, run_sweep
+from hatching_fenicsx.studies.engine import is_writer
 
 # %% [markdown]
 # ## Parameters
@@ -103,7 +103,7 @@ if __name__ == "__main__":
 # %% [markdown]
 # ## The sweeps: every case's runs checked, then run
 #
-# `parameter_sweep.run_sweep` is what `hatching sweep CASE --set ... --vary
+# `sweep.run_sweep` is what `hatching sweep CASE --set ... --vary
 # loading.collapse_stress=inf,0.05,0.1,0.2` runs: every run's parameters are
 # checked before any starts, each runs in its folder, sweep.csv and
 # sweep.json hold the hatching time, the peaks and the valve's openings.

@@ -49,7 +49,8 @@ from mpi4py import MPI
 
 from hatching_fenicsx.notebook import show
 from hatching_fenicsx.studies.report import overlay_and_table
-from hatching_fenicsx.studies.sweep import Case, checked_overrides, published_cases_options, run_cases
+from hatching_fenicsx.studies.demo_options import checked_overrides, published_cases_options
+from hatching_fenicsx.studies.engine import Case, run_cases
 
 # %% [markdown]
 # ## Parameters

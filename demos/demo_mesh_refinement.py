@@ -44,7 +44,7 @@ from mpi4py import MPI
 
 from hatching_fenicsx.notebook import show
 from hatching_fenicsx.studies.refine import refinement_study
-from hatching_fenicsx.studies.sweep import is_writer
+from hatching_fenicsx.studies.engine import is_writer
 
 # %% [markdown]
 # ## Parameters

@@ -43,8 +43,8 @@ from pathlib import Path
 from mpi4py import MPI
 
 from hatching_fenicsx.notebook import show
-from hatching_fenicsx.studies.parameter_sweep import run_sweep, summary_table
-from hatching_fenicsx.studies.sweep import is_writer
+from hatching_fenicsx.studies.sweep import run_sweep, summary_table
+from hatching_fenicsx.studies.engine import is_writer
 
 # %% [markdown]
 # ## Parameters
@@ -87,7 +87,7 @@ if __name__ == "__main__":
 # %% [markdown]
 # ## The runs, one per opening, and the table
 #
-# `parameter_sweep.run_sweep` is what `hatching sweep CASE --vary
+# `sweep.run_sweep` is what `hatching sweep CASE --vary
 # geometry.theta0=...` runs: bad input is refused before anything runs, each
 # opening runs in its folder, and the rows (the hatching time and the pressure
 # at it, the time of `nearly_escaped`, the peaks, the termination) go to

@@ -22,7 +22,7 @@ from . import parameters as P
 from .errors import (EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_NUMERICAL_FAILURE, FolderError, collectively,
                      every_rank_ends_on_error, exit_status)
 from .simulation.folder import default_folder, make_folder
-from .studies.parameter_sweep import MAX_RUNS
+from .studies.sweep import MAX_RUNS
 
 log = logging.getLogger("hatching_fenicsx")
 
@@ -210,7 +210,7 @@ def cmd_compare(args) -> int:
 def cmd_refine(args) -> int:
     """``hatching refine``: a mesh-refinement study, refine.json/png and the observed order."""
     from .studies.refine import comparable, refine_levels, refinement_study
-    from .studies.sweep import check_jobs
+    from .studies.engine import check_jobs
 
     if args.refine is not None:
         raise P.ParameterError(f"refine: --refine {args.refine} is not used here: give the levels with --levels")
@@ -243,8 +243,8 @@ def cmd_refine(args) -> int:
 
 def cmd_sweep(args) -> int:
     """``hatching sweep``: the product of the --vary values, a run each, sweep.csv/json/png (exit 3 if a run failed)."""
-    from .studies.parameter_sweep import parse_vary, run_sweep, summary_table
-    from .studies.sweep import is_writer
+    from .studies.sweep import parse_vary, run_sweep, summary_table
+    from .studies.engine import is_writer
 
     params = _parameters(args)
     overrides = _overrides(args)
@@ -282,7 +282,7 @@ def cmd_render(args) -> int:
 def cmd_validate(args) -> int:
     """``hatching validate``: the published cases against the publication's statements, validation.md/json."""
     from .simulation.folder import holds_complete_run
-    from .studies.sweep import check_jobs, under_mpi_launcher
+    from .studies.engine import check_jobs, under_mpi_launcher
     from .studies.validate import RUNS, parameters_of, run_all, sensitivity, sensitivity_variants, write_report
 
     if under_mpi_launcher():

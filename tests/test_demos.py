@@ -12,7 +12,7 @@ import pytest
 from conftest import shared_dir
 
 from hatching_fenicsx.simulation.history import history_rows
-from hatching_fenicsx.studies.sweep import under_mpi_launcher
+from hatching_fenicsx.studies.engine import under_mpi_launcher
 
 DEMOS = Path(__file__).resolve().parent.parent / "demos"
 ALL_DEMOS = sorted(p.stem for p in DEMOS.glob("*.py"))

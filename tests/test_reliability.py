@@ -360,12 +360,12 @@ def test_hostile_inputs_end_in_exit_0_or_one_line(tmp_path, monkeypatch):
     import time as clock
 
     import hatching_fenicsx.simulation.runner as runner
-    import hatching_fenicsx.studies.parameter_sweep as parameter_sweep
+    import hatching_fenicsx.studies.sweep as sweep
 
     def stub(*args, **kwargs):
         raise _Solved
 
-    for module, name in ((runner, "run"), (parameter_sweep, "run_cases")):  # runner.run: every job's loop
+    for module, name in ((runner, "run"), (sweep, "run_cases")):  # runner.run: every job's loop
         monkeypatch.setattr(module, name, stub)
     monkeypatch.chdir(tmp_path)
     rng = random.Random(FUZZ_SEED)

@@ -10,7 +10,7 @@ from hatching_fenicsx.errors import FolderError
 from hatching_fenicsx.mechanics.closed_forms import compressible_hencky_sphere_pressure
 from hatching_fenicsx.studies.refine import (check_same_opening, convergence, observed_order, refine_levels,
                                              refinement_study)
-from hatching_fenicsx.studies.sweep import Case, check_jobs, run_cases
+from hatching_fenicsx.studies.engine import Case, check_jobs, run_cases
 
 TINY = ["mesh.n_meridian=8", "mesh.n_thickness=1"]
 
@@ -37,7 +37,7 @@ def test_a_resumed_refinement_study_continues_its_levels_bit_for_bit(tmp_path):
     checkpoint to the study's end and ends as the whole run does, row for row; a level already at the study's
     end is kept untouched; changed physics runs anew."""
     from hatching_fenicsx.simulation.job import resumable
-    from hatching_fenicsx.studies.sweep import _kept, case_parameters
+    from hatching_fenicsx.studies.engine import _kept, case_parameters
 
     split, whole = tmp_path / "split", tmp_path / "whole"
     refinement_study("closed", [*TINY, "run.volume_end=1.04", "run.max_steps=8"], [1, 2], split)

@@ -10,8 +10,8 @@ import pytest
 from hatching_fenicsx import cli, errors
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.mechanics.closed_forms import compressible_hencky_sphere_pressure
-from hatching_fenicsx.studies.parameter_sweep import parse_vary, point_overrides, run_sweep, sweep_points
-from hatching_fenicsx.studies.sweep import check_engine
+from hatching_fenicsx.studies.sweep import parse_vary, point_overrides, run_sweep, sweep_points
+from hatching_fenicsx.studies.engine import check_engine
 
 TINY = ["mesh.n_meridian=8", "mesh.n_thickness=1"]
 #: the closed zona (elastic, springs) at two zona moduli, stopped at V/V0 = 1.05
@@ -126,7 +126,7 @@ def test_sweep_command_refuses_bad_input_before_running(tmp_path, capsys, argv, 
 
 def test_a_sweep_beyond_max_runs_says_its_size_before_checking_its_points(tmp_path, caplog, monkeypatch):
     """A confirmed sweep of more than MAX_RUNS runs logs its size first (checking 216,000 points takes minutes)."""
-    import hatching_fenicsx.studies.parameter_sweep as S
+    import hatching_fenicsx.studies.sweep as S
 
     monkeypatch.setattr(S, "MAX_RUNS", 2)
     with caplog.at_level("INFO", logger="hatching_fenicsx"):
@@ -160,9 +160,9 @@ def test_sweep_command_on_an_existing_dask_cluster(closed_local, tmp_path, capsy
 
 def test_an_unreachable_scheduler_is_refused_before_any_run(tmp_path, monkeypatch):
     pytest.importorskip("distributed")
-    from hatching_fenicsx.studies import sweep
+    from hatching_fenicsx.studies import engine
 
-    monkeypatch.setattr(sweep, "SCHEDULER_TIMEOUT", 1)
+    monkeypatch.setattr(engine, "SCHEDULER_TIMEOUT", 1)
     with pytest.raises(errors.UserError, match="--scheduler tcp://127.0.0.1:1: no Dask scheduler answers there"):
         run_sweep("closed", CLOSED_OVERRIDES, CLOSED_VARY, tmp_path / "sweep", engine="dask",
                   scheduler="tcp://127.0.0.1:1")

@@ -35,7 +35,7 @@ from .. import parameters as P
 from ..files import write_atomic
 from ..parameters import ParameterError
 from ..simulation.history import pressure_at_volumes, read_history
-from .sweep import Case, is_writer, run_cases
+from .engine import Case, is_writer, run_cases
 
 #: V/V0 levels at which the pressure is compared between meshes (those reached on every level)
 REFINE_VOLUME_LEVELS = (1.5, 2.0, 3.0, 5.0, 10.0)

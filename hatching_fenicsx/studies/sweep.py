@@ -1,279 +1,225 @@
-"""Independent runs in parallel processes (refinement studies, parameter sweeps).
+"""Parameter sweeps: every combination of the ``--vary`` values, one run each, a table and a picture.
 
-Each case is a job (simulation/job.py) in a worker process of its own, started on the job file the sweep
-writes into the case's folder (``python -m hatching_fenicsx.simulation.job FOLDER/job.json``, optionally
-itself an MPI run on ``ranks`` ranks through ``mpiexec``).  The engine starts them: "local"
-runs ``jobs`` of them at a time on this machine (a thread pool, each thread
-waiting for its process); "dask" submits the same per-case function to
-dask.distributed, a ``LocalCluster`` of ``jobs`` workers or the cluster whose
-scheduler is at ``scheduler`` (its workers need this package and a file
-system shared with this process: the case folders).  A case writes its own
-folder (``run.log`` holds its output), so the results of finished cases are
-kept whatever happens to later ones; a failed case is reported with its exit
-status and the sweep goes on.  A sweep started under ``mpiexec`` runs its
-cases as jobs one after the other in this process, each on all the ranks
-(``jobs`` and ``ranks`` are then ignored).
+``--vary zona.E_a=2,4.286,8 --vary geometry.theta0=20,47`` runs the product of
+the values (here 6 runs), each in its own folder ``OUT/zona.E_a_2__geometry.theta0_20``,
+on an engine of ``engine.run_cases`` (processes on this machine or Dask).  Per run,
+``sweep.csv`` and ``sweep.json`` give
+
+* the varied values (and for ``geometry.theta0`` the opening the mesh has, whole elements)
+* ``hatching_hours``, ``hatching_pressure``: time [h] and pressure [E_i^a] of the ``half_escaped``
+  event (half of the blastocyst's volume beyond the zona's opening, events.py), empty if not reached;
+  ``nearly_escaped_hours`` of the ``nearly_escaped`` event (the separation complete)
+* ``peak_pressure`` [E_i^a] and ``peak_tau1_<body>`` [E_i^a]: the largest values in the run's history
+* ``valve_openings``: how many times the leak valve opened (mechanics/valve.py; empty without a valve)
+* ``final_volume_ratio``, ``final_hours``, ``steps``, ``termination``, ``exit_status``, ``folder``
+
+and ``sweep.png`` draws the hatching time and the peak pressure against each varied
+parameter (a line for each combination of the others).
 """
 
 from __future__ import annotations
 
+import csv
+import io
+import itertools
 import json
 import logging
 import math
-import os
-import subprocess
-import time
-from concurrent.futures import ThreadPoolExecutor, as_completed
-from contextlib import contextmanager
-from dataclasses import dataclass, field
-from functools import partial
 from pathlib import Path
 
-from ..errors import EXIT_NUMERICAL_FAILURE, ParameterError, UserError, collectively, exit_status
+from .. import parameters as P
+from ..simulation.events import detect
+from ..simulation.folder import make_folder
+from ..simulation.history import history_rows
+from ..files import write_atomic
+from ..parameters import ParameterError
+from .engine import Case, check_engine, check_jobs, is_writer, override_text, run_cases
 
 log = logging.getLogger(__name__)
 
-#: environment variables that tell a process it was started by an MPI launcher
-_MPI_LAUNCHER_VARIABLES = ("PMI_RANK", "PMI_SIZE", "OMPI_COMM_WORLD_SIZE", "HYDRA_CONTROL_FD")
-#: engines that start the cases: processes on this machine, or dask.distributed
-ENGINES = ("local", "dask")
-#: exit status of a case whose engine failed to run it (a lost Dask worker, a process that could not start)
-EXIT_ENGINE_FAILURE = 1
-#: seconds to wait for an existing Dask scheduler to answer
-SCHEDULER_TIMEOUT = 20
+#: the most runs a sweep starts unless told more (``--max-runs``): a larger product of values is likely a typo
+MAX_RUNS = 1000
+BODIES = ("blastocyst", "zona")
+THETA0 = "geometry.theta0"
+#: the columns of sweep.csv after the varied parameters
+COLUMNS = ("theta0_meshed_deg", "hatching_hours", "hatching_pressure", "nearly_escaped_hours", "peak_pressure",
+           *(f"peak_tau1_{body}" for body in BODIES), "valve_openings", "final_volume_ratio", "final_hours", "steps", "termination",
+           "exit_status", "folder")
 
 
-@dataclass(frozen=True)
-class Case:
-    """One run of a sweep: a preset or TOML file with ``--set`` overrides, into ``out``."""
-
-    label: str
-    model: str
-    out: Path
-    overrides: tuple[str, ...] = ()
-    scheme: str = "implicit"
-    snapshots: tuple[float, ...] = ()  #: V/V0 values to draw
-    snapshot_pressures: tuple[float, ...] = ()  #: pressures [E_i^a] to draw (the stepper lands on each)
-    snapshot_last: bool = False  #: draw the last state too
-    resume: bool = False  #: continue the checkpoint of this case's run in ``out`` (kept if finished) instead of a new run
-
-
-@dataclass
-class CaseResult:
-    """One case's exit status, wall seconds and summary.json (None if it wrote none)."""
-    case: Case
-    exit_status: int
-    wall_seconds: float
-    summary: dict | None = field(default=None)  #: the run's summary.json, if it wrote one
-
-    @property
-    def ok(self) -> bool:
-        """Finished or stopped by a physical criterion (exit status 0)."""
-        return self.exit_status == 0 and self.summary is not None
+def parse_vary(texts: list[str]) -> dict[str, tuple]:
+    """``["KEY=V1,V2,...", ...]`` as {KEY: (V1, V2, ...)}, each value read as ``--set KEY=V`` reads it."""
+    vary: dict[str, tuple] = {}
+    for text in texts:
+        key, _, raw = text.partition("=")
+        key = key.strip()
+        items = [item.strip() for item in raw.split(",")]
+        if not key or not raw.strip() or "" in items:
+            raise ParameterError(f"--vary {text!r}: expected section.key=value,value,... (e.g. geometry.theta0=20,47)")
+        if key in vary:
+            raise ParameterError(f"--vary {key}: given twice; give all its values in one --vary {key}=...")
+        values = tuple(P.parse_override(f"{key}={item}")[1] for item in items)
+        for value in values:  # the key known and each value of its type (not an array or table)
+            P.set_value(P.Parameters(), key, value)
+        if len(set(values)) != len(values):
+            raise ParameterError(f"--vary {text!r}: a value is repeated")
+        vary[key] = values
+    if not vary:
+        raise ParameterError("sweep: give at least one --vary section.key=value,value,...")
+    return vary
 
 
-def under_mpi_launcher() -> bool:
-    """Whether this process was started by mpiexec (the launcher's environment variables)."""
-    return any(v in os.environ for v in _MPI_LAUNCHER_VARIABLES)
+def sweep_points(vary: dict[str, tuple]) -> list[dict]:
+    """Every combination of the values, the first parameter varying slowest: [{KEY: value, ...}, ...]."""
+    return [dict(zip(vary, values)) for values in itertools.product(*vary.values())]
 
 
-def is_writer() -> bool:
-    """Whether this process writes a sweep's own reports (rank 0 under mpiexec, else always)."""
-    if not under_mpi_launcher():
-        return True
-    from mpi4py import MPI
-
-    return MPI.COMM_WORLD.rank == 0
-
-
-def published_cases_options(description: str, quick: bool, jobs: int, out: Path, quick_volume: float):
-    """(quick, jobs, out) of a demo of published cases from its optional flags ``--quick`` (coarse 24 x 2
-    mesh, stop at V/V0 = ``quick_volume``), ``--jobs``, ``--out``, defaulting to the demo's constants;
-    arguments it does not know (a Jupyter kernel's ``-f kernel.json``) are ignored."""
-    import argparse
-
-    parser = argparse.ArgumentParser(description=description, allow_abbrev=False)
-    parser.add_argument("--quick", action="store_true", default=quick,
-                        help=f"coarse mesh, stop at V/V0 = {quick_volume} (what the tests run)")
-    parser.add_argument("--jobs", type=int, default=jobs, help="cases run at the same time (processes)")
-    parser.add_argument("--out", type=Path, default=out)
-    args, _ = parser.parse_known_args()
-    return args.quick, args.jobs, args.out
-
-
-def checked_overrides(cases, quick: bool, quick_volume: float) -> tuple[str, ...]:
-    """The overrides of a published-case demo (none, or with ``quick`` the coarse 24 x 2 mesh, each case
-    stopped at V/V0 = ``quick_volume``), every case's parameters checked with them before anything runs."""
-    from .. import parameters as P
-
-    overrides = ("mesh.n_meridian=24", "mesh.n_thickness=2", f"run.volume_end={quick_volume}") if quick else ()
-    for case in cases:
-        P.load(case, list(overrides))
-    return overrides
-
-
-def check_jobs(jobs: int, ranks: int) -> None:
-    """Refuse bad process counts; warn when they oversubscribe the cores."""
-    if jobs < 1:
-        raise ParameterError(f"--jobs {jobs}: give a whole number >= 1")
-    if ranks < 1:
-        raise ParameterError(f"--ranks {ranks}: give a whole number >= 1")
-    if under_mpi_launcher():
-        if jobs > 1 or ranks > 1:
-            log.warning("under mpiexec the cases run one after the other on all ranks: --jobs/--ranks ignored")
-        return
-    cores = os.cpu_count() or 1
-    if jobs * ranks > cores:
-        log.warning("%d jobs x %d ranks = %d processes on %d cores: the cases will compete for the cores",
-                    jobs, ranks, jobs * ranks, cores)
-
-
-def check_engine(engine: str, scheduler: str | None) -> None:
-    """Refuse an unknown engine, a scheduler address without Dask, and Dask when it is not installed."""
-    if engine not in ENGINES:
-        raise ParameterError(f"--engine {engine!r}: valid are local (processes on this machine) "
-                             "or dask (dask.distributed)")
-    if scheduler is not None and engine != "dask":
-        raise ParameterError(f"--scheduler {scheduler}: a Dask scheduler address, only with --engine dask")
-    if engine != "dask":
-        return
-    if under_mpi_launcher():
-        raise UserError("--engine dask: start the sweep without mpiexec (each case is a process of its own; "
-                             "--ranks N runs each on N ranks)")
-    try:
-        import distributed  # noqa: F401
-    except ImportError:
-        raise UserError("--engine dask needs dask.distributed, which is not installed: "
-                             "pip install 'hatching-fenicsx[sweep]'") from None
-
-
-@contextmanager
-def _engine(engine: str, jobs: int, scheduler: str | None):
-    """(submit, as_completed) of the engine: ``submit(function, *args)`` gives a future."""
-    if engine == "local":
-        with ThreadPoolExecutor(max_workers=jobs) as pool:
-            yield pool.submit, as_completed
-        return
-    from distributed import Client, LocalCluster
-    from distributed import as_completed as dask_completed
-
-    quiet = logging.getLogger("distributed")  # its INFO messages (workers starting, ...) only with -v
-    quiet.setLevel(logging.DEBUG if log.isEnabledFor(logging.DEBUG) else logging.WARNING)
-    if scheduler is None:  # a worker process per job, each running one case (itself a process) at a time
-        with LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
-                Client(cluster) as client:
-            yield partial(client.submit, pure=False), dask_completed
-        return
-    try:
-        client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise UserError(f"--scheduler {scheduler}: no Dask scheduler answers there ({exc})") from None
-    with client:
-        yield partial(client.submit, pure=False), dask_completed
-
-
-def case_parameters(case: Case):
-    """The parameters ``case`` runs with (its model, overrides and scheme), checked (ParameterError)."""
-    from .. import parameters as P
-
-    return P.load(case.model, [*case.overrides, f"run.scheme={case.scheme}"])
-
-
-def override_text(key: str, value) -> str:
-    """``key=value`` with the value exactly as TOML reads it back (a string quoted, a float's repr)."""
+def _text(value) -> str:
+    """A value in a folder name, a legend or a table (``inf``, ``true``, ``4.286``, ``2``)."""
     if isinstance(value, bool):
-        return f"{key}={str(value).lower()}"
-    return f"{key}={json.dumps(value) if isinstance(value, str) else repr(value)}"
+        return str(value).lower()
+    return f"{value:.12g}" if isinstance(value, float) else str(value)
 
 
-def _options(case: Case, params, comm):
-    """The RunOptions of the job that runs ``case`` (of parameters ``params``): continuing the checkpoint in its
-    folder if ``case.resume`` and the case continues it (simulation.job.resumable; under mpiexec decided on rank
-    0 of ``comm``), else anew into the study's own folder (overwritten)."""
-    from ..simulation import job
-
-    def continues() -> bool:
-        return job.resumable(case.out, params)
-
-    resume = case.resume and (collectively(comm, continues) if comm is not None else continues())
-    return job.RunOptions(overwrite=not resume, resume=resume, snapshots=case.snapshots,
-                          snapshot_pressures=case.snapshot_pressures, snapshot_last=case.snapshot_last)
+def point_overrides(point: dict) -> list[str]:
+    """The ``--set`` overrides of one point of the sweep."""
+    return [override_text(key, value) for key, value in point.items()]
 
 
-def _kept(case: Case, params) -> int | None:
-    """With ``case.resume``: the exit status of the run its folder holds if that run went to its end (finished,
-    or failed where its path ends: ``folder.holds_complete_run``) with the case's parameters ``params``; else
-    None."""
-    if not case.resume:
-        return None
-    from ..simulation.folder import holds_finished_run, holds_finished_run_of
-
-    if not holds_finished_run_of(case.out, params, complete=True):
-        return None
-    return 0 if holds_finished_run(case.out) else EXIT_NUMERICAL_FAILURE
+def point_folder(out: Path, point: dict) -> Path:
+    """The run folder of one point: ``OUT/KEY1_VALUE1__KEY2_VALUE2``."""
+    name = "__".join(f"{key}_{_text(value)}" for key, value in point.items())
+    return Path(out) / "".join(c if c.isalnum() or c in "._-+" else "_" for c in name)
 
 
-def _run_one(case: Case, ranks: int) -> CaseResult:
-    """``case`` as a job (simulation/job.py): on every rank of this process under mpiexec, else in a worker
-    process of its own (on ``ranks`` MPI ranks) started on the job file written into its folder, its output
-    into run.log; a complete run is kept (``_kept``)."""
-    from ..simulation import job
-
-    start = time.perf_counter()
-    comm = None
-    if under_mpi_launcher():
-        from mpi4py import MPI
-
-        comm = MPI.COMM_WORLD
-    try:
-        params = case_parameters(case)
-        if (status := _kept(case, params)) is not None:
-            log.info("%s: kept the complete run in %s", case.label, case.out)
-            return _result(case, status, time.perf_counter() - start)
-        options = _options(case, params, comm)
-    except UserError as exc:  # the case's input (the same on every rank): said in its run.log, the sweep goes on
-        log.error("%s: %s", case.label, exc)
-        if is_writer():
-            case.out.mkdir(parents=True, exist_ok=True)
-            (case.out / "run.log").write_text(f"hatching: error: {exc}\n")
-        return _result(case, exit_status(exc)[0], time.perf_counter() - start)
-    if comm is not None:
-        status = job.exit_status_of(params, case.out, comm, options)
-        comm.Barrier()
-    else:
-        command = job.worker_command(job.write_job(case.out, params, options), ranks)
-        with open(case.out / "run.log", "a" if options.resume else "w") as logfile:
-            status = subprocess.run(command, stdout=logfile, stderr=subprocess.STDOUT).returncode
-    return _result(case, status, time.perf_counter() - start)
+def check_sweep(model: str, overrides: list[str], vary: dict[str, tuple], max_runs: int = MAX_RUNS) -> list[dict]:
+    """The points of the sweep, every one's parameters checked (one line naming the first bad one); a sweep of
+    more than ``max_runs`` runs is refused before any is checked (and one of more than MAX_RUNS says its
+    size)."""
+    both = sorted({P.parse_override(text)[0] for text in overrides} & set(vary))
+    if both:
+        raise ParameterError(f"--vary {both[0]} is also given with --set: give it once")
+    if max_runs < 1:
+        raise ParameterError(f"--max-runs {max_runs}: give a whole number >= 1")
+    count = math.prod(len(values) for values in vary.values())
+    sizes = " x ".join(str(len(values)) for values in vary.values())
+    if count > max_runs:
+        raise ParameterError(f"sweep: the --vary values make {count} runs ({sizes}), more than --max-runs "
+                             f"{max_runs}: give --max-runs {count} to start them all")
+    if count > MAX_RUNS:  # confirmed with max_runs: checking them takes a while (about 5 ms a run)
+        log.info("sweep of %d runs (%s): checking the parameters of each, then starting them", count, sizes)
+    points = sweep_points(vary)
+    for point in points:
+        P.load(model, [*overrides, *point_overrides(point)])
+    return points
 
 
-def _result(case: Case, status: int, wall: float) -> CaseResult:
-    summary_file = case.out / "summary.json"
-    summary = json.loads(summary_file.read_text()) if status in (0, 3, 4) and summary_file.is_file() else None
-    return CaseResult(case, status, wall, summary)
-
-
-def run_cases(cases: list[Case], jobs: int = 1, ranks: int = 1, engine: str = "local",
-              scheduler: str | None = None) -> list[CaseResult]:
-    """Run the cases on ``engine`` (see the module's docstring), ``jobs`` at a time on this machine;
-    results in the order of ``cases``."""
+def run_sweep(model: str, overrides: list[str], vary: dict[str, tuple], out: Path, jobs: int = 1, ranks: int = 1,
+              engine: str = "local", scheduler: str | None = None, max_runs: int = MAX_RUNS,
+              resume: bool = False) -> list[dict]:
+    """Run every point of the sweep (checked first; at most ``max_runs``; ``resume``: a point's checkpointed run
+    in its folder is continued, a finished one kept) on ``engine``, write
+    ``out/sweep.csv``, ``sweep.json`` and ``sweep.png``; return the rows (one per point, in the order of
+    :func:`sweep_points`)."""
+    points = check_sweep(model, overrides, vary, max_runs)
     check_jobs(jobs, ranks)
     check_engine(engine, scheduler)
-    if under_mpi_launcher():
-        return [_run_one(case, 1) for case in cases]
-    results: dict[str, CaseResult] = {}
-    with _engine(engine, jobs, scheduler) as (submit, completed):
-        futures = {submit(_run_one, case, ranks): case for case in cases}
-        for done, future in enumerate(completed(futures), 1):
-            try:
-                result = future.result()
-            except Exception as exc:  # the engine lost the case: reported like a failed run, the others go on
-                case = futures[future]
-                log.error("%s: the %s engine could not run it (%s: %s)", case.label, engine, type(exc).__name__, exc)
-                result = CaseResult(case, EXIT_ENGINE_FAILURE, math.nan)
-            results[result.case.label] = result
-            s = result.summary or {}
-            log.info("[%d/%d] %s: exit %d, %s, %.0f s (see %s)", done, len(cases), result.case.label,
-                     result.exit_status, s.get("termination", "no summary"), result.wall_seconds,
-                     result.case.out / "run.log")
-    return [results[c.label] for c in cases]
+    out = Path(out)
+    make_folder(out)
+    cases = [Case(point_folder(out, point).name, model, point_folder(out, point),
+                  (*overrides, *point_overrides(point)), resume=resume) for point in points]
+    results = run_cases(cases, jobs=jobs, ranks=ranks, engine=engine, scheduler=scheduler)
+    rows = [{**point, **run_figures(result.case.out, result.summary), "exit_status": result.exit_status,
+             "folder": str(result.case.out)} for point, result in zip(points, results)]
+    if is_writer():
+        report = {"model": model, "overrides": list(overrides), "vary": {k: list(v) for k, v in vary.items()},
+                  "engine": engine, "runs": rows}
+        write_atomic(out / "sweep.json", json.dumps(report, indent=2) + "\n")
+        write_atomic(out / "sweep.csv", _csv(rows, list(vary)))
+        title = f"{model}: {len(rows)} runs" + (f" ({', '.join(overrides)})" if overrides else "")
+        sweep_picture(rows, vary, title, out / "sweep.png")
+    return rows
+
+
+def run_figures(folder: Path, summary: dict | None) -> dict:
+    """The figures of one run folder (see the module's docstring); None where the run has none."""
+    figures = dict.fromkeys(c for c in COLUMNS if c not in ("exit_status", "folder"))
+    if summary is not None:
+        cycles = summary.get("valve_cycles")
+        figures.update(theta0_meshed_deg=summary["theta0_deg"], steps=summary["steps"],
+                       termination=summary["termination"], valve_openings=len(cycles) if cycles is not None else None)
+    if not (Path(folder) / "history.csv").is_file():
+        return figures
+    history = history_rows(folder)
+    events = {e["name"]: e for e in detect(history)}  # from the history: the current event definitions
+    half, nearly = events.get("half_escaped"), events.get("nearly_escaped")
+    figures.update(hatching_hours=half["hours"] if half else None, hatching_pressure=half["pressure"] if half else None,
+                   nearly_escaped_hours=nearly["hours"] if nearly else None,
+                   peak_pressure=_peak(history, "pressure"),
+                   final_volume_ratio=history[-1]["volume_ratio"], final_hours=history[-1]["hours"])
+    figures.update({f"peak_tau1_{body}": _peak(history, f"tau1_{body}") for body in BODIES})
+    return figures
+
+
+def _peak(history: list[dict], key: str) -> float | None:
+    values = [row[key] for row in history if key in row and math.isfinite(row[key])]
+    return max(values) if values else None
+
+
+def _csv(rows: list[dict], keys: list[str]) -> str:
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=[*keys, *COLUMNS], lineterminator="\n")
+    writer.writeheader()
+    writer.writerows({k: "" if v is None else v for k, v in row.items()} for row in rows)
+    return text.getvalue()
+
+
+def sweep_picture(rows: list[dict], vary: dict[str, tuple], title: str, path: Path) -> None:
+    """Hatching time (top) and peak pressure (bottom) against each varied parameter (a column each), a line
+    for each combination of the other parameters' values; runs that did not reach half escaped are left out."""
+    from ..simulation.pictures import plt
+
+    keys = list(vary)
+    fig, axes = plt.subplots(2, len(keys), figsize=(4.6 * len(keys), 7), squeeze=False)
+    for column, key in enumerate(keys):
+        others = [k for k in keys if k != key]
+        for combination in itertools.product(*(vary[k] for k in others)):
+            line = [r for r in rows if all(r[k] == v for k, v in zip(others, combination))]
+            label = ", ".join(f"{k} = {_text(v)}" for k, v in zip(others, combination)) or None
+            for ax, quantity in zip(axes[:, column], ("hatching_hours", "peak_pressure")):
+                points = [(_abscissa(r, key), r[quantity]) for r in line if r[quantity] is not None]
+                if points and all(isinstance(x, (int, float)) for x, _ in points):
+                    ax.plot(*zip(*points), "o-", label=label)
+                elif points:  # values that are not numbers (a string parameter): one tick each
+                    ax.plot([_text(x) for x, _ in points], [y for _, y in points], "o-", label=label)
+        for ax, ylabel in zip(axes[:, column], ("hatching time (half escaped) [h]", "peak pressure p / E_i^a")):
+            ax.set_xlabel(f"{key} as meshed [deg]" if key == THETA0 else key)
+            ax.set_ylabel(ylabel)
+            ax.grid(alpha=0.3)
+            if ax.lines and others:
+                ax.legend(fontsize=8)
+            elif not ax.lines:
+                ax.text(0.5, 0.5, "not reached in any run", ha="center", va="center", transform=ax.transAxes)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _abscissa(row: dict, key: str):
+    """The value of ``key`` a run had: for the opening the meshed angle (a whole number of elements)."""
+    return row["theta0_meshed_deg"] if key == THETA0 and row["theta0_meshed_deg"] is not None else row[key]
+
+
+def summary_table(rows: list[dict], keys: list[str]) -> str:
+    """One line per run: the values of ``keys`` (the varied ones, ...), hatching time and pressure, peak
+    pressure, termination (exit status); '-' where a run has no value."""
+    def cell(value, width, digits):
+        return f"{value:{width}.{digits}f}" if value is not None else f"{'-':>{width}s}"
+
+    lines = [" ".join(f"{k:>17s}" for k in keys) + f" {'hatching h':>10s} {'p hatching':>10s} {'peak p':>9s}  termination"]
+    for row in rows:
+        lines.append(" ".join(f"{'-' if row[k] is None else _text(row[k]):>17s}" for k in keys)
+                     + f" {cell(row['hatching_hours'], 10, 2)} {cell(row['hatching_pressure'], 10, 5)} "
+                     f"{cell(row['peak_pressure'], 9, 5)}  {row['termination']} (exit {row['exit_status']})")
+    return "\n".join(lines)

@@ -1,7 +1,7 @@
 """``hatching validate``: the published cases against every statement of the publication's results.
 
 Runs the six published cases and the free blastocyst (in parallel processes
-with ``--jobs``, through :func:`sweep.run_cases`), then writes
+with ``--jobs``, through :func:`engine.run_cases`), then writes
 
 * ``validation.md`` / ``validation.json`` (into ``--report``, default the run
   folder): each statement of docs/model.md §5.3 with the publication's value,
@@ -33,7 +33,7 @@ from ..simulation.events import detect
 from ..simulation.folder import holds_complete_run, holds_finished_run_of
 from ..simulation.history import first_crossing, read_history
 from .report import run_curve
-from .sweep import Case, run_cases
+from .engine import Case, run_cases
 
 log = logging.getLogger(__name__)
 
