@@ -35,7 +35,7 @@ from mpi4py import MPI
 
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.notebook import show
-from hatching_fenicsx.simulation.runner import run
+from hatching_fenicsx import run  # a run into its folder (simulation/job.py), overwriting the demo's last
 
 # %% [markdown]
 # ## Parameters
@@ -67,7 +67,7 @@ if __name__ == "__main__":
 
 # %%
 params = P.load("free-blastocyst", [*(QUICK_OVERRIDES if QUICK else ()), f"mesh.refine={REFINE}"])
-result = run(params, OUT)
+result = run(params, OUT, overwrite=True)
 SUMMARY = result.summary
 
 # %% [markdown]

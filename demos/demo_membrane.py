@@ -49,7 +49,7 @@ from mpi4py import MPI
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.mechanics.closed_forms import hencky_sphere_pressure, membrane_pressure
 from hatching_fenicsx.notebook import show
-from hatching_fenicsx.simulation.runner import run
+from hatching_fenicsx import run  # a run into its folder (simulation/job.py), overwriting the demo's last
 
 # %% [markdown]
 # ## Parameters
@@ -120,7 +120,7 @@ common = [*mesh, f"geometry.R_s={R_S}", f"run.volume_end={volume_ratio_at(EPS_EN
 # ## Elastic: p(eps) of the thin thick-shell, Eq. 13 and the Hencky integral
 
 # %%
-elastic = run(P.load("thick-sphere", common), OUT / "elastic", comm, progress=False).history
+elastic = run(P.load("thick-sphere", common), OUT / "elastic", comm=comm, overwrite=True, progress=False).history
 p_fe = np.array([r["pressure"] for r in elastic])
 V = np.array([r["volume_ratio"] for r in elastic])
 eps = mid_strain(V)
@@ -141,7 +141,7 @@ REPORT["maximum"] = {"membrane_eq17": 4 / (3 * math.e) * H0 / R0,
 # %%
 mu = 2.0 / 3.0
 viscous_params = P.load("thick-sphere", [*common, f"blastocyst.mu_a={mu}", f"blastocyst.mu_b={mu}"])
-viscous = run(viscous_params, OUT / "viscous", comm, progress=False).history
+viscous = run(viscous_params, OUT / "viscous", comm=comm, overwrite=True, progress=False).history
 t = np.array([r["time"] for r in viscous])
 eps_v = mid_strain([r["volume_ratio"] for r in viscous])
 sigma_fe = membrane_stress([r["pressure"] for r in viscous], eps_v)

@@ -52,7 +52,7 @@ from hatching_fenicsx import parameters as P
 from hatching_fenicsx.notebook import show
 from hatching_fenicsx.simulation.history import history_curve
 from hatching_fenicsx.simulation.pictures import pv_picture
-from hatching_fenicsx.simulation.runner import run
+from hatching_fenicsx import run  # a run into its folder (simulation/job.py), overwriting the demo's last
 
 # %% [markdown]
 # ## Parameters
@@ -138,7 +138,8 @@ models[(cases[0], "cycle")] = P.load(cases[0], [*mesh, 'loading.mode="volume"', 
 # %%
 RESULTS = {}
 for (case, drive), params in models.items():
-    RESULTS[(case, drive)] = run(params, OUT / f"{case}_{drive}", comm, progress=False if QUICK else None)
+    RESULTS[(case, drive)] = run(params, OUT / f"{case}_{drive}", comm=comm, overwrite=True,
+                                 progress=False if QUICK else None)
 
 
 def event_hours(result, name: str) -> float:

@@ -135,8 +135,8 @@ def stored_parameters(folder: Path) -> P.Parameters:
 
 def resume_parameters(folder: Path, overrides: list[str] | tuple[str, ...] = ()) -> P.Parameters:
     """The parameters a resume of ``folder`` continues: its checkpoint's, with the end criteria of its
-    config.toml (edited by a user, or by a resume killed early) and ``overrides``; ParameterError for a
-    config.toml edited elsewhere since the checkpoint, or an override a resume does not allow."""
+    config.toml (edited by a user, or by a resume killed early) and ``overrides``; InputFileError for a
+    config.toml edited elsewhere since the checkpoint, ParameterError for an override a resume does not allow."""
     stored = stored_parameters(folder)
     config = Path(folder) / "config.toml"
     base = stored
@@ -208,7 +208,7 @@ def exit_status_of(params: P.Parameters, out_dir: Path, comm, options: RunOption
 
 def worker_command(job_file: Path, ranks: int = 1) -> list[str]:
     """The command that runs ``job_file`` in a worker process (``main``), under mpiexec on ``ranks`` ranks;
-    ParameterError if there is no mpiexec for more than one rank."""
+    UserError if there is no mpiexec for more than one rank."""
     command = [sys.executable, "-m", __name__, str(job_file)]
     if ranks == 1:
         return command
