@@ -28,7 +28,8 @@ log = logging.getLogger("hatching_fenicsx")
 
 
 #: the remedies of errors.UserError in this command line's flags
-REMEDIES = {"used folder": "give another --out, --overwrite to replace it, or --resume to continue it"}
+REMEDIES = {"used folder": "give another --out, --overwrite to replace it, or --resume to continue it",
+            "other folder": "give another --out"}
 #: --out's default as _out_dir chooses it (run, mesh, compare)
 OUT_HELP = ("output folder (default results/NAME-<hash>: the case's name and 8 hex digits of its parameters, "
             "the end criteria left out)")

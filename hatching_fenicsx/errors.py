@@ -39,6 +39,7 @@ ABORT_DRAIN_SECONDS = 1.0
 #: the remedies of ``UserError.remedy`` in the words of the Python API (``simulation.job.RunOptions``)
 PYTHON_REMEDIES = {
     "used folder": "give another folder, RunOptions(overwrite=True) to replace the run, or resume=True to continue it",
+    "other folder": "give another folder",
 }
 
 

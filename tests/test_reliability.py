@@ -523,7 +523,7 @@ def test_resume_refuses_an_edited_checkpoint_and_a_damaged_history(short_run, ca
     _refused(["run", "--resume", str(short_run)], capsys, "checksum")
     state.write_text(json.dumps(meta))
     (short_run / "history.csv").write_text("")  # as a kill during a rewrite could once leave it
-    _refused(["run", "--resume", str(short_run), "--set", "run.max_steps=8"], capsys, "history.csv has 0 rows")
+    _refused(["run", "--resume", str(short_run), "--set", "run.max_steps=8"], capsys, "history.csv holds no rows")
 
 
 @pytest.mark.parametrize("option", [["--scheme", "explicit"], ["--snapshots", "1.5"], ["--snapshot-last"],

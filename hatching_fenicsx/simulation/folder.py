@@ -71,9 +71,9 @@ def make_folder(path: Path) -> None:
         path.mkdir(parents=True, exist_ok=True)
     except FileExistsError:
         raise FolderError(f"{path}: a file of that name is in the way (valid: a folder, or a name not used "
-                          "yet)") from None
+                          "yet)", remedy="other folder") from None
     except OSError as exc:
-        raise FolderError(f"{path}: cannot create the folder ({exc.strerror})") from None
+        raise FolderError(f"{path}: cannot create the folder ({exc.strerror})", remedy="other folder") from None
 
 
 def run_files(out: Path) -> list[Path]:

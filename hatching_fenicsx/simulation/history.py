@@ -64,14 +64,6 @@ def format_row(row: dict) -> list[str]:
     return [cell(row.get(k)) for k in HISTORY_COLUMNS]
 
 
-def read_rows(path: Path, count: int | None = None) -> list[dict]:
-    """The first ``count`` (all: None) rows of a history.csv as dicts of numbers, whole-number columns as int
-    and empty cells as NaN (so that :func:`format_row` writes them back as they were).  ValueError if a cell
-    is not a number."""
-    with open(path) as f:
-        rows = list(csv.DictReader(f))[:count]
-    return [{k: (int(v) if k in WHOLE_NUMBER_COLUMNS else float(v)) if v != "" else math.nan
-             for k, v in r.items()} for r in rows]
 
 #: V/V0 levels at which pressures are compared (implicit against explicit)
 VOLUME_LEVELS = (1.02, 1.05, 1.1, 1.25, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
@@ -101,10 +93,19 @@ def read_history(path: Path) -> dict[str, np.ndarray]:
     return dict(zip(header, np.array(values).T))
 
 
+def read_rows(path: Path, count: int | None = None) -> list[dict]:
+    """The first ``count`` (all: None) rows of a history.csv (:func:`read_history`) as dicts of Python numbers,
+    whole-number columns as int and empty cells as NaN (so that :func:`format_row` writes them back as they
+    were); ValueError as :func:`read_history`."""
+    h = read_history(path)
+    rows = [dict(zip(h, values)) for values in zip(*h.values())][:count]
+    return [{k: int(v) if k in WHOLE_NUMBER_COLUMNS and not math.isnan(v) else float(v) for k, v in r.items()}
+            for r in rows]
+
+
 def history_rows(folder: Path) -> list[dict]:
-    """A run folder's history.csv as one dict per row."""
-    h = read_history(Path(folder) / "history.csv")
-    return [dict(zip(h, values)) for values in zip(*h.values())]
+    """A run folder's history.csv as one dict per row (:func:`read_rows`)."""
+    return read_rows(Path(folder) / "history.csv")
 
 
 #: the columns of a p-V curve: normalised (p/E_i^a, V/V0) and, where the history has them, physical (kPa, pL)

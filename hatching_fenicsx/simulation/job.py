@@ -49,6 +49,9 @@ class RunOptions:
     snapshot_last: bool = False  #: draw the last accepted state as well (where the run ended)
     progress: bool | None = None  #: the progress line on stderr (None: when it is a terminal)
     on_step: Callable | None = None  #: ``on_step(sim, row)``, called after every recorded step
+    #: a fresh Simulation of the parameters to run (left in its final state, open: close it), instead of the
+    #: run's own (closed at its end)
+    sim: object = None
 
 
 def check(params: P.Parameters, options: RunOptions) -> None:
@@ -123,7 +126,7 @@ def run_claimed(params: P.Parameters, out_dir: Path, comm, options: RunOptions):
     from .runner import run as run_loop
 
     with every_rank_ends_on_error(comm):
-        return run_loop(params, out_dir, comm, progress=options.progress, on_step=options.on_step,
+        return run_loop(params, out_dir, comm, progress=options.progress, sim=options.sim, on_step=options.on_step,
                         snapshots=tuple(options.snapshots), snapshot_pressures=tuple(options.snapshot_pressures),
                         snapshot_last=options.snapshot_last, resume=options.resume)
 
@@ -177,10 +180,12 @@ def finished_termination(folder: Path, params: P.Parameters) -> str | None:
 
 def write_job(folder: Path, params: P.Parameters, options: RunOptions) -> Path:
     """The job file ``folder/job.json`` a worker process runs (``main``): the parameters as TOML and the
-    options (but for ``on_step``, which a file cannot hold)."""
+    options (but for ``on_step`` and ``sim``, which a file cannot hold)."""
     Path(folder).mkdir(parents=True, exist_ok=True)
-    record = {"parameters": P.to_toml(params), "options": asdict(replace(options, on_step=None))}
-    del record["options"]["on_step"]
+    unwritten = ("on_step", "sim")
+    record = {"parameters": P.to_toml(params),
+              "options": {k: v for k, v in asdict(replace(options, on_step=None, sim=None)).items()
+                          if k not in unwritten}}
     path = Path(folder) / JOB_FILE
     write_atomic(path, json.dumps(record, indent=1) + "\n")
     return path

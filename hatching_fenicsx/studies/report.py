@@ -102,7 +102,7 @@ def plot(folders: list[Path], out: Path, labels: list[str] | None = None, units:
         try:
             curves.append(run_curve(folder, units))
         except ValueError as exc:
-            raise InputFileError(f"plot: {exc}") from None
+            raise P.ParameterError(f"plot: {exc}") from None  # a column --units asks for
     shown = labels or distinct_labels([c["label"] for c in curves], folders)
     for curve, label in zip(curves, shown):
         curve["label"] = label
