@@ -248,5 +248,7 @@ def main(argv: list[str] | None = None) -> int:
         return exit_status(KeyboardInterrupt())[0]
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+if __name__ == "__main__":  # run as the module of its own name (its logger, its usage line), not as __main__
+    from hatching_fenicsx.simulation import job
+
+    sys.exit(job.main())
