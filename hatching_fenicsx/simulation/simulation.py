@@ -194,15 +194,15 @@ class Simulation:
     def observe(self, dt: float = 0.0, newton_iterations: int = 0, rejected: int = 0) -> dict:
         """The history row of the committed state (with the last step's dt [t_i], Newton iterations and
         rejections)."""
-        p = self.params
-        ob, g = self.observables, p.geometry
+        params = self.params
+        ob, g = self.observables, params.geometry
         pressure, volume_ratio = self.pressure(), ob.volume_ratio()
-        row = {"step": self.steps, "time": self.t, "hours": P.hours(self.t, p.units), "dt": dt,
+        row = {"step": self.steps, "time": self.t, "hours": P.hours(self.t, params.units), "dt": dt,
                "pressure": pressure, "volume_ratio": volume_ratio,
-               "pressure_kPa": P.kilopascals(pressure, p.units),
-               "cavity_volume_pL": P.picolitres(volume_ratio * ob.V0, p.units),
+               "pressure_kPa": P.kilopascals(pressure, params.units),
+               "cavity_volume_pL": P.picolitres(volume_ratio * ob.V0, params.units),
                "newton_its": newton_iterations, "rejected": rejected}
-        if not self.drive.prescribed_pressure and p.loading.mode == "influx":
+        if not self.drive.prescribed_pressure and params.loading.mode == "influx":
             row["leak_flow"] = self.drive.leak * pressure
         if self.drive.valve is not None:
             row["valve_open"] = int(self.drive.valve.is_open)
@@ -216,11 +216,11 @@ class Simulation:
         row["tau1_ratio"] = {b: e.tau1_ratio for b, e in extremes.items()}
         blastocyst = 4 * math.pi * (g.R_s**3 - g.R_i**3) / 3  # its material volume (nearly incompressible)
         outer = volume_ratio * ob.V0 + blastocyst  # the blastocyst's volume with its cavity [R_i^3], as a sphere's:
-        row["blastocyst_diameter_um"] = P.micrometres(2 * (3 * outer / (4 * math.pi)) ** (1 / 3), p.units)
+        row["blastocyst_diameter_um"] = P.micrometres(2 * (3 * outer / (4 * math.pi)) ** (1 / 3), params.units)
         if self.interface is not None:
             row.update(self.interface.observables())
             row["escaped_fraction"] = ob.escaped_fraction()
-            row["escaped_volume_pL"] = P.picolitres(row["escaped_fraction"] * blastocyst, p.units)
+            row["escaped_volume_pL"] = P.picolitres(row["escaped_fraction"] * blastocyst, params.units)
         row["stiffened_fraction"] = extremes["blastocyst"].stiffened_fraction
         row["membrane_stress"] = mean_membrane_stress(pressure, volume_ratio, g.R_i, g.R_s)
         worst = self.element_quality.worst()
