@@ -47,6 +47,7 @@ from pathlib import Path
 from mpi4py import MPI
 
 from hatching_fenicsx import parameters as P
+from hatching_fenicsx.errors import UserError
 from hatching_fenicsx.notebook import show
 from hatching_fenicsx.studies.compare import compare
 
@@ -104,8 +105,9 @@ REPORT = {}
 for params in models:
     out = OUT / params.name
     try:
-        report = REPORT[params.name] = compare(params, out, comm, progress=False if QUICK else None, resume=FULL)
-    except P.ParameterError as exc:  # e.g. a folder holding a run of other parameters, which is kept
+        report = REPORT[params.name] = compare(params, out, comm, progress=False if QUICK else None, resume=FULL,
+                                               overwrite=not FULL)
+    except UserError as exc:  # e.g. a folder holding a run of other parameters, which is kept
         if comm.rank == 0:
             print(f"{params.name}: {exc}")
         raise SystemExit(2) from None
