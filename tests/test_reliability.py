@@ -360,13 +360,12 @@ def test_hostile_inputs_end_in_exit_0_or_one_line(tmp_path, monkeypatch):
     import time as clock
 
     import hatching_fenicsx.simulation.runner as runner
-    import hatching_fenicsx.studies.compare as compare
-    import hatching_fenicsx.studies.parameter_sweep as parameter_sweep
+    import hatching_fenicsx.studies.sweep as sweep
 
     def stub(*args, **kwargs):
         raise _Solved
 
-    for module, name in ((runner, "run"), (compare, "run"), (parameter_sweep, "run_cases")):
+    for module, name in ((runner, "run"), (sweep, "run_cases")):  # runner.run: every job's loop
         monkeypatch.setattr(module, name, stub)
     monkeypatch.chdir(tmp_path)
     rng = random.Random(FUZZ_SEED)
@@ -524,7 +523,7 @@ def test_resume_refuses_an_edited_checkpoint_and_a_damaged_history(short_run, ca
     _refused(["run", "--resume", str(short_run)], capsys, "checksum")
     state.write_text(json.dumps(meta))
     (short_run / "history.csv").write_text("")  # as a kill during a rewrite could once leave it
-    _refused(["run", "--resume", str(short_run), "--set", "run.max_steps=8"], capsys, "history.csv has 0 rows")
+    _refused(["run", "--resume", str(short_run), "--set", "run.max_steps=8"], capsys, "history.csv holds no rows")
 
 
 @pytest.mark.parametrize("option", [["--scheme", "explicit"], ["--snapshots", "1.5"], ["--snapshot-last"],

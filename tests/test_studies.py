@@ -6,10 +6,11 @@ import json
 import pytest
 
 from hatching_fenicsx import parameters as P
+from hatching_fenicsx.errors import FolderError
 from hatching_fenicsx.mechanics.closed_forms import compressible_hencky_sphere_pressure
 from hatching_fenicsx.studies.refine import (check_same_opening, convergence, observed_order, refine_levels,
                                              refinement_study)
-from hatching_fenicsx.studies.sweep import Case, check_jobs, run_cases
+from hatching_fenicsx.studies.engine import Case, check_jobs, run_cases
 
 TINY = ["mesh.n_meridian=8", "mesh.n_thickness=1"]
 
@@ -35,7 +36,8 @@ def test_a_resumed_refinement_study_continues_its_levels_bit_for_bit(tmp_path):
     """``resume``: each level stopped after 8 steps (an end that does not shape the steps) continues from its
     checkpoint to the study's end and ends as the whole run does, row for row; a level already at the study's
     end is kept untouched; changed physics runs anew."""
-    from hatching_fenicsx.studies.sweep import _kept, _resumed_end_criteria
+    from hatching_fenicsx.simulation.job import resumable
+    from hatching_fenicsx.studies.engine import _kept, case_parameters
 
     split, whole = tmp_path / "split", tmp_path / "whole"
     refinement_study("closed", [*TINY, "run.volume_end=1.04", "run.max_steps=8"], [1, 2], split)
@@ -54,7 +56,7 @@ def test_a_resumed_refinement_study_continues_its_levels_bit_for_bit(tmp_path):
     assert history.stat().st_mtime_ns == before  # finished at this end: nothing to do
     other = Case("refine 1", "closed", split / "refine_1", (*TINY, "run.volume_end=1.04", "contact.penalty=4.0"),
                  resume=True)
-    assert _resumed_end_criteria(other) is None  # other physics: not a continuation
+    assert not resumable(other.out, case_parameters(other))  # other physics: not a continuation
     same = Case("refine 1", "closed", split / "refine_1", (*TINY, "run.volume_end=1.04"), resume=True)
     summary_file = split / "refine_1" / "summary.json"
     summary = json.loads(summary_file.read_text())
@@ -62,7 +64,7 @@ def test_a_resumed_refinement_study_continues_its_levels_bit_for_bit(tmp_path):
                                       ("failed", "element folded (quality -0.1 ...)", 3),  # its path's end
                                       ("failed", "output error (disk full)", None), ("interrupted", "interrupted", None)):
         summary_file.write_text(json.dumps({**summary, "status": status, "termination": termination}))
-        assert _kept(same) == kept, (status, termination)
+        assert _kept(same, case_parameters(same)) == kept, (status, termination)
 
 
 def test_observed_order_and_richardson_of_a_known_sequence():
@@ -129,15 +131,16 @@ def test_an_interrupted_comparison_continues_where_it_was(tmp_path, monkeypatch)
     to the same history as a comparison run straight through; the whole common curve is compared."""
     import os
     import signal
+    from dataclasses import replace
 
     import hatching_fenicsx.studies.compare as C
     from hatching_fenicsx.simulation.history import history_rows
 
     params = P.load("case2", ["mesh.n_meridian=16", "mesh.n_thickness=1", "loading.pdot=3e-3", "run.volume_end=1.03"])
     straight = C.compare(params, tmp_path / "straight")
-    run_through = C.run
+    run_through = C.job.run_claimed
 
-    def interrupted(p, folder, comm, **options):
+    def interrupted(p, folder, comm, options):
         rows = []
 
         def stop_at_the_third_row(sim, row):
@@ -145,9 +148,9 @@ def test_an_interrupted_comparison_continues_where_it_was(tmp_path, monkeypatch)
             if len(rows) == 3:
                 os.kill(os.getpid(), signal.SIGINT)
         on_step = stop_at_the_third_row if p.run.scheme == "explicit" else None
-        return run_through(p, folder, comm, **options, on_step=on_step)
+        return run_through(p, folder, comm, replace(options, on_step=on_step))
 
-    monkeypatch.setattr(C, "run", interrupted)
+    monkeypatch.setattr(C.job, "run_claimed", interrupted)
     with pytest.raises(KeyboardInterrupt):
         C.compare(params, tmp_path / "continued", resume=True)
     monkeypatch.undo()
@@ -179,7 +182,7 @@ def test_a_resumed_comparison_reads_back_an_explicit_run_of_other_newton_setting
     first = C.compare(params, tmp_path / "cmp")
     kept = {s: (tmp_path / "cmp" / s / "history.csv").read_text() for s in ("implicit", "explicit")}
     edited = P.apply_overrides(params, ["numerics.jacobian_lag=1", "numerics.newton_rtol=1e-6"])
-    with pytest.raises(P.ParameterError, match="implicit holds a run of other parameters .numerics.jacobian_lag"):
+    with pytest.raises(FolderError, match="implicit holds a run of other parameters .numerics.jacobian_lag"):
         C.compare(edited, tmp_path / "cmp", resume=True)
     assert all((tmp_path / "cmp" / s / "history.csv").read_text() == kept[s] for s in kept)
 

@@ -19,7 +19,7 @@ from pathlib import Path
 from mpi4py import MPI
 
 from .. import parameters as P
-from ..errors import DISK_FULL
+from ..errors import DISK_FULL, OutputError, collectively
 from ..files import free_space
 from ..mechanics import mesh as M
 from ..mechanics.closed_forms import mean_membrane_stress
@@ -27,7 +27,6 @@ from ..mechanics.element_quality import ElementQuality
 from ..mechanics.forms import VirtualWork
 from ..mechanics.observables import Observables
 from ..mechanics.state import MechanicsState
-from ..schemes import solver_options
 from ..schemes.explicit import ExplicitScheme
 from ..schemes.implicit import ImplicitScheme
 from ..schemes.scheme import StepOutcome, TimeScheme
@@ -36,7 +35,6 @@ from ..schemes.stepping import StepController
 from ..timing import Timings
 from . import checkpoint
 from .events import released
-from .output import OutputError
 
 log = logging.getLogger(__name__)
 
@@ -73,9 +71,9 @@ class Simulation:
     """Everything a run needs, built once (forms compiled once per run), and its committed state's clock."""
 
     def __init__(self, params: P.Parameters, comm: MPI.Comm = MPI.COMM_WORLD):
+        """``params`` as a job checks them (simulation.job.check: ranges, PETSc options)."""
         self.params = params
         self.timings = Timings()
-        solver_options.check(params)
         with self.timings("setup"):
             self.shell_mesh = M.create(params, comm)
             self.state = MechanicsState(self.shell_mesh, params)
@@ -140,7 +138,7 @@ class Simulation:
                 continue
             valve_switches = "valve" in levels and levels["valve"][0] < 0 <= levels["valve"][1]
             with self.timings("commit"):
-                self.scheme.commit(dt)
+                self.scheme.commit(dt, self.steps + 1)
             self.t, self.steps = self.t + dt, self.steps + 1
             log.debug("step %d accepted: t = %g, dt = %g, %d Newton iterations, error %.3g", self.steps, self.t,
                       dt, outcome.newton_iterations, outcome.error)
@@ -196,15 +194,15 @@ class Simulation:
     def observe(self, dt: float = 0.0, newton_iterations: int = 0, rejected: int = 0) -> dict:
         """The history row of the committed state (with the last step's dt [t_i], Newton iterations and
         rejections)."""
-        p = self.params
-        ob, g = self.observables, p.geometry
+        params = self.params
+        ob, g = self.observables, params.geometry
         pressure, volume_ratio = self.pressure(), ob.volume_ratio()
-        row = {"step": self.steps, "time": self.t, "hours": P.hours(self.t, p.units), "dt": dt,
+        row = {"step": self.steps, "time": self.t, "hours": P.hours(self.t, params.units), "dt": dt,
                "pressure": pressure, "volume_ratio": volume_ratio,
-               "pressure_kPa": P.kilopascals(pressure, p.units),
-               "cavity_volume_pL": P.picolitres(volume_ratio * ob.V0, p.units),
+               "pressure_kPa": P.kilopascals(pressure, params.units),
+               "cavity_volume_pL": P.picolitres(volume_ratio * ob.V0, params.units),
                "newton_its": newton_iterations, "rejected": rejected}
-        if not self.drive.prescribed_pressure and p.loading.mode == "influx":
+        if not self.drive.prescribed_pressure and params.loading.mode == "influx":
             row["leak_flow"] = self.drive.leak * pressure
         if self.drive.valve is not None:
             row["valve_open"] = int(self.drive.valve.is_open)
@@ -218,11 +216,11 @@ class Simulation:
         row["tau1_ratio"] = {b: e.tau1_ratio for b, e in extremes.items()}
         blastocyst = 4 * math.pi * (g.R_s**3 - g.R_i**3) / 3  # its material volume (nearly incompressible)
         outer = volume_ratio * ob.V0 + blastocyst  # the blastocyst's volume with its cavity [R_i^3], as a sphere's:
-        row["blastocyst_diameter_um"] = P.micrometres(2 * (3 * outer / (4 * math.pi)) ** (1 / 3), p.units)
+        row["blastocyst_diameter_um"] = P.micrometres(2 * (3 * outer / (4 * math.pi)) ** (1 / 3), params.units)
         if self.interface is not None:
             row.update(self.interface.observables())
             row["escaped_fraction"] = ob.escaped_fraction()
-            row["escaped_volume_pL"] = P.picolitres(row["escaped_fraction"] * blastocyst, p.units)
+            row["escaped_volume_pL"] = P.picolitres(row["escaped_fraction"] * blastocyst, params.units)
         row["stiffened_fraction"] = extremes["blastocyst"].stiffened_fraction
         row["membrane_stress"] = mean_membrane_stress(pressure, volume_ratio, g.R_i, g.R_s)
         worst = self.element_quality.worst()
@@ -291,7 +289,7 @@ class Simulation:
         the others waiting in the checkpoint's barrier."""
         comm = self.shell_mesh.comm
         need = comm.allreduce(sum(a.nbytes for a in self.state.snapshot())) + CHECKPOINT_MARGIN
-        free = comm.bcast(free_space(out_dir) if comm.rank == 0 else None)
+        free = collectively(comm, lambda: free_space(out_dir))
         if free < need:
             raise OutputError(f"the checkpoint cannot be written (it needs {need / 1e6:.2f} MB, the disk of "
                               f"{out_dir} has {free / 1e6:.2f} MB free)", disk_full=True)
