@@ -301,10 +301,10 @@ def cmd_validate(args) -> int:
             if r.label in variant_runs:
                 parameters_of(r, (*args.set, *overrides))
     if args.refinement is not None and not args.refinement.is_dir():
-        raise P.ParameterError(f"validate --refinement {args.refinement}: no such folder (it holds the refinement "
+        raise FolderError(f"validate --refinement {args.refinement}: no such folder (it holds the refinement "
                                "studies, one per case: hatching refine CASE --out DIR/CASE)")
     if args.beside is not None and not args.beside.is_dir():
-        raise P.ParameterError(f"validate --beside {args.beside}: no such folder (it holds finished runs of the "
+        raise FolderError(f"validate --beside {args.beside}: no such folder (it holds finished runs of the "
                                "cases, as hatching validate --out DIR writes them)")
     runs = run_all(args.out, args.jobs, tuple(args.set), args.rerun, labels, not args.report_only)
     missing = [label for label, folder in runs.items() if not holds_complete_run(folder)]
@@ -322,7 +322,7 @@ def cmd_validate(args) -> int:
     if args.beside is not None:
         beside_runs = {label: args.beside / label for label in done if holds_complete_run(args.beside / label)}
         if not beside_runs:
-            raise P.ParameterError(f"validate --beside {args.beside}: holds no complete run of these cases")
+            raise FolderError(f"validate --beside {args.beside}: holds no complete run of these cases")
         beside = (args.beside_title, beside_runs)
     rows = write_report(done, report, tables, args.refinement, beside)
     for row in rows:
