@@ -42,7 +42,7 @@ from pathlib import Path
 
 from hatching_fenicsx.studies.demo_options import checked_overrides, published_cases_options
 from hatching_fenicsx.studies.engine import Case, run_cases
-from hatching_fenicsx.timing import ITERATION_PARTS, iteration_split
+from hatching_fenicsx.timing import iteration_columns, iteration_split
 
 # %% [markdown]
 # ## Parameters
@@ -86,9 +86,6 @@ results = run_cases([Case(case, case, OUT / case, overrides) for case in CASES],
 # triangular solves, SNES and the line search).
 
 # %%
-SPLIT = [*ITERATION_PARTS, "rest"]
-
-
 def benchmark_row(result) -> dict:
     """One case's figures from its summary.json (None where the run wrote none)."""
     s = result.summary
@@ -106,7 +103,7 @@ def benchmark_row(result) -> dict:
 
 ROWS = [benchmark_row(r) for r in results]
 header = (f"{'case':6s} {'steps':>6s} {'rej':>5s} {'Newton':>7s} {'/step':>6s} {'wall s':>8s}  ms/it: "
-          + " ".join(f"{name:>9s}" for name in SPLIT) + "  termination")
+          + iteration_columns() + "  termination")
 print(header)
 for row in ROWS:
     if "steps" not in row:
@@ -115,7 +112,7 @@ for row in ROWS:
     ms = row["ms_per_iteration"]
     print(f"{row['case']:6s} {row['steps']:6d} {row['rejected']:5d} {row['newton_iterations']:7d} "
           f"{row['newton_per_step']:6.2f} {row['wall_seconds']:8.1f}         "
-          + " ".join(f"{ms[name]:9.2f}" for name in SPLIT) + f"  {row['termination']}")
+          + iteration_columns(ms) + f"  {row['termination']}")
     reasons = ", ".join(f"{reason} {count}" for reason, count in sorted(row["rejections"].items()))
     print(f"{'':6s} rejected by reason: {reasons or 'none'}; failed modified-Newton solves retried with full "
           f"Newton: {row['full_newton_retries']}")

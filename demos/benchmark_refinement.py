@@ -55,7 +55,7 @@ import matplotlib.pyplot as plt
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.notebook import show
 from hatching_fenicsx.studies.engine import Case, run_cases
-from hatching_fenicsx.timing import ITERATION_PARTS, iteration_split
+from hatching_fenicsx.timing import ITERATION_COLUMNS, iteration_columns, iteration_split
 
 plt.switch_backend("Agg")  # the figure is written to a file (and shown inline in a notebook from it)
 
@@ -131,9 +131,6 @@ for refine in sorted(LEVELS):
 # over the span it ran.
 
 # %%
-SPLIT = [*ITERATION_PARTS, "rest"]
-
-
 def cost_per_time(summary: dict) -> float:
     """Wall seconds per t_i of a run after its set-up."""
     setup = summary["timings"].get("setup", {}).get("seconds", 0.0)
@@ -157,7 +154,7 @@ def level_row(refine: int, implicit, explicit, peak_mib: float) -> dict:
 
 ROWS = [level_row(refine, *RESULTS[refine]) for refine in sorted(RESULTS)]
 print(f"{CASE}{' (QUICK)' if QUICK else ''}: implicit to t = {T_END:g} t_i, explicit for {EXPLICIT_SPAN:g}/refine t_i")
-print(f"{'refine':>6s} {'dofs':>7s} {'steps':>6s} {'its':>6s}  ms/it: " + " ".join(f"{n:>9s}" for n in SPLIT)
+print(f"{'refine':>6s} {'dofs':>7s} {'steps':>6s} {'its':>6s}  ms/it: " + iteration_columns()
       + f" {'total':>7s} {'wall s':>7s} {'impl s/t':>9s} {'expl s/t':>9s} {'ratio':>7s} {'MiB':>6s}")
 for row in ROWS:
     if "dofs" not in row:
@@ -165,7 +162,7 @@ for row in ROWS:
         continue
     ms = row["ms_per_iteration"]
     print(f"{row['refine']:6d} {row['dofs']:7d} {row['steps']:6d} {row['newton_iterations']:6d}         "
-          + " ".join(f"{ms[n]:9.2f}" for n in SPLIT) + f" {ms['total']:7.2f} {row['wall_seconds']:7.1f} "
+          + iteration_columns(ms) + f" {ms['total']:7.2f} {row['wall_seconds']:7.1f} "
           f"{row['implicit_s_per_t']:9.3g} {row['explicit_s_per_t']:9.3g} {row['implicit_over_explicit']:7.3g} "
           f"{row['peak_mib']:6.0f}")
 
@@ -199,7 +196,7 @@ OUT.mkdir(parents=True, exist_ok=True)
 if done:
     dofs = [row["dofs"] for row in done]
     fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4))
-    for name in [*SPLIT, "total"]:
+    for name in [*ITERATION_COLUMNS, "total"]:
         left.loglog(dofs, [row["ms_per_iteration"][name] for row in done], "o-", label=name)
     left.set(xlabel="dofs", ylabel="ms per Newton iteration", title=f"{CASE}: an implicit iteration")
     left.legend(fontsize=8)

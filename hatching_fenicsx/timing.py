@@ -43,3 +43,13 @@ def iteration_split(timings: dict, newton_iterations: int) -> dict[str, float]:
     ms["rest"] = 1e3 * (newton - sum(seconds.values())) / its
     ms["total"] = 1e3 * newton / its
     return ms
+
+
+#: the columns of ``iteration_split`` that add up to its "total", in the order a table prints them
+ITERATION_COLUMNS = (*ITERATION_PARTS, "rest")
+
+
+def iteration_columns(ms: dict[str, float] | None = None) -> str:
+    """The ``ITERATION_COLUMNS`` of a table of milliseconds per iteration: their names (``ms`` None) or the
+    values of ``ms`` (``iteration_split``), each 9 characters wide."""
+    return " ".join(f"{name:>9s}" if ms is None else f"{ms[name]:9.2f}" for name in ITERATION_COLUMNS)
