@@ -46,6 +46,9 @@ class Geometry:
     R_s: float = 1.2  #: interface radius (blastocyst outer = zona inner) [R_i]
     R_o: float = 1.4  #: outer radius of the zona [R_i]
     theta0: float = 47.0  #: half-angle of the zona opening around +z [degrees]
+    #: radius of the rim's corner on the interface [R_i]: 0 sharp (the publication's), > 0 a circular fillet of
+    #: that radius on every mesh (docs/model.md §8.17)
+    rim_radius: float = 0.0
     with_zona: bool = True  #: False: the blastocyst alone (no zona, no contact)
 
     def check(self) -> None:
@@ -60,6 +63,8 @@ class Geometry:
                f"R_i < R_s < R_o, each shell at least {MIN_THICKNESS:g} R_i thick (R_s = {self.R_s})")
         _check("geometry.theta0", self.theta0, _finite(self.theta0) and 0 <= self.theta0 < 180,
                "0 <= theta0 < 180 degrees")
+        _check("geometry.rim_radius", self.rim_radius, 0 <= self.rim_radius <= (self.R_o - self.R_s) / 2,
+               f"0 (a sharp rim) to half the zona's thickness, {(self.R_o - self.R_s) / 2:g} R_i")
 
 
 @dataclass(frozen=True)
@@ -684,6 +689,11 @@ def validate(p: Parameters) -> None:
         _check("geometry.theta0", g.theta0, g.theta0 == 0 or n_open >= 1,
                f"0 (a closed zona) or at least half a zona element, {element / 2:.4g} deg on this mesh "
                "(the opening is a whole number of elements)")
+        _check("geometry.rim_radius", g.rim_radius, g.rim_radius == 0 or p.mesh.n_thickness >= 3,
+               f"0 (a sharp rim) with mesh.n_thickness = {p.mesh.n_thickness} (a rounded rim needs >= 3: two "
+               "elements across its corner and one beside it)")
+        _check("geometry.rim_radius", g.rim_radius, g.rim_radius == 0 or n_open >= 1,
+               "0 with a closed zona (geometry.theta0 = 0 has no rim)")
     if g.with_zona:
         stiffest = penalty_range(p)[1]
         _check("contact.penalty", p.contact.penalty, p.contact.penalty <= stiffest,

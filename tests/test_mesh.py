@@ -131,3 +131,68 @@ def test_mesh_command_writes_three_files(tmp_path):
     assert set(info) >= {"cells", "theta0_deg", "facets", "nodes"}
     assert (tmp_path / "mesh.msh").stat().st_size > 0
     assert (tmp_path / "mesh.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def rounded_rim(p: P.Parameters) -> dict:
+    """The rounded rim's fillet in closed form: its centre, radius, angle and the points where it touches."""
+    g = p.geometry
+    rc, th0 = g.rim_radius, math.radians(P.meshed_theta0(p))
+    d = g.R_s + rc
+    dth = math.asin(rc / d)
+    return {"centre": (d * math.sin(th0 + dth), d * math.cos(th0 + dth)), "radius": rc,
+            "angle": math.acos(rc / d), "theta_c": th0 + dth, "rho_t": math.sqrt(d * d - rc * rc)}
+
+
+def rounded_zona_volume(p: P.Parameters, n: int = 200_000) -> float:
+    """2 pi int r dA of the zona with a rounded rim, by Green's theorem (int r dA = oint r^2/2 dz, the
+    trapezoidal rule) on its exact boundary sampled at n points per piece: an implementation of its own."""
+    g, f = p.geometry, rounded_rim(p)
+    th0, thc, (cx, cz) = math.radians(P.meshed_theta0(p)), f["theta_c"], f["centre"]
+    s = np.linspace(0.0, 1.0, n)
+    start = math.atan2(-(cx - g.R_s * math.sin(thc)), -(cz - g.R_s * math.cos(thc)))  # direction C -> T1
+    pieces = [
+        np.column_stack([g.R_s * np.sin(thc + (math.pi - thc) * s), g.R_s * np.cos(thc + (math.pi - thc) * s)]),
+        np.column_stack([(g.R_s + (g.R_o - g.R_s) * s) * 0, -(g.R_s + (g.R_o - g.R_s) * s)]),  # the axis
+        np.column_stack([g.R_o * np.sin(math.pi - (math.pi - th0) * s), g.R_o * np.cos(math.pi - (math.pi - th0) * s)]),
+        np.column_stack([(g.R_o + (f["rho_t"] - g.R_o) * s) * math.sin(th0),
+                         (g.R_o + (f["rho_t"] - g.R_o) * s) * math.cos(th0)]),  # the rim face, inwards
+        # the fillet from T2 back to T1: the direction from C turns by f["angle"] to the direction C -> T1
+        np.column_stack([cx + f["radius"] * np.sin(start + f["angle"] * (1 - s)),
+                         cz + f["radius"] * np.cos(start + f["angle"] * (1 - s))]),
+    ]
+    xy = np.vstack(pieces)
+    r, z = xy[:, 0], xy[:, 1]
+    return abs(2 * math.pi * float(np.sum(0.5 * (r[1:] ** 2 + r[:-1] ** 2) / 2 * np.diff(z))))
+
+
+def test_rounded_rim_matches_its_closed_form_and_converges_on_refinement():
+    """geometry.rim_radius: the fillet's nodes lie on its circle; the rim face and outer surface are those of
+    the rounded geometry; the corner's area and volume taken off and the fillet's length converge to their
+    closed forms at the rate of Q2 arcs (O(h^4)), a refined mesh resolving the same fillet with twice the
+    elements."""
+    import dolfinx.mesh as dmesh
+    errors = []
+    for refine in (1, 2):
+        p = P.load("case6", ["geometry.rim_radius=0.04", f"mesh.refine={refine}"])
+        g, f = p.geometry, rounded_rim(p)
+        shell_mesh = M.create(p)
+        measured, sharp = measured_geometry(shell_mesh), exact_geometry(p)
+        th0, thc, phi = math.radians(P.meshed_theta0(p)), f["theta_c"], f["angle"]
+        exact = {"area": 0.5 * f["rho_t"] * f["radius"] - 0.5 * g.R_s ** 2 * (thc - th0)
+                 - 0.5 * f["radius"] ** 2 * phi,  # taken off: the triangle O T2 C less R_s's sector and the fillet's
+                 "volume": sharp["volume_zona"] - rounded_zona_volume(p), "fillet": f["radius"] * phi}
+        meshed = {"area": sharp["area_zona"] - measured["area_zona"],
+                  "volume": sharp["volume_zona"] - measured["volume_zona"],
+                  "fillet": measured["interface_zona"] - g.R_s * (math.pi - thc)}
+        assert min(exact.values()) > 1e-4
+        errors.append(max(abs(meshed[k] / exact[k] - 1) for k in exact))
+        assert measured["opening_rim"] == pytest.approx(g.R_o - f["rho_t"], rel=1e-6)
+        assert measured["zona_outer"] == pytest.approx(sharp["zona_outer"], rel=1e-6)
+        x = shell_mesh.mesh.geometry.x[:, :2]
+        nodes = np.unique(dmesh.entities_to_geometry(shell_mesh.mesh, 1, shell_mesh.facets("interface_zona")))
+        on_fillet = nodes[np.hypot(*x[nodes].T) > g.R_s + 1e-9]
+        distance = np.hypot(x[on_fillet, 0] - f["centre"][0], x[on_fillet, 1] - f["centre"][1])
+        assert np.allclose(distance, f["radius"], rtol=1e-9)
+        assert len(on_fillet) == 4 * refine  # 2 refine elements: T2 and 4 refine - 1 nodes before T1
+    assert errors[0] < 1e-2
+    assert errors[1] < errors[0] / 8

@@ -69,6 +69,10 @@ BAD = [
     ("geometry.R_o=5000", "geometry.R_o", "0.001 to 1000 R_i"),
     ("geometry.theta0=180", "geometry.theta0", "0 <= theta0 < 180"),
     ("geometry.theta0=-5", "geometry.theta0", "0 <= theta0 < 180"),
+    ("geometry.rim_radius=0.15", "geometry.rim_radius", "half the zona's thickness, 0.1 R_i"),
+    ("geometry.rim_radius=-0.01", "geometry.rim_radius", "0 (a sharp rim)"),
+    ("geometry.rim_radius=nan", "geometry.rim_radius", "0 (a sharp rim)"),
+    (("geometry.rim_radius=0.04", "geometry.theta0=0"), "geometry.rim_radius", "0 with a closed zona"),
     ("blastocyst.nu=0.5", "blastocyst.nu", "0 <= nu < 0.5"),
     ("zona.nu=-0.1", "zona.nu", "0 <= nu < 0.5"),
     ("blastocyst.E_a=0", "blastocyst.E_a", "1e-06 to 1e+06 E_i^a"),
@@ -127,7 +131,7 @@ BAD = [
 @pytest.mark.parametrize("override, name, valid", BAD)
 def test_bad_override_names_parameter_and_range(override, name, valid):
     with pytest.raises(P.ParameterError) as err:
-        P.load("case1", [override])
+        P.load("case1", [override] if isinstance(override, str) else list(override))
     message = str(err.value)
     assert name in message and valid in message
     assert "\n" not in message

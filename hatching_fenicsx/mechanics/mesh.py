@@ -16,7 +16,7 @@ import dolfinx.io.gmsh
 import gmsh
 import ufl
 
-from ..geometry.two_shells import CELL_TAGS, FACET_TAGS, build
+from ..geometry.two_shells import CELL_TAGS, FACET_TAGS, build, rim_corner_elements
 from ..parameters import Parameters, meshed_theta0, opening_elements
 
 log = logging.getLogger(__name__)
@@ -93,7 +93,8 @@ def _build_model(p: Parameters) -> None:
     m = p.mesh
     g = p.geometry
     build(gmsh, g.R_i, g.R_s, g.R_o, opening_elements(p), m.n_meridian * m.refine,
-          m.n_thickness * m.refine, g.with_zona, m.n_meridian_zona * m.refine)
+          m.n_thickness * m.refine, g.with_zona, m.n_meridian_zona * m.refine, g.rim_radius,
+          rim_corner_elements(g.R_s, g.R_o, m.n_thickness, g.rim_radius) * m.refine)
 
 
 def create(p: Parameters, comm: MPI.Comm = MPI.COMM_WORLD) -> ShellMesh:
