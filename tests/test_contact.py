@@ -251,6 +251,38 @@ def test_the_unrefined_end_facet_keeps_the_rim_corners_lever_on_every_level(refi
     assert per_length * L_end == pytest.approx(np.full(beyond.sum(), lever), rel=0.05)
 
 
+def _kinks_deg(zona) -> np.ndarray:
+    """Angles between the rest tangents of consecutive facets of a surface where they meet [deg]."""
+    X = zona.seg_X
+    end = X[:-1, 0] - 4 * X[:-1, 1] + 3 * X[:-1, 2]  # dX/dxi of the quadratic facet at xi = 1
+    start = -3 * X[1:, 0] + 4 * X[1:, 1] - X[1:, 2]  # and at xi = 0 of the next
+    cos = np.sum(end * start, axis=1) / (np.linalg.norm(end, axis=1) * np.linalg.norm(start, axis=1))
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+@pytest.mark.parametrize("rim", [False, True])
+def test_a_rounded_rim_is_one_smooth_master_surface_from_its_free_end(rim):
+    """geometry.rim_radius > 0: the zona's contact surface is one chain of facets (each facet's last vertex
+    the next one's first) that turns over the fillet without a kink (the quadratic facets' tangents meet to
+    within the Q2 error of a 45 deg arc), from its free end on the rim face (T2, or the outer rim corner
+    with the rim face, contact.rim) to the axis; with a sharp rim and the rim face the corner is a 90 deg
+    kink."""
+    coarse = ["mesh.n_meridian=24", "mesh.n_thickness=3", f"contact.rim={str(rim).lower()}"]
+    params = P.load("case1", [*coarse, "geometry.rim_radius=0.06"])
+    zona = Simulation(params).interface.surfaces["zona"]
+    assert zona.free_start and not zona.free_end
+    assert np.array_equal(zona.seg_nodes[:-1, 1], zona.seg_nodes[1:, 0])
+    assert _kinks_deg(zona).max() < 3.0
+    g, theta0 = params.geometry, np.radians(P.meshed_theta0(params))
+    first = zona.seg_X[0, 0]
+    assert np.arctan2(first[0], first[1]) == pytest.approx(theta0, abs=1e-9)  # on the rim face
+    d = g.R_s + g.rim_radius
+    assert np.linalg.norm(first) == pytest.approx(g.R_o if rim else np.sqrt(d * d - g.rim_radius ** 2), rel=1e-9)
+    if rim:
+        sharp = Simulation(P.load("case1", coarse)).interface.surfaces["zona"]
+        assert _kinks_deg(sharp).max() == pytest.approx(90.0, abs=1.0)
+
+
 def test_large_sliding_keeps_contact_without_penetration_spikes(tmp_path):
     """Case 1 (32x2) to V/V0 = 2.5: blastocyst points stay in contact while their closest zona facet moves on
     by five facets or more; the contact force never vanishes and the largest spring compression phi |g|
