@@ -88,16 +88,11 @@ def _add_shell(b: _Patches, rho_in: float, rho_out: float, thetas: list[float], 
     first radial side, used instead of a new straight one (the rounded rim's)."""
     centre = b.point((0.0, 0.0))
     ks = _chunks(len(thetas) - 1, math.degrees(thetas[-1] - thetas[0]))
-    if start is None:
-        inner = [b.point(_polar(rho_in, thetas[k])) for k in ks]
-        outer = [b.point(_polar(rho_out, thetas[k])) for k in ks]
-        radial = [b.line(i, o, n_thickness) for i, o in zip(inner, outer)]
-        first_side = [-radial[0]]
-    else:
-        inner = [start[0]] + [b.point(_polar(rho_in, thetas[k])) for k in ks[1:]]
-        outer = [start[1]] + [b.point(_polar(rho_out, thetas[k])) for k in ks[1:]]
-        radial = [0] + [b.line(i, o, n_thickness) for i, o in zip(inner[1:], outer[1:])]
-        first_side = list(start[2])
+    first = 0 if start is None else 1  # the index of the first new radial side
+    inner = ([] if start is None else [start[0]]) + [b.point(_polar(rho_in, thetas[k])) for k in ks[first:]]
+    outer = ([] if start is None else [start[1]]) + [b.point(_polar(rho_out, thetas[k])) for k in ks[first:]]
+    radial = {j: b.line(inner[j], outer[j], n_thickness) for j in range(first, len(ks))}
+    first_side = [-radial[0]] if start is None else list(start[2])
     roles: dict[str, list[int]] = {"inner": [], "outer": [], "surfaces": []}
     for j in range(len(ks) - 1):
         arc_in = b.arc(inner[j], centre, inner[j + 1], ks[j + 1] - ks[j])
@@ -108,7 +103,7 @@ def _add_shell(b: _Patches, rho_in: float, rho_out: float, thetas: list[float], 
         roles["inner"].append(arc_in)
         roles["outer"].append(arc_out)
     roles["first_radial"] = [radial[0]] if start is None else []
-    roles["last_radial"] = [radial[-1]]
+    roles["last_radial"] = [radial[len(ks) - 1]]
     return roles
 
 
