@@ -165,6 +165,7 @@ def rounded_zona_volume(p: P.Parameters, n: int = 200_000) -> float:
     return abs(2 * math.pi * float(np.sum(0.5 * (r[1:] ** 2 + r[:-1] ** 2) / 2 * np.diff(z))))
 
 
+@pytest.mark.mpi
 def test_rounded_rim_matches_its_closed_form_and_converges_on_refinement():
     """geometry.rim_radius: the fillet's nodes lie on its circle; the rim face and outer surface are those of
     the rounded geometry; the corner's area and volume taken off and the fillet's length converge to their
@@ -190,8 +191,9 @@ def test_rounded_rim_matches_its_closed_form_and_converges_on_refinement():
         assert measured["zona_outer"] == pytest.approx(sharp["zona_outer"], rel=1e-6)
         x = shell_mesh.mesh.geometry.x[:, :2]
         nodes = np.unique(dmesh.entities_to_geometry(shell_mesh.mesh, 1, shell_mesh.facets("interface_zona")))
-        on_fillet = nodes[np.hypot(*x[nodes].T) > g.R_s + 1e-9]
-        distance = np.hypot(x[on_fillet, 0] - f["centre"][0], x[on_fillet, 1] - f["centre"][1])
+        local = x[nodes[np.hypot(*x[nodes].T) > g.R_s + 1e-9]]
+        on_fillet = np.unique(np.round(np.concatenate(shell_mesh.comm.allgather(local)), 12), axis=0)
+        distance = np.hypot(on_fillet[:, 0] - f["centre"][0], on_fillet[:, 1] - f["centre"][1])
         assert np.allclose(distance, f["radius"], rtol=1e-9)
         assert len(on_fillet) == 4 * refine  # 2 refine elements: T2 and 4 refine - 1 nodes before T1
     assert errors[0] < 1e-2
