@@ -498,7 +498,8 @@ def computes_the_same(a: Parameters, b: Parameters) -> bool:
 VALUE_BEFORE_ADDED = {"contact.end_facet": "quadratic", "numerics.step_integral_gain": 0.7, "numerics.jacobian_lag": 1,
                       "numerics.newton_update_fraction": math.inf, "numerics.stability_every": 0,
                       "blastocyst.stiffening": "reversible", "zona.stiffening": "reversible",
-                      "run.stop_when_escaped": False, "numerics.quality_limit": -1.0, "run.t_end_hours": math.inf}
+                      "run.stop_when_escaped": False, "numerics.quality_limit": -1.0, "run.t_end_hours": math.inf,
+                      "geometry.rim_radius": 0.0}
 
 
 def loads_stored(text: str, label: str) -> Parameters:
