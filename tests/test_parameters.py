@@ -73,6 +73,7 @@ BAD = [
     ("geometry.rim_radius=-0.01", "geometry.rim_radius", "0 (a sharp rim)"),
     ("geometry.rim_radius=nan", "geometry.rim_radius", "0 (a sharp rim)"),
     (("geometry.rim_radius=0.04", "geometry.theta0=0"), "geometry.rim_radius", "0 with a closed zona"),
+    (("geometry.rim_radius=0.1", "geometry.theta0=176"), "geometry.rim_radius", "leaves at least one zona element"),
     ("blastocyst.nu=0.5", "blastocyst.nu", "0 <= nu < 0.5"),
     ("zona.nu=-0.1", "zona.nu", "0 <= nu < 0.5"),
     ("blastocyst.E_a=0", "blastocyst.E_a", "1e-06 to 1e+06 E_i^a"),
@@ -126,6 +127,12 @@ BAD = [
     ("geometri.theta0=3", "did you mean 'geometry'", ""),
     ("theta0", "section.key=value", ""),
 ]
+
+
+def test_a_rim_radius_of_half_the_zona_thickness_is_valid():
+    """The largest rim radius the range names, (R_o - R_s) / 2, is accepted however the subtraction rounds."""
+    assert P.load("case6", ["geometry.rim_radius=0.1"]).geometry.rim_radius == 0.1
+    assert P.load("case6", ["geometry.R_o=1.3", "geometry.rim_radius=0.05"]).geometry.rim_radius == 0.05
 
 
 @pytest.mark.parametrize("override, name, valid", BAD)
