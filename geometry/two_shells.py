@@ -224,12 +224,20 @@ def _main() -> None:
     parser.add_argument("--out", default="two_shells.msh")
     parser.add_argument("--gui", action="store_true", help="open the result in the Gmsh GUI")
     args = parser.parse_args()
+    if not 0 <= args.rim_radius <= (args.R_o - args.R_s) / 2 * (1 + 1e-12):
+        parser.error(f"--rim_radius {args.rim_radius:g} is out of range: 0 to half the zona's thickness, "
+                     f"{(args.R_o - args.R_s) / 2:g}")
     import gmsh
 
     gmsh.initialize()
     n_open = round(args.theta0 / (180.0 / args.n_meridian))
-    build(gmsh, args.R_i, args.R_s, args.R_o, n_open, args.n_meridian, args.n_thickness, rim_radius=args.rim_radius,
-          rim_elements=rim_corner_elements(args.R_s, args.R_o, args.n_thickness, args.rim_radius))
+    try:
+        build(gmsh, args.R_i, args.R_s, args.R_o, n_open, args.n_meridian, args.n_thickness,
+              rim_radius=args.rim_radius,
+              rim_elements=rim_corner_elements(args.R_s, args.R_o, args.n_thickness, args.rim_radius))
+    except ValueError as error:
+        gmsh.finalize()
+        parser.error(str(error))
     gmsh.write(args.out)
     print(f"wrote {args.out}: opening of {n_open} elements = {n_open * 180.0 / args.n_meridian:.4f} deg")
     if args.gui:
