@@ -107,6 +107,18 @@ def _add_shell(b: _Patches, rho_in: float, rho_out: float, thetas: list[float], 
     return roles
 
 
+def rim_radius_fits(R_s: float, R_o: float, rim_radius: float) -> bool:
+    """Whether a rim radius [R_i] lies in 0 .. half the zona's thickness (R_o - R_s) / 2, that bound itself
+    accepted however its subtraction rounds."""
+    return 0 <= rim_radius <= (R_o - R_s) / 2 * (1 + 1e-12)
+
+
+def fillet_end(R_s: float, theta0: float, rim_radius: float) -> float:
+    """Polar angle theta_c = theta0 + asin(rho_c / (R_s + rho_c)) where the rim's fillet meets the interface
+    (radians, as theta0)."""
+    return theta0 + math.asin(rim_radius / (R_s + rim_radius))
+
+
 def rim_corner_elements(R_s: float, R_o: float, n_thickness: int, rim_radius: float) -> int:
     """Elements across the rounded rim's corner block on the unrefined mesh (``n_thickness`` through the
     zona): its radius in such elements, at least 2; a refined mesh multiplies it by its factor."""
@@ -125,12 +137,18 @@ def _add_rounded_zona(b: _Patches, R_s: float, R_o: float, theta0: float, n_zona
     on the smooth fillet is shared by two patches (no 180 deg element angle); the strip between the rim
     face, C and the outer surface is one patch, the rest of the zona the sector theta_c..180 deg.
     ``n_c`` elements span C-T1 and C-T2, 2 ceil(n_c / 2) the fillet."""
+    if not rim_radius_fits(R_s, R_o, rim_radius):
+        raise ValueError(f"rim_radius = {rim_radius:g} is out of range: 0 to half the zona's thickness, "
+                         f"{(R_o - R_s) / 2:g}")
     n_strip = n_thickness - n_c
     if n_strip < 1:
         raise ValueError(f"a rim corner of {n_c} elements needs more than {n_c} zona elements through the thickness")
+    theta_c = fillet_end(R_s, theta0, rim_radius)
+    if theta_c > math.pi * (1 - 1 / n_zona):
+        raise ValueError(f"a fillet of rim_radius = {rim_radius:g} ends at {math.degrees(theta_c):.4g} deg, "
+                         "in the zona's last element")
     n_core, n_edge = n_c - n_c // 2, n_c // 2
     d = R_s + rim_radius
-    theta_c = theta0 + math.asin(rim_radius / d)
     c = np.array(_polar(d, theta_c))
     t1, t2 = np.array(_polar(R_s, theta_c)), np.array(_polar(math.sqrt(d * d - rim_radius**2), theta0))
     bisector = (t1 - c) + (t2 - c)
@@ -224,9 +242,6 @@ def _main() -> None:
     parser.add_argument("--out", default="two_shells.msh")
     parser.add_argument("--gui", action="store_true", help="open the result in the Gmsh GUI")
     args = parser.parse_args()
-    if not 0 <= args.rim_radius <= (args.R_o - args.R_s) / 2 * (1 + 1e-12):
-        parser.error(f"--rim_radius {args.rim_radius:g} is out of range: 0 to half the zona's thickness, "
-                     f"{(args.R_o - args.R_s) / 2:g}")
     import gmsh
 
     gmsh.initialize()

@@ -32,6 +32,7 @@ import numpy as np
 import tomli_w
 
 from .errors import ParameterError
+from .geometry.two_shells import fillet_end, rim_radius_fits
 
 
 #: the largest whole number a parameter may hold (counts and step limits; beyond it is a typo)
@@ -63,7 +64,7 @@ class Geometry:
                f"R_i < R_s < R_o, each shell at least {MIN_THICKNESS:g} R_i thick (R_s = {self.R_s})")
         _check("geometry.theta0", self.theta0, _finite(self.theta0) and 0 <= self.theta0 < 180,
                "0 <= theta0 < 180 degrees")
-        _check("geometry.rim_radius", self.rim_radius, 0 <= self.rim_radius <= (self.R_o - self.R_s) / 2 * (1 + 1e-12),
+        _check("geometry.rim_radius", self.rim_radius, rim_radius_fits(self.R_s, self.R_o, self.rim_radius),
                f"0 (a sharp rim) to half the zona's thickness, {(self.R_o - self.R_s) / 2:g} R_i")
 
 
@@ -695,9 +696,9 @@ def validate(p: Parameters) -> None:
                "elements across its corner and one beside it)")
         _check("geometry.rim_radius", g.rim_radius, g.rim_radius == 0 or n_open >= 1,
                "0 with a closed zona (geometry.theta0 = 0 has no rim)")
-        fillet_end = meshed_theta0(p) + math.degrees(math.asin(g.rim_radius / (g.R_s + g.rim_radius)))
-        _check("geometry.rim_radius", g.rim_radius, fillet_end <= 180.0 - element,
-               f"a fillet that leaves at least one zona element beyond it: it ends at {fillet_end:.4g} deg "
+        fillet_deg = math.degrees(fillet_end(g.R_s, math.radians(meshed_theta0(p)), g.rim_radius))
+        _check("geometry.rim_radius", g.rim_radius, fillet_deg <= 180.0 - element,
+               f"a fillet that leaves at least one zona element beyond it: it ends at {fillet_deg:.4g} deg "
                f"(geometry.theta0 = {g.theta0:g} deg), the zona's last element begins at {180.0 - element:.4g} deg")
     if g.with_zona:
         stiffest = penalty_range(p)[1]
