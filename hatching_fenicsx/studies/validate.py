@@ -87,6 +87,7 @@ SENSITIVITY = (
     ("rim face in the contact surface", ("contact.rim=true",)),
     ("end rounding 0.5 facet", ("contact.end_rounding=0.5",)),
     ("rim rounded, radius 0.08 R_i", ("geometry.rim_radius=0.08",), ("case1", "case4", "case6")),
+    ("stress work on 3 x 3 Gauss points", ("numerics.stress_points=3",), ("case1", "case4", "case6")),
     ("Newmark gamma = 1/2 (no damping)", ("numerics.newmark_gamma=0.5", "numerics.newmark_beta=0.25")),
     ("error tolerance / 3", ("numerics.error_tolerance=3.33e-4",)),
     ("stiffening in log strain", ("blastocyst.strain_measure=log",), STIFFENING_RUNS),
