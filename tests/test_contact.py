@@ -7,6 +7,7 @@ from conftest import assert_parallel_equals_serial, shared_dir
 from hatching_fenicsx import parameters as P
 from hatching_fenicsx.mechanics.closed_forms import (compressible_hencky_sphere_pressure, hencky_sphere_pressure,
                                            interface_overlap)
+from hatching_fenicsx.mechanics.element_quality import zigzag
 from hatching_fenicsx.simulation.runner import run
 from hatching_fenicsx.simulation.simulation import Simulation
 
@@ -281,6 +282,38 @@ def test_a_rounded_rim_is_one_smooth_master_surface_from_its_free_end(rim):
     if rim:
         sharp = Simulation(P.load("case1", coarse)).interface.surfaces["zona"]
         assert _kinks_deg(sharp).max() == pytest.approx(90.0, abs=1.0)
+
+
+def test_zigzag_is_zero_on_smooth_curves_and_corners_and_its_closed_form_on_bowed_edges():
+    """element_quality.zigzag: 0 on a finely sampled circle, at a lone 90 deg corner and at the inflection of
+    an S of two arcs; 2 atan(d / c) where every second node stands d off a straight line of node spacing c; 0
+    on the rest of a line of which only a stretch zigzags."""
+    phi = np.linspace(0.0, 0.4 * np.pi, 41)
+    assert zigzag(np.column_stack([1.2 * np.sin(phi), 1.2 * np.cos(phi)])).max() < 1e-9
+    corner = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [2.0, 1.0], [2.0, 2.0]])
+    assert zigzag(corner).max() == 0.0
+    arc = np.column_stack([np.sin(phi[:11]), 1 - np.cos(phi[:11])])
+    s_curve = np.vstack([arc, 2 * arc[-1] - arc[-2::-1]])  # the arc, then its point reflection: an inflection
+    assert zigzag(s_curve).max() < 1e-9
+    c, d = 0.01, 0.002
+    x = c * np.arange(21)
+    y = np.where(np.arange(21) % 2 == 1, d, 0.0) * ((x > 0.05) & (x < 0.15))
+    z = zigzag(np.column_stack([x, y]))
+    assert z.max() == pytest.approx(np.degrees(2 * np.arctan(d / c)), rel=1e-12)
+    assert np.all(z[:3] == 0.0) and np.all(z[-3:] == 0.0)
+
+
+def test_the_surfaces_have_no_zigzag_at_rest_and_the_history_reports_it(tmp_path):
+    """At rest both interfaces are arcs of uniformly spaced nodes (vertices and mid-side nodes): zigzag 0 to
+    roundoff (the rounded rim's fillet included); a short run's history carries both columns."""
+    coarse = ["mesh.n_meridian=24", "mesh.n_thickness=3", "geometry.rim_radius=0.06"]
+    sim = Simulation(P.load("case1", coarse))
+    u = sim.interface.interface_displacements()
+    for surface in sim.interface.surfaces.values():
+        assert zigzag(surface.current_polyline(u)).max() < 1e-6
+    result = run(P.load("case1", [*coarse, "run.max_steps=3"]), tmp_path, progress=False)
+    row = result.history[-1]
+    assert 0.0 <= row["surface_zigzag_blastocyst"] < 5.0 and 0.0 <= row["surface_zigzag_zona"] < 5.0
 
 
 def test_large_sliding_keeps_contact_without_penetration_spikes(tmp_path):

@@ -11,6 +11,10 @@ For a cell with reference coordinates xi, its current map is x(xi) = X(xi) + u(X
 
 The worst cell of the committed state (the lowest quality; where it is: body, reference polar angle from +z)
 goes to the history; its per-cell values to fields.bp.  Collective.
+
+Neither measure sees the bowing of the element edges that the 2 x 2 rule of the stress work leaves unresisted
+(docs/numerical_method.md, "Discretisation"): on a surface it shows as a zigzag of the node polyline (vertex,
+mid-side node, vertex, ...), measured by :func:`zigzag`.
 """
 
 from __future__ import annotations
@@ -86,3 +90,19 @@ class ElementQuality:
                 best = (float(quality[k]), body, math.degrees(math.atan2(R, Z)))
         worst = min(self.comm.allgather(best), key=lambda item: item[0])
         return WorstElement(worst[0], self.comm.allreduce(smallest, MPI.MIN), worst[1], worst[2])
+
+
+def zigzag(polyline: np.ndarray) -> np.ndarray:
+    """(N - 4,) [deg] the zigzag of a node polyline (N, 2) at each run of three successive interior nodes.
+
+    With t_k the turning angle at node k (the change of direction between its two chords), the zigzag of the
+    run (k - 1, k, k + 1) is min(|t_k-1|, |t_k|, |t_k+1|) where the turns alternate in sign along it, else 0:
+    0 on any smoothly curved stretch, at a lone kink (a corner) and at an inflection (the zona's convex fillet
+    meeting its concave interface), 2 atan(d / c) where every second node stands d off a straight line of node
+    spacing c.
+    """
+    chords = np.diff(np.asarray(polyline, dtype=float), axis=0)
+    t = np.degrees(np.diff(np.unwrap(np.arctan2(chords[:, 1], chords[:, 0]))))
+    alternating = (t[:-2] * t[1:-1] < 0) & (t[1:-1] * t[2:] < 0)
+    least = np.minimum(np.minimum(np.abs(t[:-2]), np.abs(t[1:-1])), np.abs(t[2:]))
+    return np.where(alternating, least, 0.0)

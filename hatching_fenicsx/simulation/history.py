@@ -51,7 +51,8 @@ HISTORY_COLUMNS = [
     "escaped_fraction", "stiffened_fraction",
     "tau1_blastocyst", "tau1_zona",
     "eps_max_blastocyst", "eps_max_zona", *ENERGY_COLUMNS,
-    "membrane_stress", "element_quality", "smallest_angle", *MARGIN_COLUMNS.values(), "lowest_eigenvalue", *MODE_COLUMNS,
+    "membrane_stress", "element_quality", "smallest_angle", "surface_zigzag_blastocyst", "surface_zigzag_zona",
+    *MARGIN_COLUMNS.values(), "lowest_eigenvalue", *MODE_COLUMNS,
     "pressure_kPa", "cavity_volume_pL", "escaped_volume_pL", "blastocyst_diameter_um",
     "leak_flow", "valve_open",
 ]

@@ -37,6 +37,7 @@ from typing import Protocol
 import numpy as np
 from petsc4py import PETSc
 
+from ..element_quality import zigzag
 from ..state import MechanicsState
 from ...timing import Timings
 from .penalty import normal_stiffness_rows, point_terms, slave_weights
@@ -336,7 +337,9 @@ class PenaltyInterface:
         0.09-0.10 on the published mesh once the blastocyst rests on the rim only),
         max_penetration (the largest spring compression phi |g| [R_i]: the overlap of the surfaces, which
         beyond the zona's free end fades with the springs, since no zona is there), contact_force (the
-        springs' total normal force K/delta_n phi |g| [E_i^a R_i^2], on the area of ``contact.area``)."""
+        springs' total normal force K/delta_n phi |g| [E_i^a R_i^2], on the area of ``contact.area``),
+        surface_zigzag_blastocyst, surface_zigzag_zona (the largest zigzag of each body's surface node polyline
+        [deg], element_quality.zigzag: the 2 x 2 rule's bowed edges where the springs press a surface)."""
         u_nodes, projections = self._state_projections()
         fraction, penetration, force = {}, 0.0, 0.0
         for slave, master, weight in self.passes:
@@ -361,4 +364,6 @@ class PenaltyInterface:
         depth = np.hypot(X[:, 0], X[:, 1]) * (np.arctan2(X[:, 0], X[:, 1]) - theta0)
         return {"contact_fraction": fraction["blastocyst"], "zona_contact_fraction": fraction["zona"],
                 "zona_contact_depth": max(float(depth.max(initial=0.0)), 0.0),
-                "max_penetration": penetration, "contact_force": force}
+                "max_penetration": penetration, "contact_force": force,
+                **{f"surface_zigzag_{body}": float(zigzag(surface.current_polyline(u_nodes)).max(initial=0.0))
+                   for body, surface in self.surfaces.items()}}

@@ -74,6 +74,12 @@ class Surface:
         """Current positions (len(points), 2) [R_i] of the slave points ``points``; u_nodes: gathered displacements."""
         return self.points_X[points] + np.einsum("pa,pac->pc", self.point_basis[points], u_nodes[self.point_rows[points]])
 
+    def current_polyline(self, u_nodes: np.ndarray) -> np.ndarray:
+        """(2 S + 1, 2) [R_i] the surface's facet points at xi = 0, 1/2 (each facet) and 1 (the last) in order:
+        its vertices and mid-side nodes, current."""
+        x = self.seg_X + np.einsum("sjb,sbc->sjc", self.seg_basis, u_nodes[self.seg_rows])  # (S, 3, 2)
+        return np.concatenate([x[:, :2].reshape(-1, 2), x[-1:, 2]])
+
     def current_curve(self, u_nodes: np.ndarray, end_rounding: float) -> MasterCurve:
         """The surface as a master in its current configuration."""
         y = self.master_X + np.einsum("sjb,sbc->sjc", self.master_basis, u_nodes[self.master_rows])  # (S, K, 2)
