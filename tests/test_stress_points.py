@@ -2,6 +2,8 @@
 
 import math
 
+import basix
+import basix.ufl
 import dolfinx.fem as fem
 import dolfinx.mesh
 import numpy as np
@@ -135,3 +137,36 @@ def test_commit_follows_the_material_point_driver_with_the_lagged_switch():
         if scale == 1.0:  # the second step runs on both branches
             stiff = MPI.COMM_WORLD.allreduce(sum(d.stiff for d in drivers), MPI.SUM)
             assert 0 < stiff < MPI.COMM_WORLD.allreduce(len(drivers), MPI.SUM)
+
+
+def _stiffness_null_space_dimension(family: str, points: int, radius: float | None) -> int:
+    """Zero eigenvalues of one element's small-strain stiffness (unit moduli) integrated on ``points`` x
+    ``points`` Gauss points: the plane one (radius None) or the axisymmetric one of a square of side 0.1 at
+    R = ``radius`` (the hoop strain u_r / R and the weight R added)."""
+    element = basix.ufl.element(family, "quadrilateral", 2)
+    xi, w = basix.make_quadrature(basix.CellType.quadrilateral, 2 * points - 1)  # the stress points' rule
+    N, dN_dx, dN_dy = element.tabulate(1, xi)[:3]
+    h = 0.1
+    n = N.shape[1]
+    K = np.zeros((2 * n, 2 * n))
+    for k in range(len(xi)):
+        B = np.zeros((4, 2 * n))
+        B[0, 0::2], B[1, 1::2] = dN_dx[k] / h, dN_dy[k] / h
+        B[2, 0::2], B[2, 1::2] = dN_dy[k] / h, dN_dx[k] / h
+        R = 1.0 if radius is None else radius + h * (xi[k, 0] - 0.5)
+        if radius is not None:
+            B[3, 0::2] = N[k] / R
+        K += w[k] * R * B.T @ B
+    eigenvalues = np.linalg.eigvalsh(K)
+    return int(np.sum(eigenvalues < 1e-10 * eigenvalues.max()))
+
+
+@pytest.mark.parametrize("radius, rigid", [(None, 3), (1.0, 1), (0.3, 1)])
+def test_the_2x2_rule_leaves_the_serendipity_element_one_zero_energy_mode_and_3x3_none(radius, rigid):
+    """numerics.stress_points (docs/numerical_method.md, "Discretisation"): on 2 x 2 stress points the 8-node
+    element (the solver's "S", basix's) has one zero-energy mode besides its rigid motions (3 in the plane, 1 in
+    axisymmetry: the axial translation), in axisymmetry too; on 3 x 3 none.  The 9-node element on 2 x 2: three."""
+    assert _stiffness_null_space_dimension("S", 2, radius) == rigid + 1
+    assert _stiffness_null_space_dimension("S", 3, radius) == rigid
+    assert _stiffness_null_space_dimension("Q", 2, radius) == rigid + 3
+    assert _stiffness_null_space_dimension("Q", 3, radius) == rigid
