@@ -17,6 +17,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import difflib
+import functools
 import math
 import re
 import stat
@@ -910,10 +911,11 @@ def to_toml(p: Parameters) -> str:
     return "\n".join(lines) + "\n"
 
 
+@functools.cache
 def field_meanings(cls: type) -> dict[str, str]:
-    """Field name -> its ``#:`` comment (the comment after the field or on the lines just above it)."""
+    """Field name -> its ``#:`` comment (the comment after the field or on the lines just above it; read from
+    the source once per class; read only)."""
     import inspect
-    import re
 
     meanings, pending = {}, []
     for line in inspect.getsource(cls).splitlines():
