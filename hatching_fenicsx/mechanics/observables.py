@@ -119,7 +119,7 @@ class Observables:
         comm, msh = self.comm, self.state.shell_mesh.mesh
         zona = self._zona_nodes.eval(msh, self._envelope_cells).reshape(-1, 2)
         local_hull = opening.envelope(zona) if len(zona) else zona
-        hull = opening.convex_hull(np.concatenate(comm.allgather(local_hull)))
+        hull = local_hull if comm.size == 1 else opening.convex_hull(np.concatenate(comm.allgather(local_hull)))
         x = self._blastocyst_x.eval(msh, self.stress_points.owned_cells["blastocyst"]).reshape(-1, 2)
         w = self._blastocyst_volumes
         beyond = float(w[opening.outside(x, hull)].sum()) if len(x) else 0.0

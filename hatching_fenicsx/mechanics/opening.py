@@ -23,7 +23,11 @@ import numpy as np
 def convex_hull(points: np.ndarray) -> np.ndarray:
     """(m, 2) vertices of the convex hull of (n >= 3, 2) points, counter-clockwise (Andrew's monotone chain;
     on Python floats: NumPy's per-element overhead would dominate the loop)."""
-    pts = [tuple(p) for p in np.unique(np.asarray(points, float), axis=0).tolist()]  # sorted by x, then y
+    pts = np.asarray(points, float).reshape(-1, 2)
+    pts = pts[np.lexsort((pts[:, 1], pts[:, 0]))]  # sorted by x, then y (np.unique(axis=0) is ~10x slower)
+    distinct = np.ones(len(pts), bool)
+    distinct[1:] = np.any(pts[1:] != pts[:-1], axis=1)
+    pts = [tuple(p) for p in pts[distinct].tolist()]
     if len(pts) < 3:
         raise ValueError(f"a convex hull needs 3 distinct points, got {len(pts)}")
 
