@@ -1,4 +1,4 @@
-"""The closest-point projection (pure NumPy) against closed forms: a circle represented by quadratic facets,
+"""The closest-point projection (no DOLFINx) against closed forms: a circle represented by quadratic facets,
 a vertex approached from both sides, a straight surface's free end, the candidate window; the smooth surface's
 one normal at a vertex and its projection against brute force on strongly bent facets (docs/model.md §3)."""
 
