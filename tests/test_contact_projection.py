@@ -97,7 +97,7 @@ def test_smooth_surface_has_one_tangent_at_every_vertex_of_strongly_bent_facets(
     ends = np.array([1.0, 0.0])  # xi = 1 on facet k, xi = 0 on facet k + 1
 
     def tangents_at_vertices(curve):
-        L, dL, _ = facet_basis(ends, False, curve.smooth)
+        L, dL, _ = facet_basis(ends, curve.smooth)
         x = np.einsum("ej,sjc->sec", L, curve.facets)
         t = np.einsum("ej,sjc->sec", dL, curve.facets)
         t /= np.linalg.norm(t, axis=-1)[..., None]
@@ -126,10 +126,10 @@ def test_projection_on_the_smooth_surface_is_the_closest_point_and_continuous_ac
     turn = {}
     for name, curve in (("quadratic", bent), ("smooth", smooth(bent, circle_facets(n)[0]))):
         cp = closest_points(x, curve)
-        L, _, _ = facet_basis(samples, False, curve.smooth)
+        L, _, _ = facet_basis(samples, curve.smooth)
         dense = np.einsum("qj,sjc->sqc", L, curve.facets).reshape(-1, 2)
         brute = np.linalg.norm(x[:, None, :] - dense[None], axis=-1).min(axis=1)
-        Lc, _, _ = facet_basis(np.clip(cp.xi, 0, 1), False, curve.smooth)
+        Lc, _, _ = facet_basis(np.clip(cp.xi, 0, 1), curve.smooth)
         found = np.linalg.norm(x - np.einsum("pj,pjc->pc", Lc, curve.facets[cp.seg]), axis=1)
         if name == "smooth":
             assert np.all(found <= brute + 1e-10), (found - brute).max()  # no sample is closer: the global minimum
@@ -140,7 +140,7 @@ def test_projection_on_the_smooth_surface_is_the_closest_point_and_continuous_ac
     curve = smooth(bent, circle_facets(n)[0])
     for k in range(3, 9):  # a point on each vertex's normal line, projected on either facet alone
         vertex = curve.facets[k, 0]
-        _, dL, _ = facet_basis(np.array([0.0]), False, True)
+        _, dL, _ = facet_basis(np.array([0.0]), True)
         tangent = dL[0] @ curve.facets[k]
         point = vertex + depth * np.array([tangent[1], -tangent[0]]) / np.linalg.norm(tangent)
         a = closest_points(point[None], curve, candidates=np.array([[k - 1]]))

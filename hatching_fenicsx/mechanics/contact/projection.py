@@ -61,6 +61,8 @@ VERTEX_HYSTERESIS = 1e-3
 KINK_HYSTERESIS = 0.5
 #: inner facets are searched within [-r, 1 + r] (beyond, a neighbour is closer)
 INNER_REACH = 0.5
+#: on a smooth facet (which can be wavy) a candidate's projection starts from the closest of these parameters
+SEED_POINTS = np.linspace(0.0, 1.0, 9)
 
 #: the facet bases as polynomials: basis function j = sum_k C[k, j] xi^k.  Quadratic: the Lagrange basis on
 #: the nodes 0, 1/2, 1.  Smooth (smooth.py): the same, then c0 = xi (1 - xi)^2 (1 - 5 xi / 2) and
@@ -99,43 +101,20 @@ def _powers(xi, K: int) -> np.ndarray:
     return powers
 
 
-def _basis(xi, smooth: bool):
-    """(L, dL, d2L) at xi, (..., K) each: the K = 3 quadratic facet functions, or K = 5 on a smooth facet."""
+def facet_basis(xi, smooth: bool = False):
+    """(L, dL, d2L): the basis of a facet curve at xi and its first and second xi-derivatives, (..., K) each:
+    K = 3 quadratic Lagrange functions, or K = 5 on a smooth facet (``_QUARTIC``).  (Beyond a free end
+    closest_points continues the facet by its tangent line: :attr:`ClosestPoints.basis`.)"""
     stacked = _BASES[smooth]
     K = len(stacked)
     values = _powers(xi, K) @ stacked
     return values[..., :K], values[..., K:2 * K], values[..., 2 * K:]
 
 
-def _continued(evaluate, xi, linear):
-    """(f, f', f'') at xi from ``evaluate`` (the parameter -> three arrays (..., n)); where ``linear``, the tangent
-    line at the nearer end of [0, 1] instead (f'' = 0): a facet's C1 continuation beyond a free end."""
-    if not np.any(linear):  # no point on a continuation (the common case)
-        return evaluate(xi)
-    end = np.minimum(np.maximum(xi, 0.0), 1.0)  # (np.clip is several times slower on small arrays)
-    f, df, d2f = evaluate(np.where(linear, end, xi))
-    lin = np.asarray(linear)[..., None]
-    return np.where(lin, f + (xi - end)[..., None] * df, f), df, np.where(lin, 0.0, d2f)
-
-
-#: on a smooth facet (which can be wavy) a candidate's projection starts from the closest of these parameters
-SEED_POINTS = np.linspace(0.0, 1.0, 9)
-
-
 def lagrange(xi):
     """Quadratic Lagrange basis on the nodes 0, 1/2, 1 and its first derivative, (..., 3) each."""
-    L, dL, _ = _basis(xi, False)
+    L, dL, _ = facet_basis(xi)
     return L, dL
-
-
-def facet_basis(xi, linear, smooth: bool = False):
-    """Basis of a facet curve at xi and its first and second xi-derivatives, (..., K) each (read only):
-    K = 3 quadratic Lagrange functions, or K = 5 on a smooth facet (``_QUARTIC``).
-
-    Where ``linear`` the facet is continued beyond its nearer end by its tangent line at
-    that end (C1; used beyond a free end).
-    """
-    return _continued(lambda t: _basis(t, smooth), np.asarray(xi, dtype=float), linear)
 
 
 @dataclass(frozen=True)
@@ -191,6 +170,18 @@ _REAL_FIELDS = (("xi", 0), ("g", 0), ("n", 2), ("tau", 2), ("l2", 0), ("curvatur
 
 
 @cache
+def _layout(K: int) -> tuple[list, int]:
+    """([(field, its first row, its columns, whether (P, columns) else (P,))], rows) of the real fields' block
+    (rows of P values each) for facets of K points."""
+    layout, rows = [], 0
+    for name, columns in _REAL_FIELDS:
+        width = K if columns == "K" else max(columns, 1)
+        layout.append((name, rows, width, columns != 0))
+        rows += width
+    return layout, rows
+
+
+@cache
 def _compiled():
     """(ffi, lib, {smooth: (the search's settings, the basis)}, the arrays they point to) of closest_point.c,
     compiled on first use (hatching_fenicsx.compiled)."""
@@ -218,34 +209,25 @@ def closest_points(points: np.ndarray, curve: MasterCurve, candidates: np.ndarra
     """
     ffi, lib, settings, _ = _compiled()
     smooth = curve.smooth
-    search, basis = settings[smooth]
+    search, c_basis = settings[smooth]
     P, (S, K, _) = len(points), curve.facets.shape
     held = None if smooth else held  # no hysteresis across a smooth surface's vertices
-    facets, sign = np.ascontiguousarray(curve.facets, dtype=float), np.ascontiguousarray(curve.sign, dtype=float)
-    points = np.ascontiguousarray(points, dtype=float)
-    c_curve = ffi.new("curve_t *", {"S": S, "K": K, "facets": ffi.from_buffer("double[]", facets),
-                                    "coefficients": ffi.from_buffer("double[]", curve.coefficients),
-                                    "sign": ffi.from_buffer("double[]", sign), "basis": basis,
-                                    "free_start": bool(curve.free_start), "free_end": bool(curve.free_end),
-                                    "end_rounding": curve.end_rounding})
-    if candidates is not None:
-        candidates = np.ascontiguousarray(candidates, dtype=np.int64)
-    if held is not None:
-        held = np.ascontiguousarray(held, dtype=np.int64)
-    seg, real, escaped = np.empty(P, dtype=np.int64), np.empty((14 + 3 * K) * P), ffi.new("int *")
-    status = lib.closest_points(
-        P, ffi.from_buffer("double[]", points), c_curve, search, S if candidates is None else candidates.shape[1],
-        ffi.NULL if candidates is None else ffi.from_buffer("int64_t[]", candidates),
-        ffi.NULL if held is None else ffi.from_buffer("int64_t[]", held),
-        ffi.from_buffer("int64_t[]", seg, require_writable=True), ffi.from_buffer("double[]", real,
-                                                                                  require_writable=True), escaped)
-    if status:
+    arrays = {"points": np.ascontiguousarray(points, dtype=float),
+              "facets": np.ascontiguousarray(curve.facets, dtype=float), "coefficients": curve.coefficients,
+              "sign": np.ascontiguousarray(curve.sign, dtype=float)}
+    c = {name: ffi.from_buffer("double[]", a) for name, a in arrays.items()}  # alive through the call
+    for name, a in (("candidates", candidates), ("held", held)):
+        c[name] = ffi.NULL if a is None else ffi.from_buffer("int64_t[]", np.ascontiguousarray(a, dtype=np.int64))
+    c_curve = ffi.new("curve_t *", {"S": S, "K": K, "facets": c["facets"], "coefficients": c["coefficients"],
+                                    "sign": c["sign"], "basis": c_basis, "free_start": bool(curve.free_start),
+                                    "free_end": bool(curve.free_end), "end_rounding": curve.end_rounding})
+    layout, rows = _layout(K)
+    seg, real, escaped = np.empty(P, dtype=np.int64), np.empty(rows * P), ffi.new("int *")
+    if lib.closest_points(P, c["points"], c_curve, search, S if candidates is None else np.shape(candidates)[1],
+                          c["candidates"], c["held"], ffi.from_buffer("int64_t[]", seg, require_writable=True),
+                          ffi.from_buffer("double[]", real, require_writable=True), escaped):
         raise MemoryError(f"closest points of {P} points on {S} facets")
-    fields, start = {}, 0
-    for name, columns in _REAL_FIELDS:
-        width = K if columns == "K" else max(columns, 1)
-        block = real[start:start + width * P]
-        fields[name] = block.reshape(P, width) if columns else block
-        start += width * P
+    fields = {name: real[row * P:(row + width) * P].reshape(P, width) if shaped else real[row * P:(row + 1) * P]
+              for name, row, width, shaped in layout}
     basis = fields.pop("L"), fields.pop("dL"), fields.pop("d2L")
     return ClosestPoints(seg=seg, **fields, basis=basis, escaped=bool(escaped[0]))
