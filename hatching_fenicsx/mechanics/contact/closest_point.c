@@ -153,7 +153,7 @@ static double chord_key(const double *y, int64_t K, int64_t s, const double *x_s
 {
     const double *x1 = y + 2 * K * s, *x2 = x1 + 4;
     const double t0 = x2[0] - x1[0], t1 = x2[1] - x1[1];
-    const double xi = ((x_s[0] - x1[0]) * t0 + (x_s[1] - x1[1]) * t1) / (t0 * t0 + t1 * t1), on = clip01(xi);
+    const double xi = chord_xi(y, K, s, x_s), on = clip01(xi);
     const double d0 = x_s[0] - (x1[0] + on * t0), d1 = x_s[1] - (x1[1] + on * t1);
     return sqrt(d0 * d0 + d1 * d1) - (xi >= 0.0 && xi <= 1.0 ? PREFERENCE : 0.0);
 }
@@ -235,7 +235,7 @@ static void candidate_facets(int64_t P, const double *points, const curve_t *cur
    wins (at a tie one that contains the projection), unless the hysteresis keeps the held one (last column). */
 static void choose(int64_t P, const double *points, const curve_t *curve, const search_t *search,
                    const double *A, int width, const int64_t *facet, const int64_t *column, const int *is_held,
-                   const double *xi, int held, closest_t *out, int64_t *chosen_column)
+                   const double *xi, closest_t *out, int64_t *chosen_column)
 {
     const int64_t K = curve->K;
     for (int64_t p = 0; p < P; ++p) {
@@ -256,7 +256,7 @@ static void choose(int64_t P, const double *points, const curve_t *curve, const 
                 best_key = key;
             }
         }
-        if (held && is_held[p]) {
+        if (is_held[p]) {
             const int j = width - 1;
             const double xi_held = xi[p * width + j];
             const int near_vertex = xi_held >= -search->vertex_hysteresis && xi_held <= 1.0 + search->vertex_hysteresis;
@@ -345,6 +345,8 @@ int closest_points(int64_t P, const double *points, const curve_t *curve, const 
                    const int64_t *candidates, const int64_t *held, int64_t *seg, double *real, int *escaped)
 {
     const int64_t K = curve->K;
+    if (K < 3 || K > MAX_K)
+        return -2;
     closest_t fields = {seg, real, real + P, real + 2 * P, real + 4 * P, real + 6 * P, real + 7 * P, real + 9 * P,
                         real + 10 * P, real + 11 * P, real + 12 * P, real + 13 * P, real + 14 * P,
                         real + (14 + K) * P, real + (14 + 2 * K) * P};
@@ -358,13 +360,11 @@ int closest_points(int64_t P, const double *points, const curve_t *curve, const 
     double *seeds = calloc((size_t)(2 * curve->S * search->seeds_count + 1), sizeof(double));
     int status = seeds && facet && column && xi && is_held && chosen_column ? 0 : -1;
     if (status == 0) {
-        if (!candidates)
-            C = curve->S;
         const double *A = curve->coefficients;
         seed_points(curve, search, seeds);
         candidate_facets(P, points, curve, search, seeds, C, candidates, held, width, facet, column, is_held, xi);
         project(curve, search, A, points, P, width, facet, xi, search->selection_iterations);
-        choose(P, points, curve, search, A, width, facet, column, is_held, xi, held != NULL, out, chosen_column);
+        choose(P, points, curve, search, A, width, facet, column, is_held, xi, out, chosen_column);
         project(curve, search, A, points, P, 1, out->seg, out->xi, search->projection_iterations);
         geometry(P, points, curve, search, A, out);
         /* the closest facet may lie beyond the window: the step must be redone */

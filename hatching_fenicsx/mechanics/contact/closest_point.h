@@ -28,6 +28,6 @@ typedef struct {
 /* The closest points of points (P, 2) [R_i] on curve among each point's candidates (P, C) facets (NULL: every
    facet, C = S); held (P,) each point's previous facet (NULL: no hysteresis).  Writes seg (P,) and real
    ((14 + 3 K) P,): the fields of closest_point.c's closest_t one after the other, each P rows; sets *escaped.
-   Returns 0, or -1 when out of memory. */
+   Returns 0; -1 out of memory, -2 facets of K points not 3 to 5. */
 int closest_points(int64_t P, const double *points, const curve_t *curve, const search_t *search, int64_t C,
                    const int64_t *candidates, const int64_t *held, int64_t *seg, double *real, int *escaped);

@@ -223,9 +223,12 @@ def closest_points(points: np.ndarray, curve: MasterCurve, candidates: np.ndarra
                                     "free_end": bool(curve.free_end), "end_rounding": curve.end_rounding})
     layout, rows = _layout(K)
     seg, real, escaped = np.empty(P, dtype=np.int64), np.empty(rows * P), ffi.new("int *")
-    if lib.closest_points(P, c["points"], c_curve, search, S if candidates is None else np.shape(candidates)[1],
-                          c["candidates"], c["held"], ffi.from_buffer("int64_t[]", seg, require_writable=True),
-                          ffi.from_buffer("double[]", real, require_writable=True), escaped):
+    status = lib.closest_points(P, c["points"], c_curve, search, S if candidates is None else np.shape(candidates)[1],
+                                c["candidates"], c["held"], ffi.from_buffer("int64_t[]", seg, require_writable=True),
+                                ffi.from_buffer("double[]", real, require_writable=True), escaped)
+    if status == -2:
+        raise ValueError(f"facets of {K} points: 3 (quadratic) or 5 (smooth) expected")
+    if status:
         raise MemoryError(f"closest points of {P} points on {S} facets")
     fields = {name: real[row * P:(row + width) * P].reshape(P, width) if shaped else real[row * P:(row + 1) * P]
               for name, row, width, shaped in layout}
