@@ -15,6 +15,7 @@ import importlib.util
 import logging
 import os
 import platform
+import shutil
 import tempfile
 import time
 from functools import cache
@@ -54,19 +55,24 @@ def load(source: Path):
     name = f"_{source.stem}_{key[:16]}"
     path = cache_dir() / (name + importlib.machinery.EXTENSION_SUFFIXES[0])
     if not path.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
         start = time.perf_counter()
         ffi = cffi.FFI()
         ffi.cdef(header)
         ffi.set_source(name, text, include_dirs=[str(source.parent)], extra_compile_args=list(FLAGS))
-        with tempfile.TemporaryDirectory(prefix=name, dir=path.parent) as build:
-            try:
-                built = ffi.compile(tmpdir=build)
-            except (cffi.VerificationError, OSError) as exc:  # no compiler, or one that fails
-                message = " ".join(str(exc).split())
-                raise UserError(f"cannot compile {source.name} (DOLFINx's forms need a C compiler too): {message}") \
-                    from None
-            os.replace(built, path)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            build = tempfile.mkdtemp(prefix=name, dir=path.parent)
+        except OSError as exc:
+            raise UserError(f"cannot write the compiled C parts to {path.parent} ({exc.strerror}): set "
+                            "XDG_CACHE_HOME to a writable folder") from None
+        try:
+            os.replace(ffi.compile(tmpdir=build), path)
+        except (cffi.VerificationError, OSError) as exc:  # no compiler, or one that fails
+            message = " ".join(str(exc).split())
+            raise UserError(f"cannot compile {source.name} (DOLFINx's forms need a C compiler too): {message}") \
+                from None
+        finally:
+            shutil.rmtree(build, ignore_errors=True)
         log.info("compiled %s into %s in %.1f s", source.name, path, time.perf_counter() - start)
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)

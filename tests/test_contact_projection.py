@@ -243,3 +243,31 @@ def test_point_that_moved_on_by_several_facets_is_projected_or_reported(sign):
         assert not wide.escaped and wide.seg[0] == math.floor(angle / h)
         assert abs(wide.g[0] + depth) <= err * (1 + 1e-9) + 1e-13
         assert closest_points(x, curve, candidates=np.arange(k - 4, k + 3)[None, :], held=held).escaped
+
+
+def _fresh_build(monkeypatch, cache_home):
+    """Compile closest_point.c anew into ``cache_home`` (bypassing the per-process cache of compiled.load)."""
+    from pathlib import Path
+
+    from hatching_fenicsx import compiled
+    from hatching_fenicsx.mechanics.contact import projection
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(cache_home))
+    return compiled.load.__wrapped__(Path(projection.__file__).with_name("closest_point.c"))
+
+
+def test_an_unwritable_cache_folder_is_one_error_naming_it(tmp_path, monkeypatch):
+    from hatching_fenicsx.errors import UserError
+
+    (tmp_path / "a-file").write_text("")
+    with pytest.raises(UserError, match="cannot write the compiled C parts to .*a-file.*XDG_CACHE_HOME"):
+        _fresh_build(monkeypatch, tmp_path / "a-file" / "cache")
+
+
+def test_a_missing_compiler_is_one_error_and_leaves_no_build_behind(tmp_path, monkeypatch):
+    from hatching_fenicsx.errors import UserError
+
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
+    with pytest.raises(UserError, match="cannot compile closest_point.c"):
+        _fresh_build(monkeypatch, tmp_path)
+    assert list((tmp_path / "hatching_fenicsx").iterdir()) == []
