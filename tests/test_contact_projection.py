@@ -271,3 +271,11 @@ def test_a_missing_compiler_is_one_error_and_leaves_no_build_behind(tmp_path, mo
     with pytest.raises(UserError, match="cannot compile closest_point.c"):
         _fresh_build(monkeypatch, tmp_path)
     assert list((tmp_path / "hatching_fenicsx").iterdir()) == []
+
+
+@pytest.mark.parametrize("candidates", [np.array([[0, 1, 12]]), np.array([[-1, 0, 1]]), np.zeros((2, 3), int),
+                                        np.zeros((1, 0), int)])
+def test_candidate_windows_that_the_compiled_code_would_read_out_of_bounds_are_refused(candidates):
+    curve, _ = circle_facets(12)
+    with pytest.raises(ValueError, match="candidates"):
+        closest_points(np.array([[0.5, 1.0]]), curve, candidates)

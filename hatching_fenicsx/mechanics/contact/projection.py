@@ -207,10 +207,18 @@ def closest_points(points: np.ndarray, curve: MasterCurve, candidates: np.ndarra
     active point's closest point lies beyond the window's outer facets, or any point's projection
     stopped at an outer facet's search limit.
     """
+    P, S = len(points), len(curve.facets)
+    C = S if candidates is None else np.shape(candidates)[1]
+    # the C code indexes with these: check them here
+    if np.shape(points) != (P, 2) or (held is not None and len(held) != P):
+        raise ValueError(f"points {np.shape(points)} and held {np.shape(held)}: (P, 2) and (P,) expected")
+    if candidates is not None and (np.shape(candidates) != (P, C) or C < 1
+                                   or (P and not 0 <= np.min(candidates) <= np.max(candidates) < S)):
+        raise ValueError(f"candidates {np.shape(candidates)}: (P = {P}, C >= 1) facets among {S} expected")
     ffi, lib, settings, _ = _compiled()
     smooth = curve.smooth
     search, c_basis = settings[smooth]
-    P, (S, K, _) = len(points), curve.facets.shape
+    K = curve.facets.shape[1]
     held = None if smooth else held  # no hysteresis across a smooth surface's vertices
     arrays = {"points": np.ascontiguousarray(points, dtype=float),
               "facets": np.ascontiguousarray(curve.facets, dtype=float), "coefficients": curve.coefficients,
@@ -223,7 +231,7 @@ def closest_points(points: np.ndarray, curve: MasterCurve, candidates: np.ndarra
                                     "free_end": bool(curve.free_end), "end_rounding": curve.end_rounding})
     layout, rows = _layout(K)
     seg, real, escaped = np.empty(P, dtype=np.int64), np.empty(rows * P), ffi.new("int *")
-    status = lib.closest_points(P, c["points"], c_curve, search, S if candidates is None else np.shape(candidates)[1],
+    status = lib.closest_points(P, c["points"], c_curve, search, C,
                                 c["candidates"], c["held"], ffi.from_buffer("int64_t[]", seg, require_writable=True),
                                 ffi.from_buffer("double[]", real, require_writable=True), escaped)
     if status == -2:
