@@ -18,127 +18,93 @@ Per point the residual is k w G, G = grad(1/2 phi g^2), k = K/delta_n x w_pass, 
 area weight; the Jacobian k w Hess(1/2 phi g^2) + k G (dw/dq)^T.  The exact Jacobian
 (the normal and the projection move with the master's nodes) couples the shells and
 keeps Newton quadratic while they slide; with the current area it is unsymmetric.
+
+The per-point arithmetic (the area weights too) runs in C (penalty.c, whose header comment
+adds the projection's second derivative used beyond a free end; compiled with cffi on first
+use and cached: :mod:`hatching_fenicsx.compiled`); this module gathers each point's data.
 """
 
 from __future__ import annotations
 
 import math
+from functools import cache
+from pathlib import Path
 
 import numpy as np
 
+from ...compiled import load
 from .projection import ClosestPoints
 from .surface import Surface
 
 
+@cache
+def _compiled():
+    """(ffi, lib) of penalty.c, compiled on first use (hatching_fenicsx.compiled)."""
+    module = load(Path(__file__).with_name("penalty.c"))
+    return module.ffi, module.lib
+
+
+def _pointers(ffi, arrays: dict) -> dict:
+    """C pointers to the arrays, as contiguous doubles or (integer arrays) int64 (each keeps its array alive)."""
+    pointers = {}
+    for name, a in arrays.items():
+        a = np.asarray(a)
+        pointers[name] = ffi.from_buffer("int64_t[]", np.ascontiguousarray(a, dtype=np.int64)) if a.dtype.kind in "iu" \
+            else ffi.from_buffer("double[]", np.ascontiguousarray(a, dtype=float))
+    return pointers
+
+
 def slave_weights(s: Surface, x: np.ndarray, u_nodes: np.ndarray, pts: np.ndarray, current_area: bool):
-    """Area weights [R_i^2] of slave points ``pts`` (current positions ``x``) and their derivative
+    """Area weights [R_i^2] of slave points ``pts`` (current positions ``x``) and their derivative [R_i]
     w.r.t. the slave's 6 dofs (None for the reference area).
 
     Reference: w = w_q 2 pi R |dX/dxi| (constant).  Current [Eq. 4]: w = w_q 2 pi r |t|,
-    t = dx/dxi = sum_a N_a' x_a, so dw/dx_a = w_q 2 pi (N_a |t| e_r + r N_a' t/|t|).
+    t = dx/dxi = sum_a N_a' x_a, so dw/dx_a = w_q 2 pi (N_a |t| e_r + r N_a' t/|t|) (penalty.c).
     """
     if not current_area:
         return s.weights[pts], None
-    t = s.points_dX[pts] + np.matmul(s.point_dbasis[pts][:, None, :], u_nodes[s.point_rows[pts]])[:, 0]
-    speed = np.sqrt(t[:, 0] ** 2 + t[:, 1] ** 2)
-    scale = 2 * math.pi * s.rule_weights[pts]
-    dw = (scale[:, None, None] * (s.point_basis[pts][:, :, None] * (speed[:, None] * [1.0, 0.0])[:, None, :]
-                                  + (x[:, 0] / speed)[:, None, None] * s.point_dbasis[pts][:, :, None]
-                                  * t[:, None, :])).reshape(len(pts), 6)
-    return scale * x[:, 0] * speed, dw
-
-
-def xi_hessian(N, M, dM, d2M, n, tau, curvature, g, mm, dxi):
-    """Second derivative of the projection xi w.r.t. the D dofs, (A, D, D); used beyond a free end only,
-    where the facet's continuation is straight (no third derivative of x_m).
-
-    From f(xi, q) = (x_s - x_m(xi)) . x_m'(xi) = 0, with D = dx_s - dx_m, T = dx_m',
-    T2 = dx_m'' (per dof, 2-vectors), f_xi = -m, f_xixi = -3 tau . x_m'':
-        d2xi = (f_qq + f_qxi dxi^T + dxi f_qxi^T + f_xixi dxi dxi^T) / m,
-        f_qq = D T^T + T D^T,  f_qxi = D . x_m'' - 2 T . tau + g T2 . n.
-    """
-    A = len(N)
-    eye = np.eye(2)
-
-    def per_dof(slave_w, master_w):  # (A, 3 + n) node weights -> (A, D, 2) dof vectors
-        w = np.concatenate([slave_w, master_w], axis=1)
-        return (w[:, :, None, None] * eye[None, None]).reshape(A, 2 * w.shape[1], 2)
-
-    zero = np.zeros_like(N)
-    D, T, T2 = per_dof(N, -M), per_dof(zero, dM), per_dof(zero, d2M)
-    f_qq = np.einsum("aic,ajc->aij", D, T)
-    f_qq = f_qq + f_qq.transpose(0, 2, 1)
-    f_qxi = (np.einsum("aic,ac->ai", D, curvature) - 2 * np.einsum("aic,ac->ai", T, tau)
-             + g[:, None] * np.einsum("aic,ac->ai", T2, n))
-    f_xixi = -3 * np.einsum("ac,ac->a", tau, curvature)
-    outer = np.einsum("ai,aj->aij", f_qxi, dxi)
-    return (f_qq + outer + outer.transpose(0, 2, 1)
-            + f_xixi[:, None, None] * np.einsum("ai,aj->aij", dxi, dxi)) / mm[:, None, None]
+    ffi, lib = _compiled()
+    A = len(pts)
+    c = _pointers(ffi, {"point": pts, "scale": 2 * math.pi * s.rule_weights, "r": np.asarray(x)[:, 0],
+                        "dX": s.points_dX, "basis": s.point_basis, "dbasis": s.point_dbasis, "rows": s.point_rows,
+                        "u": u_nodes})
+    w, dw = np.empty(A), np.empty((A, 6))
+    lib.slave_area(A, *c.values(), ffi.from_buffer("double[]", w, require_writable=True),
+                   ffi.from_buffer("double[]", dw, require_writable=True))
+    return w, dw
 
 
 def point_terms(s: Surface, m: Surface, cp: ClosestPoints, x_s: np.ndarray, points: np.ndarray, u_nodes,
                 k: float, current_area: bool, coupling: bool, want_matrix: bool):
-    """(nodes (A, 3 + n), residual (A, D), Jacobian (A, D, D) or None) of the active points of a pass.
+    """(nodes (A, 3 + n), residual (A, D) [E_i^a R_i^2], Jacobian (A, D, D) [E_i^a R_i] or None) of the active
+    points of a pass (the arithmetic in penalty.c).
 
     ``cp``: the closest points of the slave points ``points`` (current positions ``x_s``)
     of ``s`` on the master ``m``; k = K/delta_n x w_pass [E_i^a / R_i]; ``coupling`` False
     drops the blocks that couple the two bodies (for comparison only).  Module docstring.
     """
     act = np.flatnonzero(cp.active)
-    g = cp.g[act]
-    pts, seg = points[act], cp.seg[act]
+    pts = points[act]
     area, darea = slave_weights(s, x_s[act], u_nodes, pts, current_area)
-    kw = k * area
-    nodes = np.concatenate([s.point_nodes[pts], m.master_nodes[seg]], axis=1)  # (A, 3 + n)
-    L, dL, d2L = (B[act] for B in cp.basis)
-    B = m.master_basis[seg]
-    M, dM = np.matmul(L[:, None, :], B)[:, 0], np.matmul(dL[:, None, :], B)[:, 0]
-    N = s.point_basis[pts]
-
-    def dof_vector(slave_w, master_w, vec):  # (A, 3 + n nodes, 2) -> (A, 6 + 2 n)
-        w = np.concatenate([slave_w, master_w], axis=1)
-        return (w[:, :, None] * vec[:, None, :]).reshape(len(act), 2 * w.shape[1])
-
-    n, tau = cp.n[act], cp.tau[act]
-    c, a, b = dof_vector(N, -M, n), dof_vector(N, -M, tau), dof_vector(np.zeros_like(N), dM, n)
-    mm = cp.l2[act] - g * cp.kappa[act]
-    dxi = (a + g[:, None] * b) / mm[:, None]  # d xi / d dofs
-    grad = (cp.phi[act] * g)[:, None] * c + (0.5 * g**2 * cp.dphi[act])[:, None] * dxi  # grad(1/2 phi(xi) g^2)
-    residual = kw[:, None] * grad
-    if not want_matrix:
-        return nodes, residual, None
-    K = _stiffness(cp, act, kw, c, a, b, dxi, mm)
-    fading = np.flatnonzero(cp.dphi[act] != 0)
-    if len(fading):  # beyond the rim corner phi depends on xi: add 1/2 k g^2 phi' d2xi
-        f = fading
-        K[f] += (0.5 * kw[f] * g[f] ** 2 * cp.dphi[act][f])[:, None, None] * xi_hessian(
-            N[f], M[f], dM[f], np.matmul(d2L[f][:, None, :], B[f])[:, 0],
-            n[f], tau[f], cp.curvature[act][f], g[f], mm[f], dxi[f])
-    if darea is not None:  # the current area moves with the slave's nodes
-        K[:, :, :6] += k * grad[:, :, None] * darea[:, None, :]
-    if not coupling:  # drop the blocks that couple the two bodies
-        K[:, :6, 6:] = 0.0
-        K[:, 6:, :6] = 0.0
-    return nodes, residual, K
-
-
-def _stiffness(cp: ClosestPoints, act, kw, c, a, b, dxi, mm):
-    """k w Hess(1/2 phi(xi) g^2) without the phi' d2xi term (added beyond a free end), (A, D, D):
-
-        k w phi (c c^T + g Hess g) + k w g phi' (c dxi^T + dxi c^T) + 1/2 k w g^2 phi'' dxi dxi^T,
-
-    a sum of outer products of the dof vectors U = (c, a, b, dxi), evaluated as U W U^T with W (A, 4, 4)."""
-    g, l2, kappa = cp.g[act], cp.l2[act], cp.kappa[act]
-    phi, dphi, d2phi = cp.phi[act], cp.dphi[act], cp.d2phi[act]
-    W = np.zeros((len(act), 4, 4))
-    W[:, 0, 0] = kw * phi
-    W[:, 1, 1] = -kw * phi * g * kappa / (l2 * mm)  # g Hess g = -g kappa/(l^2 m) a a^T - g (a b^T + b a^T)/m
-    W[:, 1, 2] = W[:, 2, 1] = -kw * phi * g / mm  # ... - g^2/m b b^T
-    W[:, 2, 2] = -kw * phi * g**2 / mm
-    W[:, 0, 3] = W[:, 3, 0] = kw * g * dphi
-    W[:, 3, 3] = 0.5 * kw * g**2 * d2phi
-    U = np.stack([c, a, b, dxi], axis=2)  # (A, D, 4)
-    return np.matmul(np.matmul(U, W), U.transpose(0, 2, 1))
+    nodes = np.concatenate([s.point_nodes[pts], m.master_nodes[cp.seg[act]]], axis=1)  # (A, 3 + n)
+    _, KB, n_master = m.master_basis.shape
+    A, D = len(act), 6 + 2 * n_master
+    ffi, lib = _compiled()
+    L, dL, d2L = cp.basis
+    fields = _pointers(ffi, {"closest": act, "seg": cp.seg, "L": L, "dL": dL, "d2L": d2L, "n": cp.n, "tau": cp.tau,
+                             "curvature": cp.curvature, "g": cp.g, "l2": cp.l2, "kappa": cp.kappa, "phi": cp.phi,
+                             "dphi": cp.dphi, "d2phi": cp.d2phi, "B": m.master_basis, "point": pts,
+                             "N": s.point_basis, "w": area})
+    fields["dw"] = ffi.NULL if darea is None else ffi.from_buffer("double[]", darea)
+    residual = np.empty((A, D))
+    jacobian = np.empty((A, D, D)) if want_matrix else None
+    status = lib.spring_terms(A, KB, n_master, ffi.new("springs_t *", fields), k, bool(coupling),
+                              ffi.from_buffer("double[]", residual, require_writable=True),
+                              ffi.from_buffer("double[]", jacobian, require_writable=True) if want_matrix
+                              else ffi.NULL)
+    if status:
+        raise ValueError(f"master facets of {KB} curve points and {n_master} nodes: at most 5 and 7 expected")
+    return nodes, residual, jacobian
 
 
 def normal_stiffness_rows(s: Surface, m: Surface, cp: ClosestPoints, x_s: np.ndarray, points: np.ndarray, u_nodes,
