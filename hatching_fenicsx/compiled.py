@@ -21,6 +21,8 @@ import time
 from functools import cache
 from pathlib import Path
 
+import numpy as np
+
 from .errors import UserError
 
 log = logging.getLogger(__name__)
@@ -78,3 +80,17 @@ def load(source: Path):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def pointer(ffi, array, integer: bool = False, writable: bool = False):
+    """A C pointer (``double *``, or ``int64_t *`` if ``integer``) to ``array``, made contiguous of that type
+    (a copy, which the pointer keeps alive, where it is not); ``ffi.NULL`` for None.  ``writable``: an output
+    array, which must already be contiguous of that type (a copy would lose what C writes)."""
+    if array is None:
+        return ffi.NULL
+    dtype, ctype = (np.int64, "int64_t[]") if integer else (np.float64, "double[]")
+    if writable:
+        if array.dtype != dtype or not array.flags.c_contiguous:
+            raise ValueError(f"an output array of C must be contiguous {np.dtype(dtype).name}, got {array.dtype}")
+        return ffi.from_buffer(ctype, array, require_writable=True)
+    return ffi.from_buffer(ctype, np.ascontiguousarray(array, dtype=dtype))

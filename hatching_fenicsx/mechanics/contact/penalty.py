@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...compiled import load
+from ...compiled import load, pointer
 from .projection import ClosestPoints
 from .surface import Surface
 
@@ -42,16 +42,6 @@ def _compiled():
     """(ffi, lib) of penalty.c, compiled on first use (hatching_fenicsx.compiled)."""
     module = load(Path(__file__).with_name("penalty.c"))
     return module.ffi, module.lib
-
-
-def _pointers(ffi, arrays: dict) -> dict:
-    """C pointers to the arrays, as contiguous doubles or (integer arrays) int64 (each keeps its array alive)."""
-    pointers = {}
-    for name, a in arrays.items():
-        a = np.asarray(a)
-        pointers[name] = ffi.from_buffer("int64_t[]", np.ascontiguousarray(a, dtype=np.int64)) if a.dtype.kind in "iu" \
-            else ffi.from_buffer("double[]", np.ascontiguousarray(a, dtype=float))
-    return pointers
 
 
 def slave_weights(s: Surface, x: np.ndarray, u_nodes: np.ndarray, pts: np.ndarray, current_area: bool):
@@ -65,12 +55,11 @@ def slave_weights(s: Surface, x: np.ndarray, u_nodes: np.ndarray, pts: np.ndarra
         return s.weights[pts], None
     ffi, lib = _compiled()
     A = len(pts)
-    c = _pointers(ffi, {"point": pts, "scale": 2 * math.pi * s.rule_weights, "r": np.asarray(x)[:, 0],
-                        "dX": s.points_dX, "basis": s.point_basis, "dbasis": s.point_dbasis, "rows": s.point_rows,
-                        "u": u_nodes})
     w, dw = np.empty(A), np.empty((A, 6))
-    lib.slave_area(A, *c.values(), ffi.from_buffer("double[]", w, require_writable=True),
-                   ffi.from_buffer("double[]", dw, require_writable=True))
+    lib.slave_area(A, pointer(ffi, pts, integer=True), pointer(ffi, 2 * math.pi * s.rule_weights),
+                   pointer(ffi, np.asarray(x)[:, 0]), pointer(ffi, s.points_dX), pointer(ffi, s.point_basis),
+                   pointer(ffi, s.point_dbasis), pointer(ffi, s.point_rows, integer=True), pointer(ffi, u_nodes),
+                   pointer(ffi, w, writable=True), pointer(ffi, dw, writable=True))
     return w, dw
 
 
@@ -91,17 +80,16 @@ def point_terms(s: Surface, m: Surface, cp: ClosestPoints, x_s: np.ndarray, poin
     A, D = len(act), 6 + 2 * n_master
     ffi, lib = _compiled()
     L, dL, d2L = cp.basis
-    fields = _pointers(ffi, {"closest": act, "seg": cp.seg, "L": L, "dL": dL, "d2L": d2L, "n": cp.n, "tau": cp.tau,
-                             "curvature": cp.curvature, "g": cp.g, "l2": cp.l2, "kappa": cp.kappa, "phi": cp.phi,
-                             "dphi": cp.dphi, "d2phi": cp.d2phi, "B": m.master_basis, "point": pts,
-                             "N": s.point_basis, "w": area})
-    fields["dw"] = ffi.NULL if darea is None else ffi.from_buffer("double[]", darea)
+    integers = {"closest": act, "seg": cp.seg, "point": pts}
+    reals = {"L": L, "dL": dL, "d2L": d2L, "n": cp.n, "tau": cp.tau, "curvature": cp.curvature, "g": cp.g,
+             "l2": cp.l2, "kappa": cp.kappa, "phi": cp.phi, "dphi": cp.dphi, "d2phi": cp.d2phi, "B": m.master_basis,
+             "N": s.point_basis, "w": area, "dw": darea}  # dw None: the reference area
+    fields = {**{name: pointer(ffi, a, integer=True) for name, a in integers.items()},
+              **{name: pointer(ffi, a) for name, a in reals.items()}}  # alive through the call
     residual = np.empty((A, D))
     jacobian = np.empty((A, D, D)) if want_matrix else None
     status = lib.spring_terms(A, KB, n_master, ffi.new("springs_t *", fields), k, bool(coupling),
-                              ffi.from_buffer("double[]", residual, require_writable=True),
-                              ffi.from_buffer("double[]", jacobian, require_writable=True) if want_matrix
-                              else ffi.NULL)
+                              pointer(ffi, residual, writable=True), pointer(ffi, jacobian, writable=True))
     if status:
         raise ValueError(f"master facets of {KB} curve points and {n_master} nodes: at most 5 and 7 expected")
     return nodes, residual, jacobian

@@ -47,7 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...compiled import load
+from ...compiled import load, pointer
 
 #: tolerance on xi at the free ends of a master surface (end_rounding = 0: the spring is cut there)
 END_TOLERANCE = 1e-6
@@ -187,8 +187,7 @@ def _compiled():
     compiled on first use (hatching_fenicsx.compiled)."""
     module = load(Path(__file__).with_name("closest_point.c"))
     ffi = module.ffi
-    arrays = {"seeds": ffi.from_buffer("double[]", SEED_POINTS),
-              **{smooth: ffi.from_buffer("double[]", basis) for smooth, basis in _BASES.items()}}
+    arrays = {"seeds": pointer(ffi, SEED_POINTS), **{smooth: pointer(ffi, basis) for smooth, basis in _BASES.items()}}
     settings = {"selection_iterations": SELECTION_ITERATIONS, "projection_iterations": PROJECTION_ITERATIONS,
                 "vertex_hysteresis": VERTEX_HYSTERESIS, "kink_hysteresis": KINK_HYSTERESIS,
                 "inner_reach": INNER_REACH, "end_tolerance": END_TOLERANCE}
@@ -220,20 +219,17 @@ def closest_points(points: np.ndarray, curve: MasterCurve, candidates: np.ndarra
     search, c_basis = settings[smooth]
     K = curve.facets.shape[1]
     held = None if smooth else held  # no hysteresis across a smooth surface's vertices
-    arrays = {"points": np.ascontiguousarray(points, dtype=float),
-              "facets": np.ascontiguousarray(curve.facets, dtype=float), "coefficients": curve.coefficients,
-              "sign": np.ascontiguousarray(curve.sign, dtype=float)}
-    c = {name: ffi.from_buffer("double[]", a) for name, a in arrays.items()}  # alive through the call
-    for name, a in (("candidates", candidates), ("held", held)):
-        c[name] = ffi.NULL if a is None else ffi.from_buffer("int64_t[]", np.ascontiguousarray(a, dtype=np.int64))
+    c = {name: pointer(ffi, a) for name, a in  # alive through the call
+         (("points", points), ("facets", curve.facets), ("coefficients", curve.coefficients), ("sign", curve.sign))}
+    c.update((name, pointer(ffi, a, integer=True)) for name, a in (("candidates", candidates), ("held", held)))
     c_curve = ffi.new("curve_t *", {"S": S, "K": K, "facets": c["facets"], "coefficients": c["coefficients"],
                                     "sign": c["sign"], "basis": c_basis, "free_start": bool(curve.free_start),
                                     "free_end": bool(curve.free_end), "end_rounding": curve.end_rounding})
     layout, rows = _layout(K)
     seg, real, escaped = np.empty(P, dtype=np.int64), np.empty(rows * P), ffi.new("int *")
     status = lib.closest_points(P, c["points"], c_curve, search, C,
-                                c["candidates"], c["held"], ffi.from_buffer("int64_t[]", seg, require_writable=True),
-                                ffi.from_buffer("double[]", real, require_writable=True), escaped)
+                                c["candidates"], c["held"], pointer(ffi, seg, integer=True, writable=True),
+                                pointer(ffi, real, writable=True), escaped)
     if status == -2:
         raise ValueError(f"facets of {K} points: 3 (quadratic) or 5 (smooth) expected")
     if status:
