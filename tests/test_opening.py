@@ -38,6 +38,24 @@ def test_convex_hull_and_outside_of_a_square():
         [False, True, True, False]
 
 
+
+@pytest.mark.parametrize("n, grid", [(3, 0), (40, 0), (2000, 0), (400, 4)])
+def test_convex_hull_is_strictly_convex_and_holds_every_point(n, grid):
+    """By the hull's definition, checked point by point: its vertices are input points, each turn is strictly
+    counter-clockwise, and no input point lies beyond an edge; on random points and on a coarse grid (repeated
+    and collinear points)."""
+    rng = np.random.default_rng(n)
+    pts = rng.normal(size=(n, 2)) if not grid else np.round(rng.uniform(0, grid, (n, 2)))
+    hull = opening.convex_hull(pts)
+    assert {tuple(v) for v in hull} <= {tuple(p) for p in pts}
+    a, b = hull, np.roll(hull, -1, axis=0)
+    turns = (b[:, 0] - a[:, 0]) * (np.roll(b, -1, axis=0)[:, 1] - a[:, 1]) - \
+        (b[:, 1] - a[:, 1]) * (np.roll(b, -1, axis=0)[:, 0] - a[:, 0])
+    assert np.all(turns > 0)
+    beyond = (b[:, None, 0] - a[:, None, 0]) * (pts[None, :, 1] - a[:, None, 1]) - \
+        (b[:, None, 1] - a[:, None, 1]) * (pts[None, :, 0] - a[:, None, 0])
+    assert np.all(beyond >= -1e-12)
+
 def test_envelope_of_a_cup_is_closed_by_the_plane_of_its_rim():
     """A zona turned into a cup (a U: walls r = 1 for -1 <= z <= 2 on a hemispherical bottom): its envelope is
     closed by the plane z = 2 of the rim, whatever lies inside the cup; a point beside the cup is outside."""

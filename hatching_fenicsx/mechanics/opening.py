@@ -12,35 +12,34 @@ blastocyst leaves it.  At rest the blastocyst's cap in the opening's chord lies 
 with theta_0 = 47 deg 6.7 % of its volume (the plane z = R_o cos theta_0 = 0.955 R_i cuts the shell
 R_i..R_s), with 21.5 deg none (z = 1.30 R_i > R_s).
 
-Pure NumPy (no DOLFINx): points are (n, 2) arrays of (r, z) [any length unit].
+NumPy and C (no DOLFINx): points are (n, 2) arrays of (r, z) [any length unit].
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
+
+from .. import compiled
 
 
 def convex_hull(points: np.ndarray) -> np.ndarray:
-    """(m, 2) vertices of the convex hull of (n >= 3, 2) points, counter-clockwise (Andrew's monotone chain;
-    on Python floats: NumPy's per-element overhead would dominate the loop)."""
+    """(m, 2) vertices of the convex hull of (n >= 3, 2) points, counter-clockwise (Andrew's monotone chain,
+    in C: convex_hull.c)."""
     pts = np.asarray(points, float).reshape(-1, 2)
     pts = pts[np.lexsort((pts[:, 1], pts[:, 0]))]  # sorted by x, then y (np.unique(axis=0) is ~10x slower)
     distinct = np.ones(len(pts), bool)
     distinct[1:] = np.any(pts[1:] != pts[:-1], axis=1)
-    pts = [tuple(p) for p in pts[distinct].tolist()]
+    pts = np.ascontiguousarray(pts[distinct])
     if len(pts) < 3:
         raise ValueError(f"a convex hull needs 3 distinct points, got {len(pts)}")
-
-    def chain(ordered):
-        out = []
-        for px, py in ordered:
-            while len(out) >= 2 and ((out[-1][0] - out[-2][0]) * (py - out[-2][1])
-                                     - (out[-1][1] - out[-2][1]) * (px - out[-2][0])) <= 0:
-                out.pop()  # no counter-clockwise turn at out[-1]
-            out.append((px, py))
-        return out[:-1]
-
-    return np.array(chain(pts) + chain(pts[::-1]))
+    module = compiled.load(Path(__file__).with_name("convex_hull.c"))
+    hull, work = np.empty(len(pts), np.int64), np.empty(len(pts), np.int64)
+    count = module.lib.monotone_chain(len(pts), compiled.pointer(module.ffi, pts),
+                                      compiled.pointer(module.ffi, hull, integer=True, writable=True),
+                                      compiled.pointer(module.ffi, work, integer=True, writable=True))
+    return pts[hull[:count]]
 
 
 def envelope(meridian_points: np.ndarray) -> np.ndarray:
