@@ -12,12 +12,9 @@ glibc reads its tunables once, when a process starts, so :func:`keep_freed_memor
 the same process (exec: the same PID, arguments and environment) with them added to ``GLIBC_TUNABLES``.  The
 package calls it first thing when it is imported as the command line (``hatching``, ``python -m
 hatching_fenicsx``, a sweep's worker: ``__init__.py``), before MPI starts, so that mpiexec's ranks restart
-before they meet; a Python program that runs simulations can set ``GLIBC_TUNABLES`` itself.
-
-``HATCHING_KEEP_FREED_MEMORY=0`` leaves glibc's default (freed memory returned, the mmap threshold sliding with
-the allocations).  Either tunable set in ``GLIBC_TUNABLES`` is the user's choice and stands (setting one fixes
-the threshold glibc otherwise slides: ``glibc.malloc.trim_threshold=131072`` alone made case 1 18 % slower
-than the default).  Without glibc (macOS, musl) nothing is done.
+before they meet; a Python program that runs simulations can set ``GLIBC_TUNABLES`` itself.  Setting either tunable yourself in ``GLIBC_TUNABLES`` (e.g.
+``glibc.malloc.trim_threshold=131072``, glibc's default) keeps your choice and skips the restart.  Without glibc
+(macOS, musl) nothing is done.
 """
 
 from __future__ import annotations
@@ -33,15 +30,10 @@ log = logging.getLogger(__name__)
 KEEP = {"glibc.malloc.mmap_threshold": 4294967295, "glibc.malloc.trim_threshold": 4294967295}
 
 
-#: the environment variable that, set to 0, leaves glibc's default heap
-OPT_OUT = "HATCHING_KEEP_FREED_MEMORY"
-
-
 def tunables(environ: dict, libc: str) -> str | None:
     """The value of GLIBC_TUNABLES that keeps freed memory, given the environment and the C library's name
-    (``platform.libc_ver()[0]``), or None where nothing is to be done: no glibc, ``OPT_OUT`` = 0, or either
-    tunable set already."""
-    if libc != "glibc" or environ.get(OPT_OUT, "").strip() == "0":
+    (``platform.libc_ver()[0]``), or None where nothing is to be done: no glibc, or either tunable set already."""
+    if libc != "glibc":
         return None
     current = environ.get("GLIBC_TUNABLES", "")
     if any(name in current for name in KEEP):

@@ -20,12 +20,10 @@ def test_the_tunables_are_added_to_the_users_and_a_users_own_heap_setting_stands
     assert allocator.tunables({"GLIBC_TUNABLES": "glibc.malloc.trim_threshold=131072"}, "glibc") is None
     assert allocator.tunables({"GLIBC_TUNABLES": "glibc.malloc.mmap_threshold=65536"}, "glibc") is None
     assert allocator.tunables({}, "") is None  # no glibc (musl, macOS): nothing to do
-    assert allocator.tunables({"HATCHING_KEEP_FREED_MEMORY": "0"}, "glibc") is None
-    assert allocator.tunables({"HATCHING_KEEP_FREED_MEMORY": "1"}, "glibc") == OURS
 
 
 # A program that restarts itself as a command's entry does, then mallocs 200 MB, writes it and frees it, twice (as
-# MUMPS's factors at every factorisation): it prints its GLIBC_TUNABLES (- for none) and the page faults of each round
+# MUMPS's factors at every factorisation): it prints its GLIBC_TUNABLES and the page faults of each round
 PROGRAM = """
 import ctypes, os, resource
 from hatching_fenicsx import allocator
@@ -40,7 +38,7 @@ for _ in range(2):
     ctypes.memset(block, 1, 200_000_000)
     faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
     libc.free(block)
-print(os.environ.get("GLIBC_TUNABLES") or "-", *faults)
+print(os.environ.get("GLIBC_TUNABLES", ""), *faults)
 """
 
 
@@ -58,6 +56,6 @@ def test_the_restarted_process_reuses_freed_memory_without_faulting_it_in_again(
     assert first > 40_000  # 200 MB: 48,828 pages of 4 kB
     assert second < 0.05 * first
     # glibc's default, chosen by the user: no restart, and the freed memory is faulted in again
-    tunables, first, second = _run({**environ, "HATCHING_KEEP_FREED_MEMORY": "0"})
-    assert tunables == "-"
+    tunables, first, second = _run({**environ, "GLIBC_TUNABLES": "glibc.malloc.trim_threshold=131072"})
+    assert tunables == "glibc.malloc.trim_threshold=131072"
     assert second > 0.9 * first
