@@ -12,15 +12,9 @@ def _started_as_the_command_line() -> bool:
     return as_module or (bool(_sys.argv) and _sys.argv[0].rsplit("/", 1)[-1] == "hatching")
 
 
-if _started_as_the_command_line():
-    from . import allocator as _allocator
-
-    _allocator.keep_freed_memory()  # first: a restart once MPI has started would break mpiexec's ranks
-
-    # Ctrl-C outside a run's loop (while the solver stack loads, say): one line and exit 4, never a
-    # KeyboardInterrupt inside a C++ extension's import (std::terminate); runner.run installs its own handler
-    import os as _os
-    import signal as _signal
+if _started_as_the_command_line():  # Ctrl-C outside a run's loop (while the solver stack loads, say): one line
+    import os as _os                  # and exit 4, never a KeyboardInterrupt inside a C++ extension's import
+    import signal as _signal          # (std::terminate); runner.run installs its own handler for the run
 
     def _interrupted_while_starting(signum, frame):
         _os.write(2, b"hatching: interrupted\n")
